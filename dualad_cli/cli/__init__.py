@@ -1,0 +1,1 @@
+"""The ``dualad`` command line: thin commands that call library functions."""

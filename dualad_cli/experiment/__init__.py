@@ -1,0 +1,1 @@
+"""Experiments: configuration, the job runner, hard-set selection, score tables."""

@@ -1,0 +1,6 @@
+"""Bottom-layer motion planners, each registered by plain name in ``base``.
+
+Importing this package imports every planner module so that the registry is complete.
+"""
+
+from dualad_cli.planners import log_replay, idm  # noqa: F401

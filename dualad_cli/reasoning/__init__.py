@@ -1,0 +1,1 @@
+"""The DualAD upper layer: scene encoder, prompts, language models, cache, speed advisor."""

@@ -1,0 +1,1 @@
+"""Scenarios: the data model, the JSON log format, the built-in suite and the importers."""

@@ -1,0 +1,1 @@
+"""Importers of real driving logs into the dualad JSON log format."""

@@ -1,0 +1,1 @@
+"""The closed-loop simulator: rollout loop, ego controllers, background agents."""
