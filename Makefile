@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 # llama-cpp-python is compiled from source; the default native build crashes on some CPUs,
 # so these flags pin a portable AVX2 build. The wheel is cached outside the clone and reused.
 WHEEL_CACHE ?= $(HOME)/.cache/dualad/wheels
-LLAMA_VERSION ?= 0.3.16
+LLAMA_VERSION ?= 0.3.36
 LLAMA_CMAKE_ARGS := -DGGML_NATIVE=OFF -DGGML_AVX2=ON -DGGML_AVX512=OFF -DGGML_AMX_INT8=OFF -DGGML_LLAMAFILE=OFF
 
 .PHONY: install test test-fast bench run clean

@@ -1,0 +1,1 @@
+"""Speed and memory benchmarks; `python -m benchmarks` runs them all, `python -m benchmarks.bench_X` one."""
