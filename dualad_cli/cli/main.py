@@ -14,6 +14,13 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
+
+
+@app.callback()
+def _root() -> None:
+    """Closed-loop benchmark for dual-layer (language model + rule-based) driving planners."""
+
+
 #: Command modules under dualad_cli.cli, in the order ``dualad --help`` lists them.
 COMMAND_MODULES = ("run", "select_hard", "generate", "import_", "validate", "cache", "report")
 
