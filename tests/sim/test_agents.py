@@ -1,0 +1,150 @@
+"""Background agents: log replay and nuPlan's reactive IDM agents (spec C.5, C.6)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dualad_cli.scenario.model import AgentKind
+from dualad_cli.sim.agents import IDMAgentsConfig
+from dualad_cli.sim.engine import rollout
+from dualad_cli.sim.state import Mode
+from tests.factories import AgentSpec, straight_road_scenario
+from tests.sim.scenes import ConstantVelocity, StandStill, junction_scenario, light_schedule
+
+EGO_REAR = -1.127  # the parked ego's rear bumper x (rear axle at 0, Pacifica rear length)
+
+
+def col(r, agent_id):
+    return r.scenario.agents.ids.index(agent_id)
+
+
+def test_idm_constants_are_nuplans():
+    c = IDMAgentsConfig()
+    assert (c.target_velocity, c.min_gap_to_lead_agent, c.headway_time) == (10.0, 1.0, 1.5)
+    assert (c.accel_max, c.decel_max, c.exponent) == (1.0, 2.0, 4.0)
+    assert (c.minimum_path_length, c.radius, c.max_route_segments) == (20.0, 100.0, 5)
+
+
+def test_a_reactive_agent_stops_behind_a_stopped_ego_at_about_its_min_gap():
+    sc = straight_road_scenario([AgentSpec("car", -40.0, speed=10.0)], ego_speed=0.0, num_steps=201)
+    r = rollout(sc, StandStill(), mode=Mode.REACTIVE)
+    j = col(r, "car")
+    front = r.agents.x[:, j] + 2.25
+    gap = EGO_REAR - front
+    assert r.agents.valid[:, j].all()
+    assert gap.min() > 0.0  # never touches the ego
+    assert r.agents.vx[-1, j] < 0.05
+    assert 0.8 < gap[-1] < 2.0  # IDM min gap s0 = 1 m
+    # In the log it would have driven through the ego: replay is not what happened.
+    assert sc.agents.x[150, j] > 0.0
+
+
+def test_reactive_agents_drive_at_the_lane_speed_limit_on_a_free_road():
+    sc = straight_road_scenario([AgentSpec("car", 10.0, 3.5, speed=12.0)], num_steps=151,
+                                speed_limit=13.0)
+    r = rollout(sc, ConstantVelocity(10.0), mode=Mode.REACTIVE)
+    v = np.hypot(r.agents.vx[:, col(r, "car")], r.agents.vy[:, col(r, "car")])
+    assert v[-1] == pytest.approx(13.0, abs=0.6)
+    np.testing.assert_allclose(r.agents.y[:, col(r, "car")], 3.5, atol=1e-9)  # on its lane
+
+
+def test_reactive_agents_follow_a_slower_agent_without_collision():
+    sc = straight_road_scenario([AgentSpec("slow", 40.0, 3.5, speed=4.0),
+                                 AgentSpec("fast", 10.0, 3.5, speed=12.0)], num_steps=151)
+    r = rollout(sc, ConstantVelocity(10.0), mode=Mode.REACTIVE)
+    gap = r.agents.x[:, col(r, "slow")] - r.agents.x[:, col(r, "fast")] - 4.5
+    assert gap.min() > 1.0
+    # Both are IDM agents: the slow one speeds up towards the limit while the fast one brakes.
+    assert r.agents.vx[:50, col(r, "fast")].min() < 6.5
+    assert r.agents.vx[-1, col(r, "fast")] < r.agents.vx[-1, col(r, "slow")]
+
+
+def test_reactive_agents_stop_at_a_red_light_and_go_on_green():
+    light = light_schedule(201, green_from=120)
+    sc = junction_scenario([AgentSpec("car", 0.0, speed=10.0)], light, num_steps=201, ego_x0=-20.0)
+    r = rollout(sc, StandStill(), mode=Mode.REACTIVE)
+    j = col(r, "car")
+    assert r.agents.valid[:, j].all()
+    x, vx = r.agents.x[:, j], r.agents.vx[:, j]
+    front = x + 2.25
+    assert front[:120].max() < 50.0  # never past the connector entry while red
+    assert vx[115] < 0.1  # waiting
+    assert 45.0 < front[115] < 50.0
+    assert x[-1] > 55.0 and vx[-1] > 3.0  # through the junction on green
+
+
+def test_reactive_agents_wait_while_the_light_stays_red():
+    sc = junction_scenario([AgentSpec("car", 0.0, speed=10.0)], light_schedule(151, None))
+    r = rollout(sc, StandStill(), mode=Mode.REACTIVE)
+    assert (r.agents.x[:, col(r, "car")] + 2.25).max() < 50.0
+
+
+def test_a_light_turning_red_ahead_stops_an_agent_whose_route_was_green():
+    light = light_schedule(151, green_from=0)
+    light[10:] = 2  # RED from 1 s on, 40 m before the line: enough to brake at 2 m/s^2
+    sc = junction_scenario([AgentSpec("car", 0.0, speed=10.0)], light, ego_x0=-20.0)
+    r = rollout(sc, StandStill(), mode=Mode.REACTIVE)
+    front = r.agents.x[:, col(r, "car")] + 2.25
+    assert front.max() < 50.0
+    assert r.agents.vx[-1, col(r, "car")] < 0.5  # IDM creeps up to the line (~1 m before it)
+
+
+def test_bicycles_vanish_and_pedestrians_replay_in_reactive_mode():
+    specs = [AgentSpec("bike", 20.0, 3.5, 4.0, kind=AgentKind.BICYCLE, width=0.8, length=1.8),
+             AgentSpec("ped", 30.0, -3.0, 1.0, heading=np.pi / 2, kind=AgentKind.PEDESTRIAN,
+                       width=0.6, length=0.6),
+             AgentSpec("cone", 50.0, 3.5, kind=AgentKind.TRAFFIC_CONE, width=0.5, length=0.5)]
+    sc = straight_road_scenario(specs, num_steps=61)
+    r = rollout(sc, ConstantVelocity(10.0), mode=Mode.REACTIVE)
+    assert not r.agents.valid[:, col(r, "bike")].any()
+    for name in ("ped", "cone"):
+        j = col(r, name)
+        np.testing.assert_array_equal(r.agents.x[:, j], sc.agents.x[:60, j])
+        np.testing.assert_array_equal(r.agents.y[:, j], sc.agents.y[:60, j])
+    assert r.agents.num_steps == 60
+
+
+def test_only_vehicles_present_at_the_start_are_simulated():
+    sc = straight_road_scenario([AgentSpec("late", 30.0, 3.5, 5.0, valid_steps=(10, 61))], num_steps=61)
+    r = rollout(sc, ConstantVelocity(10.0), mode=Mode.REACTIVE)
+    assert not r.agents.valid[:, 0].any()
+
+
+def test_an_agent_overlapping_the_ego_is_not_spawned_and_off_map_agents_are_skipped():
+    sc = straight_road_scenario([AgentSpec("on-ego", 2.0, 0.5, 5.0), AgentSpec("off-map", 30.0, 30.0, 5.0),
+                                 AgentSpec("ok", 30.0, 3.5, 5.0)], num_steps=31)
+    r = rollout(sc, ConstantVelocity(10.0), mode=Mode.REACTIVE)
+    assert not r.agents.valid[:, col(r, "on-ego")].any()
+    assert not r.agents.valid[:, col(r, "off-map")].any()
+    assert r.agents.valid[:, col(r, "ok")].all()
+
+
+def test_a_vehicle_is_snapped_onto_its_lane_centre_with_the_lane_heading():
+    sc = straight_road_scenario([AgentSpec("car", 30.0, 3.9, 5.0, heading=0.1)], num_steps=11)
+    r = rollout(sc, ConstantVelocity(10.0), mode=Mode.REACTIVE)
+    j = col(r, "car")
+    assert r.agents.y[0, j] == pytest.approx(3.5)
+    assert r.agents.heading[0, j] == pytest.approx(0.0)
+    assert r.agents.x[0, j] == pytest.approx(30.0)
+
+
+def test_agents_farther_than_100_m_from_the_ego_are_deleted_for_good():
+    sc = straight_road_scenario([AgentSpec("away", 80.0, 3.5, 14.0), AgentSpec("near", 20.0, 3.5, 10.0)],
+                                ego_speed=0.0, num_steps=61, speed_limit=15.0)
+    r = rollout(sc, StandStill(), mode=Mode.REACTIVE)
+    j = col(r, "away")
+    valid = r.agents.valid[:, j]
+    first_gone = int(np.argmin(valid))
+    assert 0 < first_gone and not valid[first_gone:].any()
+    centre_dist = np.hypot(r.agents.x[first_gone - 1, j] - 1.461, r.agents.y[first_gone - 1, j])
+    assert centre_dist > 100.0 and r.agents.x[first_gone - 2, j] - 1.461 < 100.0 + 1.5
+    assert r.agents.valid[:, col(r, "near")].all()
+
+
+def test_reactive_agents_react_to_the_ego_state_of_the_same_iteration():
+    # Ego stands still right in front of the agent for the whole run: the agent brakes from the
+    # first step (it sees ego_0), so its speed at step 1 is already below its initial speed.
+    sc = straight_road_scenario([AgentSpec("car", -12.0, speed=8.0)], ego_speed=0.0, num_steps=21)
+    r = rollout(sc, StandStill(), mode=Mode.REACTIVE)
+    assert r.agents.vx[1, 0] < 8.0 - 0.1
