@@ -1,0 +1,77 @@
+"""Import a file or a folder of one source format into JSON logs, collecting failures.
+
+A folder import converts what it can and lists what it could not; the caller (the CLI) exits 1
+if anything failed. Each converted scenario is written with ``io.save_scenario`` as
+``<out>/<scenario id>.json``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from dualad_cli.errors import DualadError
+from dualad_cli.scenario.importers import av2, commonroad, scenarionet
+from dualad_cli.scenario.importers.common import ImportConfig
+from dualad_cli.scenario.model import Scenario
+
+#: Format name -> (discover(src) -> inputs, import(input, cfg, ego_id) -> Scenario).
+FORMATS: dict[str, tuple[Callable[[Path], list[Path]], Callable[..., Scenario]]] = {
+    "av2": (av2.discover, lambda p, cfg, ego_id: av2.import_folder(p, cfg)),
+    "scenarionet": (scenarionet.discover, lambda p, cfg, ego_id: scenarionet.import_file(p, cfg)),
+    "commonroad": (commonroad.discover,
+                   lambda p, cfg, ego_id: commonroad.import_file(p, cfg, ego_id=ego_id)),
+}
+
+
+@dataclass
+class Imported:
+    source: Path
+    scenario: Scenario
+    output: Path
+    seconds: float
+
+
+@dataclass
+class ImportReport:
+    done: list[Imported] = field(default_factory=list)
+    failed: list[tuple[Path, str]] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed and bool(self.done)
+
+
+def import_source(fmt: str, src: Path, out: Path, cfg: ImportConfig = ImportConfig(), *,
+                  ego_id: str | None = None,
+                  on_done: Callable[[Imported], None] | None = None) -> ImportReport:
+    """Convert every scenario of format ``fmt`` found at ``src`` into ``out``."""
+    from dualad_cli.scenario.io import save_scenario
+
+    if fmt not in FORMATS:
+        raise DualadError(f"unknown import format {fmt!r}; formats: {', '.join(FORMATS)}")
+    src = Path(src)
+    if not src.exists():
+        raise DualadError(f"{src}: no such file or folder")
+    discover, convert = FORMATS[fmt]
+    inputs = discover(src)
+    if not inputs:
+        raise DualadError(f"{src}: no {fmt} scenarios found")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    report = ImportReport()
+    for item in inputs:
+        t0 = time.perf_counter()
+        try:
+            sc = convert(item, cfg, ego_id)
+            dest = save_scenario(sc, out / f"{sc.id}.json")
+        except DualadError as exc:
+            report.failed.append((item, str(exc)))
+            continue
+        done = Imported(item, sc, Path(dest), time.perf_counter() - t0)
+        report.done.append(done)
+        if on_done is not None:
+            on_done(done)
+    return report
