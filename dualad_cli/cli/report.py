@@ -1,7 +1,28 @@
-"""`dualad report` (to be written by its owner)."""
+"""`dualad report RESULTS_DIR`: re-render summary.csv, summary.md and the table from results.csv."""
+
+from __future__ import annotations
+
+from pathlib import Path
 
 import typer
 
+from dualad_cli.cli.common import cli_errors, err, out
+from dualad_cli.experiment.runner import load_results
+from dualad_cli.experiment.tables import failure_reasons, rich_table, write_summaries
+
+
+def report(results_dir: Path = typer.Argument(..., help="A run folder holding results.csv.")) -> None:
+    """Rebuild the score tables of a run from its results.csv (after editing or merging rows)."""
+    rows = load_results(results_dir)
+    summary = write_summaries(rows, results_dir)
+    out.print(rich_table(summary))
+    failed = failure_reasons(rows)
+    if failed:
+        err.print(f"{len(failed)} failed jobs", highlight=False)
+    err.print(f"wrote {results_dir / 'summary.csv'} and {results_dir / 'summary.md'}",
+              markup=False, highlight=False)
+
 
 def register(app: typer.Typer) -> None:
-    """Add this module's command(s) to the app."""
+    """Add ``report`` to the app."""
+    app.command("report")(cli_errors(report))

@@ -1,7 +1,112 @@
-"""`dualad run` (to be written by its owner)."""
+"""`dualad run`: closed-loop jobs over a scenario set, results and score tables into a folder."""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+from typing import Iterator, Mapping, Optional
 
 import typer
+from rich.progress import (BarColumn, MofNCompleteColumn, Progress, ProgressColumn, Task,
+                           TextColumn, TimeElapsedColumn, TimeRemainingColumn)
+from rich.text import Text
+
+from dualad_cli.cli.common import cli_errors, err, out
+from dualad_cli.experiment.config import RunConfig, load_experiment, split_list
+from dualad_cli.experiment.runner import RunResult, run_experiment
+from dualad_cli.experiment.tables import failure_reasons, rich_table
+
+#: Exit code of a run stopped with Ctrl-C (128 + SIGINT, the shell convention).
+EXIT_INTERRUPTED = 130
+
+
+class RateColumn(ProgressColumn):
+    """Finished jobs per second."""
+
+    def render(self, task: Task) -> Text:
+        speed = task.finished_speed or task.speed
+        return Text("- jobs/s" if speed is None else f"{speed:.2f} jobs/s", style="progress.data.speed")
+
+
+@contextlib.contextmanager
+def job_progress(enabled: bool = True) -> Iterator[dict]:
+    """A rich progress bar on stderr; yields the ``on_start`` / ``progress`` callbacks."""
+    if not enabled:
+        yield {}
+        return
+    bar = Progress(TextColumn("[progress.description]{task.description}"), BarColumn(),
+                   MofNCompleteColumn(), RateColumn(), TimeElapsedColumn(), TextColumn("left"),
+                   TimeRemainingColumn(), console=err, transient=False)
+    state: dict[str, object] = {}
+
+    def on_start(total: int, to_run: int) -> None:
+        if total != to_run:
+            err.print(f"resuming: {total - to_run} of {total} jobs already done", highlight=False)
+        state["task"] = bar.add_task("jobs", total=to_run)
+
+    def progress(done: int, to_run: int, row: Mapping[str, str]) -> None:
+        bar.update(state["task"], completed=done)  # type: ignore[arg-type]
+
+    with bar:
+        yield {"on_start": on_start, "progress": progress}
+
+
+def report_run(result: RunResult) -> None:
+    """Print the score table (stdout) and what went wrong (stderr)."""
+    out.print(rich_table(result.summary))
+    if result.invalid:
+        err.print(f"skipped invalid scenario files ({len(result.invalid)} problems):", highlight=False)
+        for msg in result.invalid:
+            err.print(f"  {msg}", markup=False, highlight=False, soft_wrap=True)
+    if result.missing:
+        err.print(f"warning: {len(result.missing)} scenario ids of the set have no file: "
+                  + ", ".join(result.missing), markup=False, highlight=False, soft_wrap=True)
+    failed = failure_reasons(result.rows)
+    if failed:
+        err.print(f"{len(failed)} failed jobs:", highlight=False)
+        for line in failed:
+            err.print(f"  {line}", markup=False, highlight=False, soft_wrap=True)
+    err.print(f"{result.jobs_run} jobs run, {result.jobs_skipped} already done; "
+              f"results in {result.out_dir}", markup=False, highlight=False)
+
+
+def run(
+    scenarios: Optional[list[str]] = typer.Option(
+        None, "--scenarios", "-s",
+        help="Scenario file, folder or set file (*.yaml); repeat for several. Default: the built-in suite."),
+    planners: Optional[str] = typer.Option(None, help="Comma list of planners (default: all registered)."),
+    modes: Optional[str] = typer.Option(None, help="Comma list of modes: nr (NR-CLS), r (R-CLS). Default: nr,r."),
+    controller: Optional[str] = typer.Option(None, help="Ego controller: lqr (nuPlan's two-stage) or perfect."),
+    workers: Optional[int] = typer.Option(None, help="Worker processes (default: one per CPU)."),
+    out_dir: Optional[Path] = typer.Option(None, "--out", help="Results folder (default: results/<timestamp>); an existing one is resumed."),
+    config: Optional[Path] = typer.Option(None, help="Experiment YAML file; flags override its settings."),
+    llm: Optional[str] = typer.Option(None, help="Comma list of language models: none, local, rules, openai:<m>, zhipu:<m>, http://host:port/v1."),
+    llm_model: Optional[str] = typer.Option(None, help="Model name passed to the provider."),
+    encoder: Optional[str] = typer.Option(None, help="Comma list of scene encoders: paper, raw (ablation)."),
+    parse: Optional[str] = typer.Option(None, help="Answer parser: faithful (DualAD's float()) or robust."),
+    cache_mode: Optional[str] = typer.Option(None, help="LLM answer cache: use, refresh, off, only."),
+    cache_dir: Optional[Path] = typer.Option(None, help="LLM answer cache folder."),
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="On resume, run failed jobs again."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar on stderr."),
+) -> None:
+    """Run every (scenario, planner, llm, encoder, mode) job and write DIR/results.csv,
+    DIR/summary.csv, DIR/summary.md and DIR/run.yaml."""
+    base = load_experiment(config) if config is not None else RunConfig()
+    cfg = base.with_overrides(
+        scenarios=scenarios or None, planners=split_list(planners), modes=split_list(modes),
+        controller=controller, workers=workers, out=None if out_dir is None else str(out_dir),
+        llms=split_list(llm), llm_model=llm_model, encoders=split_list(encoder), parse=parse,
+        cache_mode=cache_mode, cache_dir=None if cache_dir is None else str(cache_dir),
+    )
+    with job_progress(progress) as callbacks:
+        result = run_experiment(cfg, retry_failed=retry_failed, **callbacks)
+    report_run(result)
+    if result.interrupted:
+        err.print(f"interrupted: finished rows kept; rerun with --out {result.out_dir} to resume",
+                  markup=False, highlight=False)
+        raise typer.Exit(EXIT_INTERRUPTED)
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's command(s) to the app."""
+    """Add ``run`` to the app."""
+    app.command("run")(cli_errors(run))

@@ -1,0 +1,266 @@
+"""Run configuration: frozen dataclasses, loaded from experiment YAML files and CLI flags.
+
+An experiment file lists the job grid (planners x llms x encoders x modes over a scenario set)
+and the settings every job shares (controller, model, parser). Unknown keys are errors: a
+misspelt key would otherwise silently run the wrong experiment. Command-line flags override
+the file, key by key.
+
+Paths in an experiment file are relative to that file, so an experiment can be run from any
+directory.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from dualad_cli.errors import DualadError
+from dualad_cli.sim.state import Mode
+
+#: Ego controllers the simulator offers (nuPlan's two_stage_controller = "lqr").
+CONTROLLERS = ("lqr", "perfect")
+#: Text encoders of the DualAD upper layer: the paper's Frenet/phrase encoder, or raw state (ablation).
+ENCODERS = ("paper", "raw")
+#: Answer parsers: "faithful" = DualAD's bare float(), "robust" = regex + clamp.
+PARSERS = ("faithful", "robust")
+#: Language-model answer cache modes.
+CACHE_MODES = ("use", "refresh", "off", "only")
+#: The llm value meaning "the bare planner, no upper layer".
+NO_LLM = "none"
+#: The encoder column of a job without a language model (no encoder runs).
+NO_ENCODER = "none"
+
+_MODE_ALIASES = {"nr": Mode.NON_REACTIVE, "r": Mode.REACTIVE,
+                 "nr-cls": Mode.NON_REACTIVE, "r-cls": Mode.REACTIVE}
+
+
+def parse_mode(text: str, where: str = "--modes") -> Mode:
+    """``nr`` / ``r`` (or ``nr-cls`` / ``r-cls``) -> Mode."""
+    try:
+        return _MODE_ALIASES[text.strip().lower()]
+    except KeyError:
+        raise DualadError(f"{where}: unknown mode {text!r}; expected one of nr, r") from None
+
+
+def split_list(text: str | None) -> tuple[str, ...] | None:
+    """``"idm, log-replay"`` -> ``("idm", "log-replay")``; None stays None (flag not given)."""
+    if text is None:
+        return None
+    items = tuple(s.strip() for s in text.split(",") if s.strip())
+    return items
+
+
+@dataclass(frozen=True, slots=True)
+class ReasoningSettings:
+    """Settings of the DualAD upper layer shared by every job with a language model.
+
+    They are passed into ``dualad_cli.reasoning.advisor.ReasoningConfig``; the llm and encoder
+    of a job are grid axes and live on the job, not here.
+    """
+
+    model: str | None = None
+    #: None = the upper layer's own default (``ReasoningConfig.parse``), resolved in run.yaml.
+    parse: str | None = None
+    cache_mode: str = "use"
+    cache_dir: str | None = None
+    #: DualAD: the language model is asked once per second = every 10 steps of 0.1 s.
+    every_n_steps: int = 10
+
+
+@dataclass(frozen=True, slots=True)
+class RunConfig:
+    """Everything ``run_experiment`` needs. Empty ``scenarios`` = the embedded default suite;
+    empty ``planners`` = every registered planner.
+
+    ``out`` None means ``results/<timestamp>``; ``workers`` None means one per CPU.
+    """
+
+    scenarios: tuple[str, ...] = ()
+    planners: tuple[str, ...] = ()
+    llms: tuple[str, ...] = (NO_LLM,)
+    encoders: tuple[str, ...] = ("paper",)
+    modes: tuple[Mode, ...] = (Mode.NON_REACTIVE, Mode.REACTIVE)
+    controller: str = "lqr"
+    workers: int | None = None
+    out: str | None = None
+    reasoning: ReasoningSettings = field(default_factory=ReasoningSettings)
+    #: Free text copied into run.yaml (what the experiment reproduces).
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        # Accept lists and mode strings from callers; store tuples of Mode (hashable, frozen).
+        for name in ("scenarios", "planners", "llms", "encoders"):
+            object.__setattr__(self, name, tuple(str(v) for v in getattr(self, name)))
+        object.__setattr__(self, "modes", tuple(
+            m if isinstance(m, Mode) else parse_mode(str(m)) for m in self.modes))
+        check_choice(self.controller, CONTROLLERS, "controller")
+        for e in self.encoders:
+            check_choice(e, ENCODERS, "encoder")
+        if self.reasoning.parse is not None:
+            check_choice(self.reasoning.parse, PARSERS, "parse")
+        check_choice(self.reasoning.cache_mode, CACHE_MODES, "cache_mode")
+        if self.workers is not None and self.workers < 1:
+            raise DualadError(f"workers: must be >= 1, got {self.workers}")
+        if not self.llms:
+            raise DualadError("llms: the list is empty; use 'none' for the bare planners")
+        if not self.modes:
+            raise DualadError("modes: the list is empty; use nr, r or both")
+        if self.reasoning.every_n_steps < 1:
+            raise DualadError(f"every_n_steps: must be >= 1, got {self.reasoning.every_n_steps}")
+
+    @property
+    def resolved_workers(self) -> int:
+        return self.workers if self.workers is not None else max(1, os.cpu_count() or 1)
+
+    def variants(self) -> tuple[tuple[str, str], ...]:
+        """The (llm, encoder) pairs of the grid. The bare planner has no encoder, so "none"
+        appears once whatever the encoder list is."""
+        out: list[tuple[str, str]] = []
+        for llm in self.llms:
+            pairs = [(NO_LLM, NO_ENCODER)] if llm == NO_LLM else [(llm, e) for e in self.encoders]
+            for p in pairs:
+                if p not in out:
+                    out.append(p)
+        return tuple(out)
+
+    def fingerprint(self) -> dict[str, Any]:
+        """The settings that change what a job computes. A resumed run must agree on these;
+        the grid axes (scenarios, planners, llms, modes) may grow between invocations."""
+        return {
+            "controller": self.controller,
+            "llm_model": self.reasoning.model,
+            "parse": self.reasoning.parse or default_parse(),
+            "every_n_steps": self.reasoning.every_n_steps,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain YAML-able form, the inverse of ``config_from_mapping``."""
+        return {
+            "description": self.description,
+            "scenarios": list(self.scenarios),
+            "planners": list(self.planners),
+            "llms": list(self.llms),
+            "encoders": list(self.encoders),
+            "modes": [m.value for m in self.modes],
+            "controller": self.controller,
+            "workers": self.workers,
+            "out": self.out,
+            "llm_model": self.reasoning.model,
+            "parse": self.reasoning.parse or default_parse(),
+            "cache_mode": self.reasoning.cache_mode,
+            "cache_dir": self.reasoning.cache_dir,
+            "every_n_steps": self.reasoning.every_n_steps,
+        }
+
+    def with_overrides(self, **overrides: Any) -> "RunConfig":
+        """A copy with every override that is not None applied (CLI flags over the file).
+
+        Keys are those of ``to_dict``; reasoning keys are routed to ``ReasoningSettings``.
+        """
+        top = {k: v for k, v in overrides.items() if v is not None and k in _TOP_KEYS}
+        rs = {_REASONING_KEYS[k]: v for k, v in overrides.items()
+              if v is not None and k in _REASONING_KEYS}
+        unknown = set(overrides) - set(_TOP_KEYS) - set(_REASONING_KEYS)
+        if unknown:
+            raise DualadError(f"unknown setting(s): {', '.join(sorted(unknown))}")
+        if "modes" in top:
+            top["modes"] = tuple(m if isinstance(m, Mode) else parse_mode(m) for m in top["modes"])
+        for k in ("scenarios", "planners", "llms", "encoders"):
+            if k in top:
+                top[k] = tuple(top[k])
+        return replace(self, reasoning=replace(self.reasoning, **rs), **top)
+
+
+_TOP_KEYS = ("description", "scenarios", "planners", "llms", "encoders", "modes", "controller",
+             "workers", "out")
+_REASONING_KEYS = {"llm_model": "model", "parse": "parse", "cache_mode": "cache_mode",
+                   "cache_dir": "cache_dir", "every_n_steps": "every_n_steps"}
+ALLOWED_KEYS = frozenset(_TOP_KEYS) | frozenset(_REASONING_KEYS)
+
+
+def default_parse() -> str | None:
+    """The answer parser the upper layer uses when none is chosen (None while unavailable)."""
+    try:
+        from dualad_cli.reasoning.advisor import ReasoningConfig
+    except ImportError:
+        return None
+    return str(ReasoningConfig().parse)
+
+
+def check_choice(value: str, choices: tuple[str, ...], name: str) -> None:
+    if value not in choices:
+        raise DualadError(f"{name}: {value!r} is not one of {', '.join(choices)}")
+
+
+def _as_list(value: Any, key: str, where: str) -> list[str]:
+    """A YAML value that may be one string, a comma list or a YAML list."""
+    if isinstance(value, str):
+        return list(split_list(value) or ())
+    if isinstance(value, list) and all(isinstance(v, (str, int, float)) for v in value):
+        return [str(v) for v in value]
+    raise DualadError(f"{where}: {key}: expected a list of strings, got {type(value).__name__}")
+
+
+def config_from_mapping(data: Mapping[str, Any], where: str, base_dir: Path | None = None) -> RunConfig:
+    """Build a RunConfig from a parsed experiment mapping; ``where`` names the file in errors.
+
+    Scenario paths and ``out`` / ``cache_dir`` are resolved against ``base_dir`` when relative.
+    """
+    unknown = sorted(set(data) - ALLOWED_KEYS)
+    if unknown:
+        raise DualadError(
+            f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(ALLOWED_KEYS))}"
+        )
+
+    def rel(p: str) -> str:
+        if base_dir is None or os.path.isabs(p):
+            return p
+        return str((base_dir / p).resolve())
+
+    kw: dict[str, Any] = {}
+    for key in ("scenarios", "planners", "llms", "encoders", "modes"):
+        if key in data and data[key] is not None:
+            kw[key] = _as_list(data[key], key, where)
+    if "scenarios" in kw:
+        kw["scenarios"] = [rel(p) for p in kw["scenarios"]]
+    if "modes" in kw:
+        kw["modes"] = [parse_mode(m, f"{where}: modes") for m in kw["modes"]]
+    for key, typ in (("controller", str), ("description", str), ("llm_model", str),
+                     ("parse", str), ("cache_mode", str), ("cache_dir", str), ("out", str),
+                     ("workers", int), ("every_n_steps", int)):
+        if key in data and data[key] is not None:
+            value = data[key]
+            if typ is int and (isinstance(value, bool) or not isinstance(value, int)):
+                raise DualadError(f"{where}: {key}: expected an integer, got {value!r}")
+            if typ is str and not isinstance(value, str):
+                raise DualadError(f"{where}: {key}: expected a string, got {value!r}")
+            kw[key] = value
+    for key in ("out", "cache_dir"):
+        if key in kw:
+            kw[key] = rel(kw[key])
+    try:
+        return RunConfig().with_overrides(**kw)
+    except DualadError as exc:
+        raise DualadError(f"{where}: {exc}") from None
+
+
+def load_experiment(path: str | Path) -> RunConfig:
+    """Read an experiment YAML file into a RunConfig (unknown keys are errors)."""
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DualadError(f"{p}: no such experiment file") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        place = f"line {mark.line + 1}" if mark is not None else "?"
+        raise DualadError(f"{p}: {place}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise DualadError(f"{p}: top level: expected a mapping of settings")
+    return config_from_mapping(data, str(p), base_dir=p.resolve().parent)

@@ -1,0 +1,287 @@
+"""Scenario sets: what ``--scenarios`` names, and the YAML set files (Hard-55 style).
+
+``--scenarios`` takes scenario files, folders of them (``*.json`` / ``*.json.gz``, sorted) and
+set files (``*.yaml``). A set file lists scenario ids with their file paths (relative to the set
+file, or else to the built-in suite folder), how the set was chosen and each scenario's score, so
+that ``dualad run --scenarios hard55.yaml`` reruns exactly that set. Ids that a set names but no
+file provides (nuPlan tokens a user has not imported) are kept under ``missing`` and reported.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import yaml
+
+from dualad_cli.errors import DualadError
+
+#: Format tag and version written at the top of every set file.
+SET_FORMAT_KEY = "dualad_scenario_set"
+SET_FORMAT_VERSION = 1
+SET_SUFFIXES = (".yaml", ".yml")
+_SET_KEYS = frozenset({SET_FORMAT_KEY, "name", "description", "suite_version", "seed",
+                       "selection", "scenarios", "missing"})
+_ENTRY_KEYS = frozenset({"id", "path", "score"})
+
+
+@dataclass(frozen=True, slots=True)
+class SetEntry:
+    """One scenario of a set: its id, its file (relative as written), its selection score."""
+
+    id: str
+    path: str | None = None
+    score: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class ScenarioSet:
+    """A parsed set file. ``selection`` records the rule (planner, score, count, ...)."""
+
+    name: str
+    entries: tuple[SetEntry, ...]
+    missing: tuple[str, ...] = ()
+    description: str = ""
+    suite_version: str | None = None
+    seed: int | None = None
+    selection: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            SET_FORMAT_KEY: SET_FORMAT_VERSION,
+            "name": self.name,
+            "description": self.description,
+            "suite_version": self.suite_version,
+            "seed": self.seed,
+            "selection": dict(self.selection),
+            "scenarios": [
+                {k: v for k, v in (("id", e.id), ("path", e.path), ("score", e.score)) if v is not None}
+                for e in self.entries
+            ],
+            "missing": list(self.missing),
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class ResolvedScenarios:
+    """The scenario files a run covers, in a stable order.
+
+    ``expected_ids`` maps a file to the id a set file promised for it (checked on load);
+    ``missing`` holds set entries that no file provides.
+    """
+
+    files: tuple[Path, ...]
+    expected_ids: dict[Path, str] = field(default_factory=dict)
+    missing: tuple[str, ...] = ()
+    sources: tuple[str, ...] = ()
+
+
+def default_suite_dir() -> Path | None:
+    """The embedded default suite (generated on demand), or None while it is unavailable."""
+    try:
+        from dualad_cli.scenario import synth
+    except ImportError:
+        return None
+    return Path(synth.ensure_default_suite())
+
+
+def suite_version() -> str | None:
+    try:
+        from dualad_cli.scenario import synth
+    except ImportError:
+        return None
+    v = getattr(synth, "SUITE_VERSION", None)
+    return None if v is None else str(v)
+
+
+def suite_seed() -> int | None:
+    try:
+        from dualad_cli.scenario import synth
+    except ImportError:
+        return None
+    seed = getattr(getattr(synth, "SUITE_CFG", None), "default_seed", None)
+    return None if seed is None else int(seed)
+
+
+def _suite_root() -> Path | None:
+    """The cache folder that holds every generated built-in suite (one sub-folder each)."""
+    try:
+        from dualad_cli.scenario import synth
+    except ImportError:
+        return None
+    return Path(synth.default_suite_dir(0, 1)).parent
+
+
+def entry_path(target: Path, set_file: Path) -> str:
+    """How a set file names a scenario file: relative to the built-in suite folder when the
+    file is a generated suite scenario (the cache folder differs between machines), else
+    relative to the set file."""
+    root = _suite_root()
+    if root is not None:
+        try:
+            parts = target.resolve().relative_to(root.resolve()).parts
+        except ValueError:
+            parts = ()
+        if len(parts) >= 2:
+            return Path(*parts[1:]).as_posix()
+    return relative_path(target, set_file)
+
+
+def scenario_files_in(directory: Path) -> list[Path]:
+    """The scenario files of a folder, listed as ``dualad validate`` lists them (sorted)."""
+    from dualad_cli.scenario.io import iter_scenario_files
+
+    return iter_scenario_files([directory])
+
+
+def is_set_file(path: Path) -> bool:
+    return path.suffix.lower() in SET_SUFFIXES
+
+
+def load_set_file(path: str | Path) -> ScenarioSet:
+    """Parse and check a set file; every problem names the file and the key."""
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DualadError(f"{p}: no such scenario set file") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        place = f"line {mark.line + 1}" if mark is not None else "?"
+        raise DualadError(f"{p}: {place}: not valid YAML") from None
+    if not isinstance(data, dict) or SET_FORMAT_KEY not in data:
+        raise DualadError(f"{p}: not a scenario set file (the key {SET_FORMAT_KEY!r} is missing)")
+    if data[SET_FORMAT_KEY] != SET_FORMAT_VERSION:
+        raise DualadError(f"{p}: {SET_FORMAT_KEY}: unsupported version {data[SET_FORMAT_KEY]!r}")
+    unknown = sorted(set(data) - _SET_KEYS)
+    if unknown:
+        raise DualadError(f"{p}: unknown key(s) {', '.join(unknown)}")
+    raw = data.get("scenarios") or []
+    if not isinstance(raw, list):
+        raise DualadError(f"{p}: scenarios: expected a list")
+    entries = []
+    for i, item in enumerate(raw):
+        where = f"{p}: scenarios[{i}]"
+        if isinstance(item, str):
+            entries.append(SetEntry(id=item))
+            continue
+        if not isinstance(item, dict) or "id" not in item:
+            raise DualadError(f"{where}: expected a mapping with an 'id'")
+        bad = sorted(set(item) - _ENTRY_KEYS)
+        if bad:
+            raise DualadError(f"{where}: unknown key(s) {', '.join(bad)}")
+        score = item.get("score")
+        if score is not None and not isinstance(score, (int, float)):
+            raise DualadError(f"{where}.score: expected a number, got {score!r}")
+        entries.append(SetEntry(id=str(item["id"]),
+                                path=None if item.get("path") is None else str(item["path"]),
+                                score=None if score is None else float(score)))
+    missing = data.get("missing") or []
+    if not isinstance(missing, list):
+        raise DualadError(f"{p}: missing: expected a list of ids")
+    selection = data.get("selection") or {}
+    if not isinstance(selection, dict):
+        raise DualadError(f"{p}: selection: expected a mapping")
+    seed = data.get("seed")
+    return ScenarioSet(
+        name=str(data.get("name") or p.stem),
+        entries=tuple(entries),
+        missing=tuple(str(m) for m in missing),
+        description=str(data.get("description") or ""),
+        suite_version=None if data.get("suite_version") is None else str(data["suite_version"]),
+        seed=None if seed is None else int(seed),
+        selection=selection,
+    )
+
+
+def write_set_file(scenario_set: ScenarioSet, path: str | Path) -> Path:
+    """Write a set file (keys in a fixed order, so the same set gives the same bytes)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    text = yaml.safe_dump(scenario_set.to_dict(), sort_keys=False, allow_unicode=True)
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+def relative_path(target: Path, set_file: Path) -> str:
+    """``target`` relative to the set file's folder (POSIX separators, portable)."""
+    return Path(os.path.relpath(target.resolve(), set_file.resolve().parent)).as_posix()
+
+
+def _entry_file(entry: SetEntry, set_file: Path, suite: Path | None) -> Path | None:
+    if entry.path is None:
+        return None
+    candidates = [Path(entry.path)] if os.path.isabs(entry.path) else [set_file.parent / entry.path]
+    if suite is not None and not os.path.isabs(entry.path):
+        candidates.append(suite / entry.path)
+    for c in candidates:
+        if c.is_file():
+            return c.resolve()
+    return None
+
+
+def resolve_scenarios(specs: Sequence[str | Path]) -> ResolvedScenarios:
+    """Turn ``--scenarios`` values into files. No specs = the embedded default suite.
+
+    Raises DualadError for a path that does not exist or when nothing is left to run.
+    """
+    sources = tuple(str(s) for s in specs)
+    if not specs:
+        suite = default_suite_dir()
+        if suite is None:
+            raise DualadError("no --scenarios given and the built-in suite is not available; "
+                              "pass scenario files, directories or a set file")
+        specs = [suite]
+        sources = (f"<default suite {suite_version() or ''}>".replace(" >", ">"),)
+    files: list[Path] = []
+    expected: dict[Path, str] = {}
+    missing: list[str] = []
+    suite_dir: Path | None = None
+    for spec in specs:
+        p = Path(spec)
+        if p.is_dir():
+            files.extend(f.resolve() for f in scenario_files_in(p))
+        elif p.is_file() and is_set_file(p):
+            sset = load_set_file(p)
+            missing.extend(sset.missing)
+            needs_suite = any(e.path and not (p.parent / e.path).is_file() for e in sset.entries)
+            if needs_suite and suite_dir is None:
+                suite_dir = default_suite_dir()
+            for e in sset.entries:
+                f = _entry_file(e, p, suite_dir)
+                if f is None:
+                    missing.append(e.id)
+                else:
+                    files.append(f)
+                    expected[f] = e.id
+        elif p.is_file():
+            files.append(p.resolve())
+        else:
+            raise DualadError(f"{p}: no such scenario file, directory or set file")
+    unique: list[Path] = []
+    seen: set[Path] = set()
+    for f in files:
+        if f not in seen:
+            seen.add(f)
+            unique.append(f)
+    return ResolvedScenarios(tuple(unique), expected, tuple(dict.fromkeys(missing)), sources)
+
+
+def read_id_list(path: str | Path) -> list[str]:
+    """Ids from a text file: one per line, first whitespace-separated field, ``#`` comments
+    and blank lines ignored (the format of the DualAD token lists)."""
+    p = Path(path)
+    try:
+        lines = p.read_text(encoding="utf-8").splitlines()
+    except FileNotFoundError:
+        raise DualadError(f"{p}: no such id list") from None
+    ids = []
+    for line in lines:
+        text = line.split("#", 1)[0].strip()
+        if text:
+            ids.append(text.split()[0])
+    if not ids:
+        raise DualadError(f"{p}: the id list is empty")
+    return list(dict.fromkeys(ids))

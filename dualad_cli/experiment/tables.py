@@ -1,0 +1,186 @@
+"""Score tables from results rows: summary.csv, summary.md and a rich table, like the paper's.
+
+Scores are on the paper's 0-100 scale (nuPlan's final score x 100). nuPlan's aggregate is the
+plain mean of the scenario scores (reference A.4: the per-type weighting cancels out), and
+nuPlan drops failed simulations from that mean. We report that number over completed jobs, the
+count of failed jobs beside it, and a second score that counts every failed job as 0, so a
+planner cannot look better by failing on its hardest scenarios.
+
+summary.csv is long form, one row per (planner, llm, encoder, mode, scenario_type), with
+``scenario_type = "all"`` for the whole set. summary.md shows the wide tables: NR-CLS and R-CLS
+side by side per planner variant, then the same per scenario type.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Mapping, Sequence
+
+import pandas as pd
+from rich.table import Table
+
+from dualad_cli.sim.state import Mode
+
+#: Papers print nuPlan scores (in [0, 1]) on a 0-100 scale.
+PERCENT = 100.0
+#: The scenario_type value of the rows that cover the whole set.
+ALL_TYPES = "all"
+#: Decimals in the Markdown and rich tables (the paper prints two).
+DECIMALS = 2
+STATUS_OK = "ok"
+STATUS_FAILED = "failed"
+VARIANT_KEYS = ("planner", "llm", "encoder")
+GROUP_KEYS = VARIANT_KEYS + ("mode", "scenario_type")
+SUMMARY_COLUMNS = GROUP_KEYS + ("scenarios", "completed", "failed", "score", "score_failed_as_0")
+MODE_LABEL = {Mode.NON_REACTIVE.value: "NR-CLS", Mode.REACTIVE.value: "R-CLS"}
+
+
+@dataclass(frozen=True)
+class Summary:
+    """``long``: the summary.csv frame; ``wide`` / ``by_type``: the two Markdown tables."""
+
+    long: pd.DataFrame
+    wide: pd.DataFrame
+    by_type: pd.DataFrame
+
+
+def _frame(rows: Sequence[Mapping[str, object]]) -> pd.DataFrame:
+    cols = ["scenario_id", "scenario_type", *VARIANT_KEYS, "mode", "status", "score"]
+    df = pd.DataFrame([{c: r.get(c, "") for c in cols} for r in rows], columns=cols)
+    for c in cols:
+        if c != "score":
+            df[c] = df[c].fillna("").astype(str)
+    df["score"] = pd.to_numeric(df["score"], errors="coerce")
+    df["ok"] = df["status"] == STATUS_OK
+    return df
+
+
+def _aggregate(df: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
+    """Per group: job count, completed, failed, mean over completed, mean with failures = 0."""
+    ok_score = df["score"].where(df["ok"])
+    work = df.assign(ok_score=ok_score, zero_score=ok_score.fillna(0.0))
+    g = work.groupby(keys, sort=False, dropna=False)
+    out = pd.DataFrame({
+        "scenarios": g.size(),
+        "completed": g["ok"].sum().astype(int),
+        "score": g["ok_score"].mean() * PERCENT,
+        "score_failed_as_0": g["zero_score"].mean() * PERCENT,
+    }).reset_index()
+    out["failed"] = out["scenarios"] - out["completed"]
+    return out
+
+
+def summarize(rows: Sequence[Mapping[str, object]]) -> Summary:
+    """Aggregate results rows (as read from results.csv) into the summary tables."""
+    df = _frame(rows)
+    base = list(VARIANT_KEYS) + ["mode"]
+    overall = _aggregate(df, base).assign(scenario_type=ALL_TYPES)
+    per_type = _aggregate(df, base + ["scenario_type"])
+    long = pd.concat([overall, per_type], ignore_index=True)[list(SUMMARY_COLUMNS)] if len(df) else \
+        pd.DataFrame(columns=list(SUMMARY_COLUMNS))
+    return Summary(long=long, wide=_widen(overall, list(VARIANT_KEYS)),
+                   by_type=_widen(per_type, list(VARIANT_KEYS) + ["scenario_type"]))
+
+
+def _widen(agg: pd.DataFrame, index: list[str]) -> pd.DataFrame:
+    """One row per index tuple; per mode: CLS, CLS with failures as 0, jobs, failed."""
+    if agg.empty:
+        return pd.DataFrame(columns=index)
+    order = list(dict.fromkeys(map(tuple, agg[index].itertuples(index=False, name=None))))
+    modes = [m for m in MODE_LABEL if m in set(agg["mode"])]
+    records = []
+    for key in order:
+        rec: dict[str, object] = dict(zip(index, key))
+        sel = agg
+        for k, v in zip(index, key):
+            sel = sel[sel[k] == v]
+        for m in modes:
+            label = MODE_LABEL[m]
+            row = sel[sel["mode"] == m]
+            got = not row.empty
+            rec[label] = float(row["score"].iloc[0]) if got else math.nan
+            rec[f"{label} (fail=0)"] = float(row["score_failed_as_0"].iloc[0]) if got else math.nan
+            rec[f"{label} n"] = int(row["scenarios"].iloc[0]) if got else 0
+            rec[f"{label} failed"] = int(row["failed"].iloc[0]) if got else 0
+        records.append(rec)
+    return pd.DataFrame.from_records(records)
+
+
+def _cell(value: object) -> str:
+    if isinstance(value, float):
+        return "-" if math.isnan(value) else f"{value:.{DECIMALS}f}"
+    return str(value)
+
+
+def markdown_table(df: pd.DataFrame) -> str:
+    """A GitHub Markdown table (no extra dependency); NaN prints as '-'."""
+    if df.empty:
+        return "_no results_\n"
+    cols = list(df.columns)
+    numeric = [pd.api.types.is_numeric_dtype(df[c]) for c in cols]
+    lines = ["| " + " | ".join(cols) + " |",
+             "|" + "|".join("---:" if n else "---" for n in numeric) + "|"]
+    for rec in df.itertuples(index=False, name=None):
+        lines.append("| " + " | ".join(_cell(v) for v in rec) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def summary_markdown(summary: Summary, title: str = "Closed-loop scores") -> str:
+    return (
+        f"# {title}\n\n"
+        "Scores on the 0-100 scale (nuPlan CLS x 100), mean over completed jobs as nuPlan "
+        "aggregates; `(fail=0)` counts every failed job as 0; `n` is the number of jobs "
+        "(scenarios), `failed` how many of them failed.\n\n"
+        f"{markdown_table(summary.wide)}\n"
+        "## Per scenario type\n\n"
+        f"{markdown_table(summary.by_type)}"
+    )
+
+
+def write_summaries(rows: Sequence[Mapping[str, object]], out_dir: str | Path) -> Summary:
+    """Write ``summary.csv`` and ``summary.md`` into ``out_dir``; returns the summary."""
+    out = Path(out_dir)
+    summary = summarize(rows)
+    with open(out / "summary.csv", "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(SUMMARY_COLUMNS)
+        for rec in summary.long.itertuples(index=False, name=None):
+            w.writerow(["" if isinstance(v, float) and math.isnan(v) else v for v in rec])
+    (out / "summary.md").write_text(summary_markdown(summary), encoding="utf-8")
+    return summary
+
+
+def variant_label(planner: str, llm: str, encoder: str) -> str:
+    """``idm`` for a bare planner, ``idm + rules (raw)`` with an upper layer."""
+    if llm in ("", "none"):
+        return planner
+    return f"{planner} + {llm}" + (f" ({encoder})" if encoder not in ("", "none") else "")
+
+
+def rich_table(summary: Summary, title: str = "Closed-loop scores (0-100)") -> Table:
+    """The main table for the terminal, compact enough for 80 columns: one variant column,
+    then per mode the score, the score with failures as 0, and jobs/failed."""
+    table = Table(title=title)
+    df = summary.wide
+    table.add_column("planner", no_wrap=True)
+    labels = [m for m in MODE_LABEL.values() if m in df.columns]
+    for label in labels:
+        table.add_column(label, justify="right", no_wrap=True)
+        table.add_column("fail=0", justify="right", no_wrap=True)
+        table.add_column("n/failed", justify="right", no_wrap=True)
+    for rec in df.to_dict("records"):
+        cells = [variant_label(str(rec["planner"]), str(rec["llm"]), str(rec["encoder"]))]
+        for label in labels:
+            cells += [_cell(rec[label]), _cell(rec[f"{label} (fail=0)"]),
+                      f"{rec[f'{label} n']}/{rec[f'{label} failed']}"]
+        table.add_row(*cells)
+    return table
+
+
+def failure_reasons(rows: Iterable[Mapping[str, object]]) -> list[str]:
+    """``scenario / planner / llm / mode: reason`` for each failed row."""
+    return [f"{r.get('scenario_id')} / {r.get('planner')} / {r.get('llm')} / {r.get('mode')}: "
+            f"{r.get('failure_reason')}" for r in rows if r.get("status") == STATUS_FAILED]
