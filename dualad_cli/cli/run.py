@@ -12,7 +12,8 @@ from rich.progress import (BarColumn, MofNCompleteColumn, Progress, ProgressColu
 from rich.text import Text
 
 from dualad_cli.cli.common import cli_errors, err, out
-from dualad_cli.experiment.config import RunConfig, load_experiment, split_list
+from dualad_cli.experiment.config import (PROVIDER_DEFAULT, RunConfig, coerce_setting,
+                                          load_experiment, split_list)
 from dualad_cli.experiment.runner import RunResult, run_experiment
 from dualad_cli.experiment.tables import failure_reasons, rich_table
 
@@ -86,17 +87,38 @@ def run(
     parse: Optional[str] = typer.Option(None, help="Answer parser: faithful (DualAD's float()) or robust."),
     cache_mode: Optional[str] = typer.Option(None, help="LLM answer cache: use, refresh, off, only."),
     cache_dir: Optional[Path] = typer.Option(None, help="LLM answer cache folder."),
+    prompt: Optional[str] = typer.Option(None, help="Question to the model: faithful (a bare number) or structured (JSON with a reason)."),
+    trigger: Optional[str] = typer.Option(None, help="When to ask: always (every --every-n-steps) or danger (only with an agent in conflict)."),
+    every_n_steps: Optional[int] = typer.Option(None, help="Ask the model every N planning steps (default 10 = 1 Hz)."),
+    temperature: Optional[str] = typer.Option(None, help=f"Sampling temperature, or '{PROVIDER_DEFAULT}' to send none (default 0)."),
+    max_tokens: Optional[str] = typer.Option(None, help=f"Answer length limit in tokens, or '{PROVIDER_DEFAULT}' (default: none sent)."),
+    seed: Optional[str] = typer.Option(None, help=f"Sampling seed, or '{PROVIDER_DEFAULT}' to send none (default 0)."),
+    paper_settings: Optional[bool] = typer.Option(None, "--paper-settings/--no-paper-settings", help="The paper's set-up: faithful parsing, provider-default temperature and seed (explicit flags still win)."),
+    timeout_s: Optional[float] = typer.Option(None, "--timeout", help="Seconds per model request (default 60)."),
+    max_concurrency: Optional[int] = typer.Option(None, help="Model requests in flight at once, across workers (default 4)."),
+    requests_per_minute: Optional[float] = typer.Option(None, help="Model requests per minute, across workers (default unlimited)."),
+    max_retries: Optional[int] = typer.Option(None, help="Retries of a failed model request (default 3)."),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="On resume, run failed jobs again."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar on stderr."),
 ) -> None:
     """Run every (scenario, planner, llm, encoder, mode) job and write DIR/results.csv,
     DIR/summary.csv, DIR/summary.md and DIR/run.yaml."""
     base = load_experiment(config) if config is not None else RunConfig()
+
+    def decoding(flag: str, text: Optional[str], kind: str):
+        return None if text is None else coerce_setting(flag.replace("-", "_"), text, kind, f"--{flag}")
+
     cfg = base.with_overrides(
         scenarios=scenarios or None, planners=split_list(planners), modes=split_list(modes),
         controller=controller, workers=workers, out=None if out_dir is None else str(out_dir),
         llms=split_list(llm), llm_model=llm_model, encoders=split_list(encoder), parse=parse,
         cache_mode=cache_mode, cache_dir=None if cache_dir is None else str(cache_dir),
+        prompt=prompt, trigger=trigger, every_n_steps=every_n_steps,
+        temperature=decoding("temperature", temperature, "decoding-float"),
+        max_tokens=decoding("max-tokens", max_tokens, "decoding-int"),
+        seed=decoding("seed", seed, "decoding-int"),
+        paper_settings=paper_settings, timeout_s=timeout_s, max_concurrency=max_concurrency,
+        requests_per_minute=requests_per_minute, max_retries=max_retries,
     )
     with job_progress(progress) as callbacks:
         result = run_experiment(cfg, retry_failed=retry_failed, **callbacks)

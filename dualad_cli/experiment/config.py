@@ -1,7 +1,8 @@
 """Run configuration: frozen dataclasses, loaded from experiment YAML files and CLI flags.
 
 An experiment file lists the job grid (planners x llms x encoders x modes over a scenario set)
-and the settings every job shares (controller, model, parser). Unknown keys are errors: a
+and the settings every job shares (controller, and the upper layer's model, parser, prompt,
+trigger, decoding and transport settings, or the paper preset). Unknown keys are errors: a
 misspelt key would otherwise silently run the wrong experiment. Command-line flags override
 the file, key by key.
 
@@ -54,21 +55,66 @@ def split_list(text: str | None) -> tuple[str, ...] | None:
     return items
 
 
+#: The value of a decoding setting (temperature, max_tokens, seed) that sends nothing, leaving it
+#: to the provider, as the reference does (YAML ``null`` means the same).
+PROVIDER_DEFAULT = "provider"
+
+
 @dataclass(frozen=True, slots=True)
 class ReasoningSettings:
     """Settings of the DualAD upper layer shared by every job with a language model.
 
     They are passed into ``dualad_cli.reasoning.advisor.ReasoningConfig``; the llm and encoder
-    of a job are grid axes and live on the job, not here.
+    of a job are grid axes and live on the job, not here. None means "not given": the upper
+    layer's own default applies (or the paper preset's, with ``paper``), and ``resolved()``
+    gives the values a job actually uses, as run.yaml records them. Decoding settings may also
+    be ``PROVIDER_DEFAULT`` (send nothing).
     """
 
     model: str | None = None
-    #: None = the upper layer's own default (``ReasoningConfig.parse``), resolved in run.yaml.
     parse: str | None = None
-    cache_mode: str = "use"
-    cache_dir: str | None = None
+    prompt: str | None = None
+    trigger: str | None = None
+    temperature: float | str | None = None
+    max_tokens: int | str | None = None
+    seed: int | str | None = None
     #: DualAD: the language model is asked once per second = every 10 steps of 0.1 s.
     every_n_steps: int = 10
+    #: ``ReasoningConfig.paper``: faithful parsing, provider-default sampling; explicit
+    #: settings still win over the preset.
+    paper: bool = False
+    cache_mode: str = "use"
+    cache_dir: str | None = None
+    timeout_s: float | None = None
+    max_concurrency: int | None = None
+    requests_per_minute: float | None = None
+    max_retries: int | None = None
+
+    def resolved(self) -> dict[str, Any]:
+        """The ``ReasoningConfig`` keyword arguments (all but llm and encoder) a job uses.
+
+        Raises DualadError naming the setting when a value is out of range.
+        """
+        from dualad_cli.reasoning.advisor import ReasoningConfig
+
+        given = {f: getattr(self, f) for f in _CONFIG_FIELDS if getattr(self, f) is not None}
+        given["every_n_steps"] = self.every_n_steps
+        given["cache_mode"] = self.cache_mode
+        for k in _DECODING_FIELDS:
+            if given.get(k) == PROVIDER_DEFAULT:
+                given[k] = None
+        # llm "rules" builds no client: constructing the config only validates the values.
+        rc = ReasoningConfig.paper("rules", **given) if self.paper else ReasoningConfig("rules", **given)
+        out = {f: getattr(rc, f) for f in _CONFIG_FIELDS}
+        out["cache_dir"] = self.cache_dir  # None = the upper layer's default folder
+        out.update(every_n_steps=rc.every_n_steps, cache_mode=rc.cache_mode)
+        return out
+
+
+#: ReasoningSettings fields passed to ReasoningConfig under the same name.
+_CONFIG_FIELDS = ("model", "parse", "prompt", "trigger", "temperature", "max_tokens", "seed",
+                  "timeout_s", "max_concurrency", "requests_per_minute", "max_retries")
+_DECODING_FIELDS = ("temperature", "max_tokens", "seed")
 
 
 @dataclass(frozen=True, slots=True)
@@ -111,6 +157,7 @@ class RunConfig:
             raise DualadError("modes: the list is empty; use nr, r or both")
         if self.reasoning.every_n_steps < 1:
             raise DualadError(f"every_n_steps: must be >= 1, got {self.reasoning.every_n_steps}")
+        self.reasoning.resolved()  # every other reasoning value is checked where it is defined
 
     @property
     def resolved_workers(self) -> int:
@@ -129,17 +176,17 @@ class RunConfig:
 
     def fingerprint(self) -> dict[str, Any]:
         """The settings that change what a job computes. A resumed run must agree on these;
-        the grid axes (scenarios, planners, llms, modes) may grow between invocations."""
-        return {
-            "controller": self.controller,
-            "llm_model": self.reasoning.model,
-            "parse": self.reasoning.parse or default_parse(),
-            "every_n_steps": self.reasoning.every_n_steps,
-        }
+        the grid axes (scenarios, planners, llms, modes) may grow between invocations, and
+        transport settings (timeouts, limits, cache folder) may change."""
+        rs = self.reasoning.resolved()
+        fp: dict[str, Any] = {"controller": self.controller}
+        fp.update({key: rs[_REASONING_KEYS[key][0]] for key in FINGERPRINT_REASONING_KEYS})
+        return fp
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain YAML-able form, the inverse of ``config_from_mapping``."""
-        return {
+        """Plain YAML-able form with the resolved model settings (as recorded in run.yaml)."""
+        rs = self.reasoning.resolved()
+        out: dict[str, Any] = {
             "description": self.description,
             "scenarios": list(self.scenarios),
             "planners": list(self.planners),
@@ -149,12 +196,11 @@ class RunConfig:
             "controller": self.controller,
             "workers": self.workers,
             "out": self.out,
-            "llm_model": self.reasoning.model,
-            "parse": self.reasoning.parse or default_parse(),
-            "cache_mode": self.reasoning.cache_mode,
-            "cache_dir": self.reasoning.cache_dir,
-            "every_n_steps": self.reasoning.every_n_steps,
+            "paper_settings": self.reasoning.paper,
         }
+        out.update({key: rs[field] for key, (field, _kind, _fp) in _REASONING_KEYS.items()
+                    if key != "paper_settings"})
+        return out
 
     def with_overrides(self, **overrides: Any) -> "RunConfig":
         """A copy with every override that is not None applied (CLI flags over the file).
@@ -162,7 +208,7 @@ class RunConfig:
         Keys are those of ``to_dict``; reasoning keys are routed to ``ReasoningSettings``.
         """
         top = {k: v for k, v in overrides.items() if v is not None and k in _TOP_KEYS}
-        rs = {_REASONING_KEYS[k]: v for k, v in overrides.items()
+        rs = {_REASONING_KEYS[k][0]: v for k, v in overrides.items()
               if v is not None and k in _REASONING_KEYS}
         unknown = set(overrides) - set(_TOP_KEYS) - set(_REASONING_KEYS)
         if unknown:
@@ -177,8 +223,28 @@ class RunConfig:
 
 _TOP_KEYS = ("description", "scenarios", "planners", "llms", "encoders", "modes", "controller",
              "workers", "out")
-_REASONING_KEYS = {"llm_model": "model", "parse": "parse", "cache_mode": "cache_mode",
-                   "cache_dir": "cache_dir", "every_n_steps": "every_n_steps"}
+#: Experiment keys (and ``dualad run`` flags, with dashes) of the upper layer:
+#: key -> (ReasoningSettings field, value kind, part of the run fingerprint).
+#: Kinds: str, int, float, bool, and "decoding" (a number or ``provider``; YAML null = provider).
+_REASONING_KEYS: dict[str, tuple[str, str, bool]] = {
+    "llm_model": ("model", "str", True),
+    "parse": ("parse", "str", True),
+    "prompt": ("prompt", "str", True),
+    "trigger": ("trigger", "str", True),
+    "temperature": ("temperature", "decoding-float", True),
+    "max_tokens": ("max_tokens", "decoding-int", True),
+    "seed": ("seed", "decoding-int", True),
+    "every_n_steps": ("every_n_steps", "int", True),
+    "paper_settings": ("paper", "bool", False),  # its effect is in parse/temperature/seed
+    "cache_mode": ("cache_mode", "str", False),
+    "cache_dir": ("cache_dir", "str", False),
+    "timeout_s": ("timeout_s", "float", False),
+    "max_concurrency": ("max_concurrency", "int", False),
+    "requests_per_minute": ("requests_per_minute", "float", False),
+    "max_retries": ("max_retries", "int", False),
+}
+FINGERPRINT_REASONING_KEYS = tuple(k for k, (_f, _k, fp) in _REASONING_KEYS.items() if fp)
+REASONING_KEYS = tuple(_REASONING_KEYS)
 ALLOWED_KEYS = frozenset(_TOP_KEYS) | frozenset(_REASONING_KEYS)
 
 
@@ -189,6 +255,33 @@ def default_parse() -> str | None:
     except ImportError:
         return None
     return str(ReasoningConfig().parse)
+
+
+def coerce_setting(key: str, value: Any, kind: str, where: str) -> Any:
+    """Check one setting's type (YAML value or flag text) and return it; errors name ``where``."""
+    if kind.startswith("decoding"):
+        if isinstance(value, str) and value.strip().lower() in (PROVIDER_DEFAULT, "none", "null"):
+            return PROVIDER_DEFAULT
+        kind = kind.split("-", 1)[1]
+    if kind == "str":
+        if not isinstance(value, str):
+            raise DualadError(f"{where}: {key}: expected a string, got {value!r}")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise DualadError(f"{where}: {key}: expected true or false, got {value!r}")
+        return value
+    if isinstance(value, str):  # a flag's text
+        try:
+            value = int(value) if kind == "int" else float(value)
+        except ValueError:
+            pass
+    ok = (isinstance(value, int) if kind == "int" else isinstance(value, (int, float)))
+    if isinstance(value, bool) or not ok:
+        extra = f" or {PROVIDER_DEFAULT}" if key in _DECODING_FIELDS else ""
+        noun = "an integer" if kind == "int" else "a number"
+        raise DualadError(f"{where}: {key}: expected {noun}{extra}, got {value!r}")
+    return float(value) if kind == "float" else value
 
 
 def check_choice(value: str, choices: tuple[str, ...], name: str) -> None:
@@ -229,16 +322,16 @@ def config_from_mapping(data: Mapping[str, Any], where: str, base_dir: Path | No
         kw["scenarios"] = [rel(p) for p in kw["scenarios"]]
     if "modes" in kw:
         kw["modes"] = [parse_mode(m, f"{where}: modes") for m in kw["modes"]]
-    for key, typ in (("controller", str), ("description", str), ("llm_model", str),
-                     ("parse", str), ("cache_mode", str), ("cache_dir", str), ("out", str),
-                     ("workers", int), ("every_n_steps", int)):
-        if key in data and data[key] is not None:
-            value = data[key]
-            if typ is int and (isinstance(value, bool) or not isinstance(value, int)):
-                raise DualadError(f"{where}: {key}: expected an integer, got {value!r}")
-            if typ is str and not isinstance(value, str):
-                raise DualadError(f"{where}: {key}: expected a string, got {value!r}")
-            kw[key] = value
+    kinds = {"controller": "str", "description": "str", "out": "str", "workers": "int",
+             **{k: kind for k, (_f, kind, _fp) in _REASONING_KEYS.items()}}
+    for key, kind in kinds.items():
+        if key not in data:
+            continue
+        if data[key] is None:
+            if kind.startswith("decoding"):
+                kw[key] = PROVIDER_DEFAULT  # null = send nothing, as the reference
+            continue
+        kw[key] = coerce_setting(key, data[key], kind, where)
     for key in ("out", "cache_dir"):
         if key in kw:
             kw[key] = rel(kw[key])

@@ -6,8 +6,9 @@ raises becomes a ``failed`` row with its reason; it never stops the run.
 
 Results are appended to ``results.csv`` and flushed as each job finishes, so an interrupted run
 keeps what it finished. Running again into the same folder resumes: finished jobs are skipped,
-and a run whose job-defining settings (controller, model, parser) differ from the stored
-``run.yaml`` is refused rather than mixed into the same table.
+and a run whose job-defining settings (controller and the model settings of
+``RunConfig.fingerprint``) differ from the stored ``run.yaml`` is refused rather than mixed
+into the same table.
 """
 
 from __future__ import annotations
@@ -41,8 +42,13 @@ RUN_FILE = "run.yaml"
 KEY_COLUMNS = ("scenario_id", "planner", "llm", "encoder", "mode")
 BASE_COLUMNS = ("scenario_id", "scenario_type", "planner", "llm", "encoder", "mode", "status",
                 "failure_reason", "score")
-LLM_COLUMNS = ("llm_calls", "llm_cache_hits", "llm_failures", "llm_latency_s",
-               "llm_prompt_tokens", "llm_completion_tokens")
+#: Every statistic of ``ReasoningPlanner.llm_stats()`` (advisor.STATS_KEYS), in this order:
+#: consultations, cache hits, failures (no usable speed), of them format failures, seconds
+#: waiting for answers, prompt / completion / total tokens, requests sent, retries, calls saved
+#: by the danger trigger. Empty for bare planners.
+LLM_COLUMNS = ("llm_calls", "llm_cache_hits", "llm_failures", "llm_format_failures",
+               "llm_latency_s", "llm_prompt_tokens", "llm_completion_tokens", "llm_tokens",
+               "llm_requests", "llm_retries", "llm_calls_saved")
 TAIL_COLUMNS = ("runtime_s", "scenario_file")
 #: Thread pools of numerical libraries are pinned to one thread in pool workers: N processes
 #: on N cores each starting N BLAS threads only thrash.
@@ -137,13 +143,14 @@ def plan_jobs(cfg: RunConfig, scenarios: Sequence[ScenarioInfo], planners: Seque
 
 
 def _reasoning_config(cfg: RunConfig, job: Job):
+    """The job's ReasoningConfig: its llm and encoder, and every resolved shared setting
+    (None values included: a None temperature means the provider's default, not ours)."""
     from dualad_cli.reasoning.advisor import ReasoningConfig
 
-    rs = cfg.reasoning
-    kw = {"llm": job.llm, "model": rs.model, "encoder": job.encoder, "parse": rs.parse,
-          "cache_mode": rs.cache_mode, "cache_dir": None if rs.cache_dir is None else Path(rs.cache_dir),
-          "every_n_steps": rs.every_n_steps}
-    return ReasoningConfig(**{k: v for k, v in kw.items() if v is not None})
+    kw = cfg.reasoning.resolved()
+    if kw["cache_dir"] is not None:
+        kw["cache_dir"] = Path(kw["cache_dir"])
+    return ReasoningConfig(llm=job.llm, encoder=job.encoder, **kw)
 
 
 def _one_line(text: str) -> str:
@@ -351,8 +358,11 @@ def _check_resume(out: Path, cfg: RunConfig) -> dict | None:
         old = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
     except yaml.YAMLError:
         raise DualadError(f"{path}: not valid YAML; remove it or choose another --out") from None
-    stored = old.get("fingerprint") or {}
+    stored = dict(old.get("fingerprint") or {})
     now = cfg.fingerprint()
+    # A folder written before a setting joined the fingerprint ran with that setting's default.
+    for k, v in RunConfig().fingerprint().items():
+        stored.setdefault(k, v)
     diffs = [f"{k}: stored {stored.get(k)!r}, now {v!r}" for k, v in now.items() if stored.get(k) != v]
     if diffs:
         raise DualadError(f"{path}: this folder holds a run with other settings ({'; '.join(diffs)}); "
@@ -365,8 +375,13 @@ def _check_resume(out: Path, cfg: RunConfig) -> dict | None:
 
 def _init_worker() -> None:
     """Pool worker start-up (spawn-safe): Ctrl-C is handled by the parent alone, which stops
-    handing out jobs and keeps finished rows; the registry is imported once per process."""
+    handing out jobs and keeps finished rows; the registry is imported once per process.
+
+    The one-thread settings come from the parent's environment (see ``_run_pool``): by the time
+    the initializer runs, unpickling it has imported numpy and its BLAS pool already exists.
+    They are set here as well for any process a job starts."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.environ.update({k: "1" for k in _THREAD_ENV})
     from dualad_cli.planners.base import planner_names
 
     planner_names()
@@ -392,17 +407,28 @@ def _run_serial(jobs: Sequence[Job], cfg: RunConfig, sink: Callable[[dict[str, s
 
 
 def _run_pool(jobs: Sequence[Job], cfg: RunConfig, workers: int,
-              sink: Callable[[dict[str, str]], None]) -> None:
-    """Process pool; at most ``2 * workers`` jobs in flight so Ctrl-C has little to cancel."""
-    pending_jobs = list(reversed(jobs))
+              sink: Callable[[dict[str, str]], None], fn: Callable = run_job) -> None:
+    """Process pool; at most ``2 * workers`` jobs in flight so Ctrl-C has little to cancel.
+
+    Workers inherit one-thread BLAS/OpenMP settings: a spawned worker imports numpy before any
+    code of ours runs in it, and the pool starts (or restarts) workers on demand while jobs are
+    submitted, so the parent's environment holds the settings for the whole life of the pool,
+    then is restored.
+    """
     with _single_thread_env():
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                                   initializer=_init_worker)
+        _run_pool_inner(jobs, cfg, workers, sink, fn)
+
+
+def _run_pool_inner(jobs: Sequence[Job], cfg: RunConfig, workers: int,
+                    sink: Callable[[dict[str, str]], None], fn: Callable) -> None:
+    pending_jobs = list(reversed(jobs))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                               initializer=_init_worker)
     in_flight: set[Future] = set()
     try:
         while pending_jobs or in_flight:
             while pending_jobs and len(in_flight) < 2 * workers:
-                in_flight.add(pool.submit(run_job, pending_jobs.pop(), cfg))
+                in_flight.add(pool.submit(fn, pending_jobs.pop(), cfg))
             done, in_flight = wait(in_flight, return_when=FIRST_COMPLETED)
             for fut in done:
                 sink(fut.result())

@@ -7,8 +7,9 @@ count of failed jobs beside it, and a second score that counts every failed job 
 planner cannot look better by failing on its hardest scenarios.
 
 summary.csv is long form, one row per (planner, llm, encoder, mode, scenario_type), with
-``scenario_type = "all"`` for the whole set. summary.md shows the wide tables: NR-CLS and R-CLS
-side by side per planner variant, then the same per scenario type.
+``scenario_type = "all"`` for the whole set. summary.md shows the wide tables: per planner the bare
+row, then one row per (llm, encoder), NR-CLS and R-CLS side by side, each with its delta to the
+bare planner (the improvement the paper reports); then the same per scenario type.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ PERCENT = 100.0
 ALL_TYPES = "all"
 #: Decimals in the Markdown and rich tables (the paper prints two).
 DECIMALS = 2
+#: The llm (and encoder) value of a bare planner's rows.
+NO_LLM = "none"
 STATUS_OK = "ok"
 STATUS_FAILED = "failed"
 VARIANT_KEYS = ("planner", "llm", "encoder")
@@ -85,33 +88,58 @@ def summarize(rows: Sequence[Mapping[str, object]]) -> Summary:
                    by_type=_widen(per_type, list(VARIANT_KEYS) + ["scenario_type"]))
 
 
+def _is_bare(llm: object) -> bool:
+    return str(llm) in ("", NO_LLM)
+
+
+def _variant_order(keys: list[tuple], index: list[str]) -> list[tuple]:
+    """Planners in first-seen order; under each, the bare planner first, then its (llm,
+    encoder) variants in first-seen order (a resumed or merged run may have mixed them)."""
+    pi, li = index.index("planner"), index.index("llm")
+    planners = list(dict.fromkeys(k[pi] for k in keys))
+    return sorted(keys, key=lambda k: (planners.index(k[pi]), not _is_bare(k[li])))
+
+
 def _widen(agg: pd.DataFrame, index: list[str]) -> pd.DataFrame:
-    """One row per index tuple; per mode: CLS, CLS with failures as 0, jobs, failed."""
+    """One row per index tuple; per mode: CLS, its delta to the bare planner, CLS with
+    failures as 0, jobs, failed.
+
+    ``delta`` is the variant's CLS minus that of the same planner without a language model
+    (on the same scenario type in the per-type table), the improvement the paper's tables
+    report; it is empty for the bare planner itself or when the bare planner was not run.
+    """
     if agg.empty:
         return pd.DataFrame(columns=index)
-    order = list(dict.fromkeys(map(tuple, agg[index].itertuples(index=False, name=None))))
+    order = _variant_order(list(dict.fromkeys(
+        map(tuple, agg[index].itertuples(index=False, name=None)))), index)
     modes = [m for m in MODE_LABEL if m in set(agg["mode"])]
+    lookup = {(*k, m): (float(s), float(z), int(n), int(f)) for k, m, s, z, n, f in zip(
+        agg[index].itertuples(index=False, name=None), agg["mode"], agg["score"],
+        agg["score_failed_as_0"], agg["scenarios"], agg["failed"])}
+    li = index.index("llm")
     records = []
     for key in order:
         rec: dict[str, object] = dict(zip(index, key))
-        sel = agg
-        for k, v in zip(index, key):
-            sel = sel[sel[k] == v]
+        # The bare planner's key: same planner (and scenario type), llm and encoder "none".
+        bare = tuple(NO_LLM if k in ("llm", "encoder") else v for k, v in zip(index, key))
         for m in modes:
             label = MODE_LABEL[m]
-            row = sel[sel["mode"] == m]
-            got = not row.empty
-            rec[label] = float(row["score"].iloc[0]) if got else math.nan
-            rec[f"{label} (fail=0)"] = float(row["score_failed_as_0"].iloc[0]) if got else math.nan
-            rec[f"{label} n"] = int(row["scenarios"].iloc[0]) if got else 0
-            rec[f"{label} failed"] = int(row["failed"].iloc[0]) if got else 0
+            score, zero, n, failed = lookup.get((*key, m), (math.nan, math.nan, 0, 0))
+            base = lookup.get((*bare, m), (math.nan,))[0]
+            rec[label] = score
+            rec[f"{label} delta"] = math.nan if _is_bare(key[li]) else score - base
+            rec[f"{label} (fail=0)"] = zero
+            rec[f"{label} n"] = n
+            rec[f"{label} failed"] = failed
         records.append(rec)
     return pd.DataFrame.from_records(records)
 
 
-def _cell(value: object) -> str:
+def _cell(value: object, signed: bool = False) -> str:
     if isinstance(value, float):
-        return "-" if math.isnan(value) else f"{value:.{DECIMALS}f}"
+        if math.isnan(value):
+            return "-"
+        return f"{value:+.{DECIMALS}f}" if signed else f"{value:.{DECIMALS}f}"
     return str(value)
 
 
@@ -123,8 +151,9 @@ def markdown_table(df: pd.DataFrame) -> str:
     numeric = [pd.api.types.is_numeric_dtype(df[c]) for c in cols]
     lines = ["| " + " | ".join(cols) + " |",
              "|" + "|".join("---:" if n else "---" for n in numeric) + "|"]
+    signed = [c.endswith(" delta") for c in cols]
     for rec in df.itertuples(index=False, name=None):
-        lines.append("| " + " | ".join(_cell(v) for v in rec) + " |")
+        lines.append("| " + " | ".join(_cell(v, sg) for v, sg in zip(rec, signed)) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -132,7 +161,8 @@ def summary_markdown(summary: Summary, title: str = "Closed-loop scores") -> str
     return (
         f"# {title}\n\n"
         "Scores on the 0-100 scale (nuPlan CLS x 100), mean over completed jobs as nuPlan "
-        "aggregates; `(fail=0)` counts every failed job as 0; `n` is the number of jobs "
+        "aggregates; `delta` is the change against the same planner without a language model "
+        "(`llm` none); `(fail=0)` counts every failed job as 0; `n` is the number of jobs "
         "(scenarios), `failed` how many of them failed.\n\n"
         f"{markdown_table(summary.wide)}\n"
         "## Per scenario type\n\n"
@@ -161,20 +191,22 @@ def variant_label(planner: str, llm: str, encoder: str) -> str:
 
 
 def rich_table(summary: Summary, title: str = "Closed-loop scores (0-100)") -> Table:
-    """The main table for the terminal, compact enough for 80 columns: one variant column,
-    then per mode the score, the score with failures as 0, and jobs/failed."""
+    """The main table for the terminal: one variant column, then per mode the score, its delta
+    to the bare planner, the score with failures as 0, and jobs/failed."""
     table = Table(title=title)
     df = summary.wide
     table.add_column("planner", no_wrap=True)
     labels = [m for m in MODE_LABEL.values() if m in df.columns]
     for label in labels:
         table.add_column(label, justify="right", no_wrap=True)
+        table.add_column("delta", justify="right", no_wrap=True)
         table.add_column("fail=0", justify="right", no_wrap=True)
         table.add_column("n/failed", justify="right", no_wrap=True)
     for rec in df.to_dict("records"):
         cells = [variant_label(str(rec["planner"]), str(rec["llm"]), str(rec["encoder"]))]
         for label in labels:
-            cells += [_cell(rec[label]), _cell(rec[f"{label} (fail=0)"]),
+            cells += [_cell(rec[label]), _cell(rec[f"{label} delta"], signed=True),
+                      _cell(rec[f"{label} (fail=0)"]),
                       f"{rec[f'{label} n']}/{rec[f'{label} failed']}"]
         table.add_row(*cells)
     return table

@@ -59,7 +59,7 @@ def test_summary_files_hold_the_same_numbers(tmp_path):
     assert float(idm_nr["score_failed_as_0"]) == pytest.approx(140 / 3)
     assert (idm_nr["scenarios"], idm_nr["completed"], idm_nr["failed"]) == ("3", "2", "1")
     md = (tmp_path / "summary.md").read_text()
-    assert "| idm | none | none | 70.00 | 46.67 | 3 | 1 | 30.00 | 30.00 | 3 | 0 |" in md
+    assert "| idm | none | none | 70.00 | - | 46.67 | 3 | 1 | 30.00 | - | 30.00 | 3 | 0 |" in md
     assert "## Per scenario type" in md
 
 
@@ -67,3 +67,40 @@ def test_no_rows_gives_empty_tables(tmp_path):
     s = write_summaries([], tmp_path)
     assert s.wide.empty
     assert "_no results_" in (tmp_path / "summary.md").read_text()
+
+
+WITH_LLM = ROWS + [
+    row("a", 0.95, llm="rules", encoder="paper", mode="nr", scenario_type="follow"),
+    row("b", 0.65, llm="rules", encoder="paper", mode="nr", scenario_type="turn"),
+    row("a", 0.3, llm="rules", encoder="raw", mode="r", scenario_type="follow"),
+    row("a", 0.8, planner="pdm", llm="rules", encoder="paper", mode="nr", scenario_type="follow"),
+]
+
+
+def test_each_planner_shows_its_bare_row_then_one_row_per_llm_and_encoder():
+    wide = summarize(WITH_LLM).wide
+    assert list(zip(wide["planner"], wide["llm"], wide["encoder"])) == [
+        ("idm", "none", "none"), ("idm", "rules", "paper"), ("idm", "rules", "raw"),
+        ("log-replay", "none", "none"), ("pdm", "rules", "paper")]
+
+
+def test_delta_is_the_variants_score_minus_the_bare_planners():
+    wide = summarize(WITH_LLM).wide.set_index(["planner", "llm", "encoder"])
+    # idm bare NR-CLS = (0.9 + 0.5) / 2 = 70; with rules (0.95 + 0.65) / 2 = 80.
+    assert wide.loc[("idm", "rules", "paper"), "NR-CLS delta"] == pytest.approx(10.0)
+    # idm bare R-CLS = 30; the raw variant ran one scenario at 30.
+    assert wide.loc[("idm", "rules", "raw"), "R-CLS delta"] == pytest.approx(0.0)
+    assert math.isnan(wide.loc[("idm", "none", "none"), "NR-CLS delta"])
+    # No bare pdm row: no delta rather than a made-up one.
+    assert math.isnan(wide.loc[("pdm", "rules", "paper"), "NR-CLS delta"])
+    by_type = summarize(WITH_LLM).by_type.set_index(["planner", "llm", "encoder", "scenario_type"])
+    # Per type against the bare planner of the same type: turn 65 - 50, follow 95 - 90.
+    assert by_type.loc[("idm", "rules", "paper", "turn"), "NR-CLS delta"] == pytest.approx(15.0)
+    assert by_type.loc[("idm", "rules", "paper", "follow"), "NR-CLS delta"] == pytest.approx(5.0)
+
+
+def test_markdown_prints_the_delta_signed_next_to_its_score(tmp_path):
+    write_summaries(WITH_LLM, tmp_path)
+    md = (tmp_path / "summary.md").read_text()
+    assert "| idm | rules | paper | 80.00 | +10.00 | 80.00 | 2 | 0 | - | - | - | 0 | 0 |" in md
+    assert "| idm | rules | raw | follow | - | - | - | 0 | 0 | 30.00 | -30.00 |" in md
