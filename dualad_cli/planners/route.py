@@ -1,0 +1,305 @@
+"""The route-following path: a chain of lanes through the route roadblocks, as one polyline.
+
+nuPlan's IDM planner plans its path once, at the first call (``abstract_idm_planner.py``,
+``breadth_first_search.py``): the starting edge is the first interior edge of route roadblocks 0
+and 1 that contains the ego centre (else the nearest one), a breadth-first search over outgoing
+edges restricted to the route's lanes reaches the last route roadblock (else the deepest edge
+found), and the path is the concatenation of the chain's baselines. The same path serves any
+planner that follows lanes (IDM, PDM-style proposals) and the DualAD text encoder.
+
+Two additions, both because our scenarios are cut from logs whose route may end early:
+the chain is extended along successors (straightest first) until it covers ``min_length`` metres
+beyond the ego, so an 8 s horizon never runs off the path; and when several lanes contain the ego
+centre (overlapping connectors in an intersection) the one whose heading matches the ego's wins
+instead of the first one listed.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from dualad_cli.errors import DualadError
+from dualad_cli.geometry import Polyline, wrap_angle
+from dualad_cli.scenario.map_index import MapIndex
+
+
+@dataclass(frozen=True, slots=True)
+class RoutePath:
+    """A followed lane chain. ``path`` runs through the lane centrelines (centre poses).
+
+    ``lane_s`` (L, 2) holds, for each lane of ``lane_ids``, the arc-length interval [start, end]
+    (m) it covers on ``path``; red-light connectors become obstacles over these intervals.
+    ``speed_limit`` is the first lane's limit (m/s) or None.
+    """
+
+    lane_ids: tuple[str, ...]
+    path: Polyline
+    lane_s: np.ndarray
+    speed_limit: float | None
+
+    def poses(self) -> np.ndarray:
+        """Path poses (P, 3): x, y, heading (rad)."""
+        return np.column_stack([self.path.xy, self.path.heading])
+
+    def lane_interval(self, lane_id: str) -> tuple[float, float] | None:
+        try:
+            k = self.lane_ids.index(lane_id)
+        except ValueError:
+            return None
+        return float(self.lane_s[k, 0]), float(self.lane_s[k, 1])
+
+
+def _lane_heading_at(map_index: MapIndex, lane: int, point: np.ndarray) -> float:
+    """Heading (rad) of a lane's baseline at the projection of ``point`` (2,)."""
+    line = map_index.baselines[lane]
+    _, _, seg = line.project(point[None])
+    return float(line.heading[seg[0]])
+
+
+def starting_lane(map_index: MapIndex, route_roadblock_ids: tuple[str, ...],
+                  center: np.ndarray, heading: float, footprint: shapely.Geometry) -> int:
+    """Index of the lane the route plan starts from.
+
+    Candidates are the lanes of route roadblocks 0 and 1 (nuPlan); among those containing the ego
+    centre the best heading match wins, otherwise the lane polygon nearest to the ego footprint.
+    Falls back to every lane of the map when the route names no known roadblock.
+    """
+    cand = map_index.route_lanes(route_roadblock_ids[:2])
+    if not cand:
+        cand = list(range(len(map_index.lanes)))
+    if not cand:
+        raise DualadError("the scenario map has no lanes: the route planner has nothing to follow")
+    containing = [l for l in map_index.lanes_containing(center[None])[0] if l in set(cand)]
+    if containing:
+        err = [abs(float(wrap_angle(_lane_heading_at(map_index, l, center) - heading)))
+               for l in containing]
+        return containing[int(np.argmin(err))]
+    dist = shapely.distance(map_index.lane_polygons[cand], footprint)
+    return cand[int(np.argmin(dist))]
+
+
+def search_route(map_index: MapIndex, start: int, route_roadblock_ids: tuple[str, ...]) -> list[int]:
+    """Breadth-first search over outgoing edges restricted to the route's lanes.
+
+    Returns the lane chain from ``start`` to the first lane reached in the last route roadblock,
+    or, if that roadblock cannot be reached, to the deepest lane expanded (nuPlan's fallback).
+    """
+    lanes = map_index.lanes
+    candidates = set(map_index.route_lanes(route_roadblock_ids))
+    goal_rb = route_roadblock_ids[-1] if route_roadblock_ids else None
+    if goal_rb is None or lanes[start].roadblock_id == goal_rb:
+        return [start]
+    parent: dict[int, int] = {start: -1}
+    queue: deque[int] = deque([start])
+    deepest = start
+    while queue:
+        cur = queue.popleft()
+        deepest = cur
+        if lanes[cur].roadblock_id == goal_rb:
+            break
+        for nxt_id in map_index.outgoing[lanes[cur].id]:
+            nxt = map_index.index_of[nxt_id]
+            if nxt in candidates and nxt not in parent:
+                parent[nxt] = cur
+                queue.append(nxt)
+    chain = [deepest]
+    while parent[chain[-1]] >= 0:
+        chain.append(parent[chain[-1]])
+    return chain[::-1]
+
+
+def straightest_successor(map_index: MapIndex, lane: int, exclude: set[int]) -> int | None:
+    """The successor whose baseline starts with the smallest heading change (nuPlan's IDM agents
+    prefer the straightest edge too); None at a dead end."""
+    end_heading = float(map_index.baselines[lane].heading[-1])
+    best, best_err = None, np.inf
+    for nxt_id in map_index.outgoing[map_index.lanes[lane].id]:
+        nxt = map_index.index_of[nxt_id]
+        if nxt in exclude:
+            continue
+        err = abs(float(wrap_angle(map_index.baselines[nxt].heading[0] - end_heading)))
+        if err < best_err:
+            best, best_err = nxt, err
+    return best
+
+
+def chain_path(map_index: MapIndex, chain: list[int]) -> RoutePath:
+    """Concatenate the chain's centrelines into one path and record each lane's interval."""
+    pieces = [map_index.lanes[l].centerline for l in chain]
+    path = Polyline.from_xy(np.vstack(pieces))
+    lengths = np.array([map_index.baselines[l].length for l in chain])
+    # Interval ends follow the concatenated baselines; junction points are shared so the sum of
+    # lane lengths equals the path length up to the removed duplicates.
+    ends = np.minimum(np.cumsum(lengths), path.length)
+    starts = np.concatenate([[0.0], ends[:-1]])
+    limit = map_index.lanes[chain[0]].speed_limit
+    return RoutePath(tuple(map_index.lanes[l].id for l in chain), path,
+                     np.column_stack([starts, ends]), limit)
+
+
+def plan_route(map_index: MapIndex, route_roadblock_ids: tuple[str, ...], center: np.ndarray,
+               heading: float, footprint: shapely.Geometry, min_length: float) -> RoutePath:
+    """The route path for an ego at ``center`` (2,) with ``heading`` (rad).
+
+    ``min_length`` (m): the path is extended along successors until it reaches at least this far
+    beyond the ego's projection (or a dead end), so a planner's horizon stays on the path.
+    """
+    start = starting_lane(map_index, route_roadblock_ids, center, heading, footprint)
+    chain = search_route(map_index, start, route_roadblock_ids)
+    # Arc length of the ego on the first lane, to know how much of the chain lies ahead.
+    s_ego, _, _ = map_index.baselines[chain[0]].project(center[None])
+    ahead = sum(map_index.baselines[l].length for l in chain) - float(s_ego[0])
+    used = set(chain)
+    while ahead < min_length:
+        nxt = straightest_successor(map_index, chain[-1], used)
+        if nxt is None:
+            break
+        chain.append(nxt)
+        used.add(nxt)
+        ahead += map_index.baselines[nxt].length
+    return chain_path(map_index, chain)
+
+
+def extend_ends(path: Polyline, z: np.ndarray, s: np.ndarray, d: np.ndarray) -> None:
+    """Frenet coordinates beyond the path's ends, in place: points whose projection clamps to
+    the first (last) point are measured along the first (last) segment's straight extension.
+
+    A clamped projection measures the distance to the end point, and its sign flips across the
+    path's axis; a box behind the path start would then straddle the corridor in (s, d) though
+    it is nowhere near it. On the extension, s < 0 (s > length) and d is the perpendicular offset.
+    """
+    for end, seg in ((0.0, 0), (path.length, len(path.xy) - 2)):
+        at = np.abs(s - end) < 1e-9
+        if not at.any():
+            continue
+        u = complex(*(path.xy[seg + 1] - path.xy[seg]))
+        u /= abs(u) if abs(u) > 0 else 1.0
+        rel = (z[at] - complex(*path.xy[0 if seg == 0 else -1])) * u.conjugate()
+        s[at], d[at] = end + rel.real, rel.imag
+
+
+class PathProjector:
+    """Fast Frenet coordinates on one fixed path, for per-step use by planners.
+
+    ``Polyline.project`` compares every point with every segment, O(M x P); a planner calling it
+    150 times a rollout with 50 agents would spend milliseconds there, and even a KD-tree query
+    costs tens of microseconds per call. Instead a raster over the band within ``band`` metres
+    of the path stores each cell's nearest path vertex (built once); a point looks its cell up
+    and is projected onto the segments around that vertex, the nearest winning. With vertices
+    and cells ``spacing`` apart this is exact for points in the band of a smooth path (the cell
+    centre's nearest vertex is at most two vertices from the point's). Points outside the band
+    get ``d = inf`` and ``s = nan``: they are too far from the path to meet any corridor.
+
+    ``path`` must be evenly spaced at about ``spacing`` (``resample_polyline``).
+    """
+
+    #: Segments evaluated around the looked-up vertex k: k-2 .. k+1 (vertices k-2 .. k+2).
+    _OFFSETS = np.arange(-2, 2)
+
+    def __init__(self, path: Polyline, spacing: float, band: float):
+        from scipy.spatial import cKDTree  # scipy is a core dependency; needed at build only
+
+        self.path = path
+        xy = path.xy
+        # Per-segment data, padded by two copies of the first and one of the last segment so
+        # that the offsets around any vertex index stay in range without clipping. Points are
+        # complex numbers (x + iy): half the numpy calls of separate x and y arrays, and the
+        # per-call cost here is the number of numpy calls, not their size.
+        a = xy[:-1, 0] + 1j * xy[:-1, 1]
+        ab = (xy[1:, 0] - xy[:-1, 0]) + 1j * (xy[1:, 1] - xy[:-1, 1])
+        pad = lambda v: np.concatenate([v[:1], v[:1], v, v[-1:]])  # noqa: E731
+        self._a, self._ab = pad(a), pad(ab)
+        self._len = np.maximum(np.abs(self._ab), 1e-9)
+        self._len2 = self._len * self._len
+        self._s0 = pad(path.s[:-1])
+        self._heading = pad(path.heading[:-1])
+        # Cell size: the vertex spacing, coarsened if the band's bounding box would be huge.
+        lo, hi = xy.min(0) - band, xy.max(0) + band
+        cell = spacing
+        while np.prod(np.ceil((hi - lo) / cell) + 2) > 4e6:
+            cell *= 2.0
+        # One border cell of -1 on every side: clamped look-ups of outside points land there.
+        self._origin, self._cell = lo - cell, cell
+        self._shape = tuple(int(n) + 2 for n in np.ceil((hi - lo) / cell))
+        grid = np.full(self._shape, -1, dtype=np.int64)
+        # Cells to label: the whole box when it is small (straight roads), else the cells
+        # around every m-th vertex, with the reach widened by the skipped stretch so that the
+        # band stays covered; either way each labelled cell gets its exact nearest vertex.
+        m = max(1, int(band / cell))
+        reach = int(np.ceil((band + 0.5 * m * spacing) / cell)) + 1
+        around = int(np.ceil(len(xy) / m)) * (2 * reach + 1) ** 2
+        if np.prod(self._shape) <= around:
+            cx, cy = (g.ravel() for g in np.meshgrid(np.arange(self._shape[0]),
+                                                    np.arange(self._shape[1]), indexing="ij"))
+        else:
+            base = np.floor((xy[::m] - self._origin) / cell).astype(np.int64)
+            off = np.arange(-reach, reach + 1)
+            ix = (base[:, 0, None, None] + off[None, :, None]).clip(1, self._shape[0] - 2)
+            iy = (base[:, 1, None, None] + off[None, None, :]).clip(1, self._shape[1] - 2)
+            ix, iy = np.broadcast_arrays(ix, iy)
+            flat = np.unique(ix.ravel() * self._shape[1] + iy.ravel())
+            cx, cy = np.divmod(flat, self._shape[1])
+        centres = self._origin + (np.column_stack([cx, cy]) + 0.5) * cell
+        dist, k = cKDTree(xy).query(centres, distance_upper_bound=band)
+        inside = np.isfinite(dist)
+        # Stored shifted by the padding (2) so that k + offsets indexes the padded arrays.
+        grid[cx[inside], cy[inside]] = np.minimum(k[inside], len(xy) - 2) + 2
+        self._grid = grid
+        self._max_ix, self._max_iy = self._shape[0] - 1, self._shape[1] - 1
+
+    def project_complex(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``project`` for points given as complex numbers x + iy, shape (M,)."""
+        ix = ((z.real - self._origin[0]) / self._cell).astype(np.int64)
+        iy = ((z.imag - self._origin[1]) / self._cell).astype(np.int64)
+        k = self._grid[np.minimum(np.maximum(ix, 0), self._max_ix),
+                       np.minimum(np.maximum(iy, 0), self._max_iy)]
+        far = k < 0
+        seg = np.maximum(k, 2)[:, None] + self._OFFSETS  # (M, 4) into the padded arrays
+        ap = z[:, None] - self._a[seg]
+        ab = self._ab[seg]
+        t = np.minimum(np.maximum((ap * ab.conj()).real / self._len2[seg], 0.0), 1.0)
+        r = ap - t * ab
+        d2 = r.real * r.real + r.imag * r.imag
+        rows = np.arange(len(z))
+        j = np.argmin(d2, axis=1)
+        best = seg[rows, j]
+        s = self._s0[best] + t[rows, j] * self._len[best]
+        # Im(conj(ab) r) > 0: the point lies left of the segment.
+        d = np.copysign(np.sqrt(d2[rows, j]), (ab[rows, j].conj() * r[rows, j]).imag)
+        heading = self._heading[best]
+        extend_ends(self.path, z, s, d)
+        if far.any():
+            s[far], d[far], heading[far] = np.nan, np.inf, np.nan
+        return s, d, heading
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Arc length ``s`` (M,) m, signed lateral offset ``d`` (M,) m (positive left), and the
+        heading (M,) rad of the path at the projection, for points (M, 2). Beyond the path's
+        ends s and d continue along its end segments (``extend_ends``). Points outside the band
+        have s = nan, d = inf, heading = nan."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        return self.project_complex(pts[:, 0] + 1j * pts[:, 1])
+
+
+class ExactProjector:
+    """``PathProjector``'s interface over ``Polyline.project`` (every segment, no set-up cost).
+
+    For paths rebuilt at every step (the lattice planner's), where a raster would cost more to
+    build than it saves; fine for paths of ~100 segments.
+    """
+
+    def __init__(self, path: Polyline):
+        self.path = path
+
+    def project_complex(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s, d, k = self.path.project(np.column_stack([z.real, z.imag]))
+        extend_ends(self.path, z, s, d)
+        return s, d, self.path.heading[k]
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        return self.project_complex(pts[:, 0] + 1j * pts[:, 1])

@@ -1,0 +1,88 @@
+"""The route path (nuPlan's breadth-first route plan) and the fast path projector."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+
+from dualad_cli.geometry import Polyline, box_polygons, resample_polyline
+from dualad_cli.planners.route import ExactProjector, PathProjector, plan_route
+from dualad_cli.scenario.map_index import MapIndex
+from tests.factories import intersection_scenario, straight_road_scenario
+
+
+def plan(scene, route, center=(-40.0, 0.0), heading=0.0, min_length=0.0):
+    mi = MapIndex(scene.map)
+    footprint = box_polygons(center[0], center[1], heading, 5.0, 2.0)
+    return plan_route(mi, route, np.array(center), heading, footprint, min_length)
+
+
+@pytest.mark.parametrize(("goal", "lanes"), [("rb_out", ("in0", "c0", "out0")),
+                                             ("rb_north", ("in0", "c1", "out1"))])
+def test_the_search_follows_the_route_through_the_junction(goal, lanes):
+    scene = intersection_scenario()
+    r = plan(scene, ("rb_in", "rb_junction", goal))
+    assert r.lane_ids == lanes
+
+
+def test_the_path_is_the_concatenated_centrelines_with_lane_intervals():
+    scene = intersection_scenario()
+    r = plan(scene, ("rb_in", "rb_junction", "rb_out"))
+    assert r.path.length == pytest.approx(220.0)
+    assert np.allclose(r.lane_s, [[0.0, 100.0], [100.0, 120.0], [120.0, 220.0]])
+    assert r.speed_limit == pytest.approx(13.4112)
+
+
+def test_a_short_route_is_extended_along_the_straightest_successor():
+    scene = intersection_scenario()
+    r = plan(scene, ("rb_in",), min_length=100.0)
+    assert r.lane_ids == ("in0", "c0", "out0")
+    assert plan(scene, ("rb_in",), min_length=0.0).lane_ids == ("in0",)
+
+
+def test_an_ego_off_every_lane_starts_from_the_nearest_lane():
+    scene = straight_road_scenario(num_lanes=2)
+    r = plan(scene, ("rb0",), center=(10.0, 9.0))
+    assert r.lane_ids == ("lane1",)
+
+
+def test_an_unreachable_goal_keeps_the_deepest_chain():
+    scene = intersection_scenario()
+    r = plan(scene, ("rb_in", "rb_junction", "rb_nowhere"))
+    assert r.lane_ids[0] == "in0" and len(r.lane_ids) == 2
+
+
+def test_projector_matches_exact_projection_near_a_curved_path():
+    theta = np.linspace(0.0, 3.0, 400)
+    path = Polyline.from_xy(resample_polyline(np.column_stack([25 * np.cos(theta),
+                                                               25 * np.sin(theta)]), 1.0))
+    proj = PathProjector(path, 1.0, band=8.0)
+    rng = np.random.default_rng(7)
+    pts = rng.uniform(-35.0, 35.0, (2000, 2))
+    s, d, heading = proj.project(pts)
+    s_ref, d_ref, k = path.project(pts)
+    near = (np.abs(d_ref) < 7.5) & (s_ref > 0.0) & (s_ref < path.length)
+    assert near.sum() > 100
+    assert np.allclose(s[near], s_ref[near], atol=1e-9)
+    assert np.allclose(d[near], d_ref[near], atol=1e-9)
+    assert np.allclose(heading[near], path.heading[k[near]])
+    # Points beyond the band are reported as far, never as near the path.
+    far = np.abs(d_ref) > 8.5
+    assert np.all(np.isinf(d[far])) and np.all(np.isnan(s[far]))
+
+
+def test_left_of_the_path_is_positive():
+    path = Polyline.from_xy(np.column_stack([np.arange(50.0), np.zeros(50)]))
+    s, d, _ = PathProjector(path, 1.0, band=5.0).project(np.array([[10.3, 1.5], [20.0, -2.0]]))
+    assert np.allclose(s, [10.3, 20.0]) and np.allclose(d, [1.5, -2.0])
+
+
+def test_beyond_the_ends_coordinates_continue_along_the_end_segments():
+    """A box behind the path's start must not straddle the corridor: behind the start s < 0
+    and d is the perpendicular offset, not the (sign-flipping) distance to the end point."""
+    path = Polyline.from_xy(np.column_stack([np.arange(50.0), np.zeros(50)]))
+    pts = np.array([[-10.0, 0.8], [-10.0, -0.8], [55.0, 2.0]])
+    for proj in (PathProjector(path, 1.0, band=15.0), ExactProjector(path)):
+        s, d, _ = proj.project(pts)
+        assert np.allclose(s, [-10.0, -10.0, 55.0]) and np.allclose(d, [0.8, -0.8, 2.0])
