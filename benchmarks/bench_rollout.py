@@ -3,14 +3,19 @@
 Target (project): < 50 ms per rollout for IDM-class planners in total, i.e. engine + LQR
 controller < ~15 ms and reactive agents < ~15 ms per 150 steps.
 
-Run: ``python -m benchmarks.bench_rollout``. Prints ms per rollout for a trivial constant-velocity
-planner (non-reactive and reactive, LQR and perfect tracking), the split into planner, controller
-and agents, and, when registered, the ``idm`` and ``log-replay`` planners.
+Run: ``OPENBLAS_NUM_THREADS=1 python -m benchmarks.bench_rollout`` (multithreaded BLAS slows the
+controller's small matrices). Prints ms per rollout for a trivial constant-velocity planner
+(non-reactive and reactive, LQR and perfect tracking), the split into planner, controller, agents
+(``advance``) and engine (the rest: agent set-up, views, the loop), and, when registered, the
+``idm`` and ``log-replay`` planners. Each figure is the best of REPEATS wall times; ``cpu`` is the
+process CPU time of that rollout, which a loaded machine inflates far less than wall time. The
+load average is printed first so that figures from different runs can be compared.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import numpy as np
@@ -23,7 +28,7 @@ from dualad_cli.sim.engine import rollout
 from dualad_cli.sim.state import Mode, Trajectory
 from tests.factories import AgentSpec, straight_road_scenario
 
-REPEATS = 5
+REPEATS = 7
 
 
 class ConstantVelocity:
@@ -78,12 +83,13 @@ def measure(sc, planner_factory, mode, controller="lqr", map_index=None) -> dict
         adv = Timed(agents_mod.ReactiveAgents.advance)
         agents_mod.ReactiveAgents.advance = lambda self, *a, _f=adv: _f(self, *a)
         try:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             rollout(sc, planner, mode=mode, controller=ctrl, map_index=map_index)
-            total = time.perf_counter() - t0
+            total, cpu = time.perf_counter() - t0, time.process_time() - c0
         finally:
             agents_mod.ReactiveAgents.advance = adv.fn
-        row = {"total": total, "planner": plan.total, "controller": step.total, "agents": adv.total}
+        row = {"total": total, "cpu": cpu, "planner": plan.total, "controller": step.total,
+               "agents": adv.total}
         if best is None or row["total"] < best["total"]:
             best = row
     return {k: 1e3 * v for k, v in best.items()}
@@ -91,7 +97,8 @@ def measure(sc, planner_factory, mode, controller="lqr", map_index=None) -> dict
 
 def report(label: str, row: dict[str, float]) -> None:
     rest = row["total"] - row["planner"] - row["controller"] - row["agents"]
-    print(f"{label:34s} {row['total']:7.1f} ms/rollout  {1e3 / row['total']:6.1f} rollouts/s   "
+    print(f"{label:34s} {row['total']:7.1f} ms/rollout (cpu {row['cpu']:6.1f})  "
+          f"{1e3 / row['total']:6.1f} rollouts/s   "
           f"planner {row['planner']:6.1f}  controller {row['controller']:6.1f}  "
           f"agents {row['agents']:6.1f}  engine {rest:5.1f}")
 
@@ -99,6 +106,7 @@ def report(label: str, row: dict[str, float]) -> None:
 def main() -> None:
     sc = scene()
     mi = MapIndex(sc.map)
+    print("load average (1, 5, 15 min): " + ", ".join(f"{v:.2f}" for v in os.getloadavg()))
     print(f"scene: {sc.agents.num_agents} agents, {sc.num_steps} log steps -> {sc.num_steps - 1} samples")
     for mode in (Mode.NON_REACTIVE, Mode.REACTIVE):
         for ctrl in ("lqr", "perfect"):

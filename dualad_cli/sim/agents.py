@@ -8,9 +8,11 @@ Both models share one small interface used by the engine:
 * ``tracks() -> Tracks``: everything recorded, with the scenario's agent columns.
 
 The reactive model follows nuPlan's IDM agents (spec C.5) with state as arrays over agents: paths
-are padded (K, G) arrays resampled at an even arc-length spacing, and one step is a fixed number of
-array operations whatever the number of agents. Per-agent Python work happens only at spawning and
-when a route is extended (once every few seconds per agent).
+are padded (K, G) arrays resampled at an even arc-length spacing, stored once per route change,
+and one step is a fixed number of array operations whatever the number of agents (about a hundred
+numpy calls: the step's cost is their count, not the array sizes). Per-agent Python work happens
+only at spawning, when a route is extended (once every few seconds per agent) and when an agent
+is deleted.
 
 Simplifications against nuPlan's sequential per-agent update, all documented where they act:
 
@@ -95,15 +97,41 @@ class LogReplayAgents:
     def __init__(self, scenario: Scenario, num_samples: int):
         self._log = scenario.agents
         self._num_samples = num_samples
+        self._views: dict[bytes, tuple] = {}
 
     def view(self, step: int) -> AgentsView:
-        return AgentsView.from_tracks(self._log, step)
+        log = self._log
+        idx = np.flatnonzero(log.valid[step])
+        return _agents_view(self._views, log, idx, log.x[step, idx], log.y[step, idx],
+                            log.heading[step, idx], log.vx[step, idx], log.vy[step, idx])
 
     def advance(self, step: int, ego: EgoState, dt: float) -> None:
         """Nothing to do: the log already holds every future state."""
 
     def tracks(self) -> Tracks:
         return self._log.sliced(slice(0, self._num_samples))
+
+
+def _agents_view(cache: dict[bytes, tuple], log: Tracks, idx: np.ndarray, x, y, heading, vx, vy
+                 ) -> AgentsView:
+    """An ``AgentsView`` of columns ``idx``; ids, kinds and sizes are built once per set of
+    visible columns (it changes only when an agent appears or leaves), not at every step."""
+    key = idx.tobytes()
+    static = cache.get(key)
+    if static is None:
+        static = (tuple(log.ids[i] for i in idx.tolist()), log.kind[idx], log.length[idx], log.width[idx])
+        for arr in static[1:]:
+            arr.setflags(write=False)  # shared by every view with these columns
+        cache[key] = static
+    ids, kind, length, width = static
+    return AgentsView(index=idx, ids=ids, kind=kind, x=x, y=y, heading=heading, vx=vx, vy=vy,
+                      length=length, width=width)
+
+
+_RED = int(LightStatus.RED)
+
+#: Offsets of the two segments around a nearest window point (the one before, the one after).
+_PREV_NEAR = np.array([-1, 0])
 
 
 # ----------------------------------------------------------------------------------- map cache
@@ -124,6 +152,49 @@ class _LaneCache:
                 prev = self.stop_lines.get(idx)
                 pts = np.asarray(sl.polygon, dtype=float).reshape(-1, 2)
                 self.stop_lines[idx] = pts if prev is None else np.vstack([prev, pts])
+
+    def _padded(self, lanes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Points (Q, G, 2), arc lengths (Q, G), headings (Q, G) and point counts (Q,) of the
+        paths of ``lanes`` (Q,), each padded with its last point."""
+        paths = [self.paths[l] for l in lanes.tolist()]
+        n = np.array([len(p.s) for p in paths])
+        g = int(n.max())
+        xy = np.empty((len(paths), g, 2))
+        s = np.empty((len(paths), g))
+        hd = np.empty((len(paths), g))
+        for q, p in enumerate(paths):
+            m = len(p.s)
+            xy[q, :m], xy[q, m:] = p.xy, p.xy[-1]
+            s[q, :m], s[q, m:] = p.s, p.s[-1]
+            hd[q, :m], hd[q, m:] = p.heading, p.heading[-1]
+        return xy, s, hd, n
+
+    def project(self, lanes: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Arc length (m) and nearest-segment heading (rad) of points (Q, 2), each projected
+        onto the path of its lane ``lanes`` (Q,). Same rule as ``Polyline.project`` (every
+        segment, parameter clamped, first nearest wins), batched over the Q pairs."""
+        xy, s, hd, n = self._padded(lanes)
+        a = xy[:, :-1]
+        ab = xy[:, 1:] - a
+        l2 = np.maximum(np.einsum("qgk,qgk->qg", ab, ab), 1e-12)
+        t = np.clip(np.einsum("qgk,qgk->qg", points[:, None, :] - a, ab) / l2, 0.0, 1.0)
+        d2 = np.sum((points[:, None, :] - (a + t[..., None] * ab)) ** 2, -1)
+        d2[np.arange(d2.shape[1])[None, :] >= (n - 1)[:, None]] = np.inf  # padding
+        k = np.argmin(d2, axis=1)
+        rows = np.arange(len(lanes))
+        return s[rows, k] + t[rows, k] * np.sqrt(l2[rows, k]), hd[rows, k]
+
+    def interpolate(self, lanes: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Poses x, y, heading (Q,) at arc lengths ``s`` (Q,) on the paths of ``lanes`` (Q,);
+        same rule as ``Polyline.interpolate`` (clamped; the segment at or before s)."""
+        xy, ps, hd, n = self._padded(lanes)
+        rows = np.arange(len(lanes))
+        s = np.clip(s, 0.0, ps[rows, n - 1])
+        i = np.clip(np.sum(ps <= s[:, None], axis=1) - 1, 0, n - 2)
+        seg = ps[rows, i + 1] - ps[rows, i]
+        f = np.where(seg > 0, (s - ps[rows, i]) / np.where(seg > 0, seg, 1.0), 0.0)
+        p = xy[rows, i] + f[:, None] * (xy[rows, i + 1] - xy[rows, i])
+        return p[:, 0], p[:, 1], hd[rows, i]
 
 
 _CACHES: "weakref.WeakKeyDictionary[MapIndex, dict[float, _LaneCache]]" = weakref.WeakKeyDictionary()
@@ -157,13 +228,17 @@ def _start_curvature(path: Polyline) -> float:
 
 # ----------------------------------------------------------------------------------- reactive
 class ReactiveAgents:
-    """nuPlan's IDM agents (spec C.5) on padded path arrays. K = spawned vehicles.
+    """nuPlan's IDM agents (spec C.5) on padded path arrays. K = live (not deleted) vehicles.
 
-    State per agent k: path row (points ``px, py`` (K, G), arc length ``ps``, segment heading
-    ``ph``), ``progress`` (m along the path), ``v`` (m/s), ``v_target``, ``extension`` (the
-    headway extension v T of the footprint stored at the last step), ``active`` (not deleted),
-    route deque ``route`` (K, R) lane indices with each segment's stop-line arc length
-    ``stop_s`` (K, R) (NaN for lanes), in the current path's coordinates.
+    Paths are stored once per route change, so a step only gathers from them:
+    ``_pz`` (K, G) complex points x + iy, ``_ps`` (K, G) arc length (m), ``_ph`` (K, G) heading
+    of the segment leaving each point (rad) and ``_pu`` = exp(i ``_ph``); rows are padded with
+    their last point. Complex points make a rotation into an agent's frame one multiplication.
+    State per agent: ``progress`` (m along the path), ``v`` (m/s), ``v_target``, ``extension``
+    (the headway extension v T of the footprint stored at the last step), route deque ``route``
+    (K, R) lane indices with each segment's stop-line arc length ``stop_s`` (K, R) (NaN for
+    lanes) in the current path's coordinates. Deleted agents are dropped from every array, so
+    no step spends work on them.
     """
 
     def __init__(self, scenario: Scenario, map_index: MapIndex, num_samples: int,
@@ -175,20 +250,28 @@ class ReactiveAgents:
         log = scenario.agents
         self._log = log
         s = num_samples
-        n = log.num_agents
         self._num_samples = s
+        params = scenario.ego.params
+        self._ego_half = (0.5 * params.length, 0.5 * params.width)
+        self._ego_offset = params.rear_axle_to_center
 
-        # Recorded tracks (S, N): open-loop classes straight from the log, the rest invalid.
+        # Recorded tracks (S, 5, N) = x, y, heading, vx, vy: open-loop classes straight from the
+        # log, the rest written by the agents; one fancy assignment records a whole step.
         self._open_loop = np.isin(log.kind, np.array([int(k) for k in OPEN_LOOP_KINDS]))
         self._valid = log.valid[:s] & self._open_loop[None, :]
-        self._x = np.where(self._valid, log.x[:s], 0.0)
-        self._y = np.where(self._valid, log.y[:s], 0.0)
-        self._h = np.where(self._valid, log.heading[:s], 0.0)
-        self._vx = np.where(self._valid, log.vx[:s], 0.0)
-        self._vy = np.where(self._valid, log.vy[:s], 0.0)
-        self._ol_cols = np.flatnonzero(self._open_loop)
+        rec = np.stack([log.x[:s], log.y[:s], log.heading[:s], log.vx[:s], log.vy[:s]], 1)
+        self._rec = np.where(self._valid[:, None, :], rec, 0.0)
+        self._views: dict[bytes, tuple] = {}
 
-        # Traffic lights by lane index: column into TrafficLights.status, -1 without a light.
+        # Open-loop obstacles of every step, precomputed (T, L): centre, heading unit, validity.
+        self._ol_cols = ol = np.flatnonzero(self._open_loop)
+        self._ol_z = log.x[:, ol] + 1j * log.y[:, ol]
+        self._ol_u = np.exp(1j * log.heading[:, ol])
+        self._ol_valid = log.valid[:, ol]
+        self._ol_half = (0.5 * log.length[ol], 0.5 * log.width[ol])
+
+        # Traffic lights by lane index: column into the status table, -1 without a light. The
+        # table gets one extra never-RED column so that lanes without a light index it directly.
         tl = scenario.traffic_lights
         self._light_col = np.full(len(map_index.lanes), -1, dtype=int)
         for c, cid in enumerate(tl.lane_connector_ids):
@@ -196,7 +279,13 @@ class ReactiveAgents:
                 self._light_col[map_index.index_of[cid]] = c
         self._lights = tl.status
         self._has_light = self._light_col >= 0
+        nl = tl.status.shape[1]
+        self._status = np.full((max(tl.status.shape[0], 1), nl + 1), -1, dtype=int)
+        self._status[:tl.status.shape[0], :nl] = tl.status
+        self._light_slot = np.where(self._has_light, self._light_col, nl)
 
+        h = max(1, int(math.ceil(cfg.corridor_horizon / (cfg.path_resolution * cfg.corridor_stride))))
+        self._win_offsets = cfg.corridor_stride * np.arange(1, h + 1)
         self._spawn()
         if num_samples > 0:
             self._write(0)
@@ -211,41 +300,59 @@ class ReactiveAgents:
         opposite lane for headings near +-pi). Our maps do not always have intersection
         polygons, so a connector is used whenever no lane contains the centre. The snapped box
         must not intersect the ego's initial box, an open-loop object at step 0, or an already
-        spawned agent.
+        spawned agent. All projections and intersection tests are batched; only the
+        first-come-first-served choice runs in Python, on precomputed overlaps.
         """
-        cfg, log, mi = self.cfg, self._log, self.map_index
+        cfg, log, mi, lanes = self.cfg, self._log, self.map_index, self.lanes
         ego = self.scenario.ego
         p = ego.params
         cols = np.flatnonzero((log.kind == int(AgentKind.VEHICLE)) & log.valid[0])
         centres = np.stack([log.x[0, cols], log.y[0, cols]], -1)
         containing = mi.lanes_containing(centres) if cols.size else []
-        ecx, ecy = ego.center_xy[0]
-        occupied = [box_polygons(ecx, ecy, ego.heading[0], p.length, p.width)]
-        ol0 = np.flatnonzero(self._open_loop & log.valid[0])
-        if ol0.size:
-            occupied.extend(box_polygons(log.x[0, ol0], log.y[0, ol0], log.heading[0, ol0],
-                                         log.length[ol0], log.width[ol0]))
-        ego_speed = float(np.hypot(ego.vx[0], ego.vy[0]))
+        pair_agent: list[int] = []
+        pair_lane: list[int] = []
+        for r, cand in enumerate(containing):
+            use = [l for l in cand if not mi.is_connector[l]] or [l for l in cand if mi.is_connector[l]]
+            pair_agent.extend([r] * len(use))
+            pair_lane.extend(use)
 
         chosen: list[tuple[int, int, float, float]] = []  # (column, lane, progress, speed)
-        for col, centre, cand in zip(cols, centres, containing):
-            lanes = [l for l in cand if not mi.is_connector[l]] or [l for l in cand if mi.is_connector[l]]
-            if not lanes:
-                continue
-            best, best_diff, best_s = -1, math.inf, 0.0
-            for l in lanes:
-                path = self.lanes.paths[l]
-                sk, _, k = path.project(centre[None])
-                diff = abs(float(wrap_angle(path.heading[k[0]] - log.heading[0, col])))
-                if diff < best_diff:
-                    best, best_diff, best_s = l, diff, float(sk[0])
-            x, y, hd = self.lanes.paths[best].interpolate(best_s)
-            poly = box_polygons(x, y, hd, log.length[col], log.width[col])
-            if np.any(shapely.intersects(poly, np.array(occupied, dtype=object))):
-                continue
-            occupied.append(poly)
-            speed = float(np.hypot(log.vx[0, col], log.vy[0, col]))
-            chosen.append((int(col), best, best_s, ego_speed if math.isnan(speed) else speed))
+        if pair_lane:
+            pa, pl = np.array(pair_agent), np.array(pair_lane)
+            s_proj, hd = lanes.project(pl, centres[pa])
+            diff = np.abs(wrap_angle(hd - log.heading[0, cols[pa]]))
+            # The first candidate with the smallest difference wins (nuPlan's strict "<").
+            best: dict[int, int] = {}
+            for q, (r, d) in enumerate(zip(pair_agent, diff.tolist())):
+                if r not in best or d < diff[best[r]]:
+                    best[r] = q
+            rows_c = np.array(sorted(best))
+            qs = np.array([best[r] for r in rows_c])
+            x, y, h = lanes.interpolate(pl[qs], s_proj[qs])
+            c = cols[rows_c]
+            boxes = box_polygons(x, y, h, log.length[c], log.width[c])
+            ecx, ecy = ego.center_xy[0]
+            fixed = [box_polygons(ecx, ecy, ego.heading[0], p.length, p.width)]
+            ol0 = np.flatnonzero(self._open_loop & log.valid[0])
+            if ol0.size:
+                fixed.extend(box_polygons(log.x[0, ol0], log.y[0, ol0], log.heading[0, ol0],
+                                          log.length[ol0], log.width[ol0]))
+            hit_b, _ = shapely.STRtree(np.array(fixed, dtype=object)).query(boxes, predicate="intersects")
+            blocked = np.zeros(len(boxes), dtype=bool)
+            blocked[hit_b] = True
+            qa, qb = shapely.STRtree(boxes).query(boxes, predicate="intersects")
+            overlaps: list[list[int]] = [[] for _ in range(len(boxes))]
+            for i, j in zip(qa.tolist(), qb.tolist()):
+                if j < i:
+                    overlaps[i].append(j)
+            taken = np.zeros(len(boxes), dtype=bool)
+            ego_speed = float(np.hypot(ego.vx[0], ego.vy[0]))
+            for i, (col, q) in enumerate(zip(c.tolist(), qs.tolist())):
+                if blocked[i] or any(taken[j] for j in overlaps[i]):
+                    continue
+                taken[i] = True
+                speed = float(np.hypot(log.vx[0, col], log.vy[0, col]))
+                chosen.append((col, int(pl[q]), float(s_proj[q]), ego_speed if math.isnan(speed) else speed))
 
         k = len(chosen)
         self.cols = np.array([c[0] for c in chosen], dtype=int)
@@ -253,36 +360,36 @@ class ReactiveAgents:
         self.width = log.width[self.cols].astype(float)
         self.progress = np.array([c[2] for c in chosen], dtype=float)
         self.v = np.array([c[3] for c in chosen], dtype=float)
-        limits = self.map_index.speed_limits[[c[1] for c in chosen]] if k else np.zeros(0)
+        limits = mi.speed_limits[[c[1] for c in chosen]] if k else np.zeros(0)
         self.v_target = np.where(np.isfinite(limits) & (limits > 0), limits, cfg.target_velocity)
         self.extension = np.zeros(k)
-        self.active = np.ones(k, dtype=bool)
         self.route = np.full((k, cfg.max_route_segments), -1, dtype=int)
         self.stop_s = np.full((k, cfg.max_route_segments), np.nan)
-        g = max([len(self.lanes.paths[c[1]].s) for c in chosen], default=2)
-        self.px = np.zeros((k, g))
-        self.py = np.zeros((k, g))
-        self.ps = np.zeros((k, g))
-        self.ph = np.zeros((k, g))
+        g = max([len(lanes.paths[c[1]].s) for c in chosen], default=2)
+        self._pz = np.zeros((k, g), dtype=complex)
+        self._pu = np.ones((k, g), dtype=complex)
+        self._ps = np.zeros((k, g))
+        self._ph = np.zeros((k, g))
         self.npts = np.zeros(k, dtype=int)
         self._plen = np.zeros(k)
         for row, c in enumerate(chosen):
             self.route[row, 0] = c[1]
-            self._set_path(row, self.lanes.paths[c[1]])
-        self._pose()
+            self._set_path(row, lanes.paths[c[1]])
+        self._route_changed()
 
     # ------------------------------------------------------------------------------ paths
     def _set_path(self, row: int, path: Polyline) -> None:
         """Store a resampled path in row ``row``; pad with its last point; grow G when needed."""
         n = len(path.s)
-        if n > self.px.shape[1]:
-            extra = n - self.px.shape[1] + 32
-            self.px, self.py, self.ps, self.ph = (
-                np.pad(a, ((0, 0), (0, extra)), mode="edge") for a in (self.px, self.py, self.ps, self.ph))
-        self.px[row, :n], self.px[row, n:] = path.xy[:, 0], path.xy[-1, 0]
-        self.py[row, :n], self.py[row, n:] = path.xy[:, 1], path.xy[-1, 1]
-        self.ps[row, :n], self.ps[row, n:] = path.s, path.s[-1]
-        self.ph[row, :n], self.ph[row, n:] = path.heading, path.heading[-1]
+        if n > self._pz.shape[1]:
+            extra = n - self._pz.shape[1] + 32
+            self._pz, self._pu, self._ps, self._ph = (
+                np.pad(a, ((0, 0), (0, extra)), mode="edge") for a in (self._pz, self._pu, self._ps, self._ph))
+        z = path.xy[:, 0] + 1j * path.xy[:, 1]
+        self._pz[row, :n], self._pz[row, n:] = z, z[-1]
+        self._ps[row, :n], self._ps[row, n:] = path.s, path.s[-1]
+        self._ph[row, :n], self._ph[row, n:] = path.heading, path.heading[-1]
+        self._pu[row] = np.exp(1j * self._ph[row])
         self.npts[row] = n
         self._plen[row] = path.s[-1]
 
@@ -291,22 +398,66 @@ class ReactiveAgents:
         """Length (m) of every agent's current path, shape (K,)."""
         return self._plen
 
-    def _segment_index(self, progress: np.ndarray) -> np.ndarray:
-        """Index of the path point at or before each progress (paths are evenly resampled)."""
-        i = np.floor(progress / self.cfg.path_resolution).astype(int)
-        return np.clip(i, 0, np.maximum(self.npts - 2, 0))
+    @property
+    def cx(self) -> np.ndarray:
+        """Centre x (m) of every agent, shape (K,)."""
+        return self._cz.real
+
+    @property
+    def cy(self) -> np.ndarray:
+        """Centre y (m) of every agent, shape (K,)."""
+        return self._cz.imag
+
+    def _route_changed(self) -> None:
+        """Refresh everything derived from the paths and routes (after spawning, extension or
+        deletion): flat views, per-agent constants, step buffers, and the pose."""
+        cfg = self.cfg
+        k, g = self._pz.shape
+        self._off = np.arange(k) * g
+        self._imax = self._off + np.maximum(self.npts - 2, 0)
+        self._ilast = (self._off + self.npts - 1)[:, None]
+        self._pzf, self._puf = self._pz.reshape(-1), self._pu.reshape(-1)
+        self._psf, self._phf = self._ps.reshape(-1), self._ph.reshape(-1)
+        last = self.route[np.arange(k), np.sum(self.route >= 0, axis=1) - 1]
+        lim = self.map_index.speed_limits[last] if k else np.zeros(0)
+        self.v_target = np.where(np.isfinite(lim) & (lim > 0), lim, self.v_target)
+        self._need = cfg.minimum_path_length + self.v_target * cfg.headway_time
+        self._route_slot = np.where(self.route >= 0, self._light_slot[np.maximum(self.route, 0)],
+                                    self._status.shape[1] - 1)
+        self._half_l = 0.5 * self.length
+        self._half_w = 0.5 * self.width
+        # Obstacles: ego (column 0), agents (1..K), open-loop objects (K+1..J-1); then the
+        # route's stop lines (J..J+R-1), which only ever lead, never obstruct other agents.
+        nol = self._ol_cols.size
+        j = 1 + k + nol
+        self._self_idx = (np.arange(k), np.arange(1, k + 1))
+        self._oz = np.zeros(j, dtype=complex)
+        self._ou = np.ones(j + cfg.max_route_segments, dtype=complex)
+        self._ohl = np.concatenate([[self._ego_half[0]], self._half_l, self._ol_half[0]])
+        self._ohw = np.concatenate([[self._ego_half[1]], self._half_w, self._ol_half[1]])
+        self._orad = np.hypot(self._ohl, self._ohw)
+        self._ospeed = np.zeros(j + cfg.max_route_segments)
+        self._ovalid = np.ones(j, dtype=bool)
+        self._win = np.zeros((k, self._win_offsets.size + 1), dtype=complex)
+        self._win_s = np.zeros((k, self._win_offsets.size + 1))
+        self._lead = np.full((k, j + cfg.max_route_segments), np.inf)
+        self._pose()
 
     def _pose(self) -> None:
-        """Centre pose (``cx, cy, heading``) of every agent at its progress clamped to the path."""
-        rows = np.arange(len(self.npts))
-        p = np.clip(self.progress, 0.0, self.path_length)
-        i = self._segment_index(p)
-        s0, s1 = self.ps[rows, i], self.ps[rows, i + 1]
-        f = np.where(s1 > s0, (p - s0) / np.where(s1 > s0, s1 - s0, 1.0), 0.0)
-        self.cx = self.px[rows, i] + f * (self.px[rows, i + 1] - self.px[rows, i])
-        self.cy = self.py[rows, i] + f * (self.py[rows, i + 1] - self.py[rows, i])
-        self.heading = self.ph[rows, i]
-        self._seg = i
+        """Centre pose of every agent at its progress clamped to the path: ``_cz`` (K,) complex,
+        ``heading`` (K,) rad, ``_u`` = exp(i heading), segment index ``_j`` into the flat paths,
+        clamped progress ``_p`` and the path left ``_togo`` (m)."""
+        p = np.minimum(self.progress, self._plen)
+        # Paths are evenly resampled, so the segment index is a division, not a search.
+        j = np.minimum((p / self.cfg.path_resolution).astype(int) + self._off, self._imax)
+        s0 = self._psf[j]
+        z0 = self._pzf[j]
+        j1 = j + 1
+        f = (p - s0) / np.maximum(self._psf[j1] - s0, 1e-12)
+        self._cz = z0 + f * (self._pzf[j1] - z0)
+        self.heading = self._phf[j]
+        self._u = self._puf[j]
+        self._j, self._p, self._togo = j, p, self._plen - p
 
     def _extend_routes(self, next_step: int) -> None:
         """Append outgoing segments while less than min_path_length + v_target T is left.
@@ -316,13 +467,11 @@ class ReactiveAgents:
         path is rebuilt from the current progress, which becomes 0 (nuPlan idm_agent.py).
         """
         cfg = self.cfg
-        need = self.active & (self.path_length - self.progress
-                              < cfg.minimum_path_length + self.v_target * cfg.headway_time)
+        need = self._togo < self._need
         if not need.any():
             return
         status = self._lane_status(next_step)
         for row in np.flatnonzero(need):
-            rebuilt = False
             while True:
                 last = self.route[row, self.route[row] >= 0][-1]
                 cand = self.lanes.outgoing[last]
@@ -334,21 +483,20 @@ class ReactiveAgents:
                     break
                 nxt = int(cand[np.argmin(np.abs(self.lanes.start_curvature[cand]))])
                 self._append_segment(row, nxt)
-                rebuilt = True
                 if self.path_length[row] - self.progress[row] >= (
                         cfg.minimum_path_length + self.v_target[row] * cfg.headway_time):
                     break
-            if rebuilt:
-                self._pose_row(row)
+        # v_target of the new last segments applies from this step's IDM on, as in nuPlan.
+        self._route_changed()
 
     def _append_segment(self, row: int, lane: int) -> None:
         """Path := path-to-go from the current progress + the lane's baseline; progress := 0."""
         n = self.npts[row]
-        p = float(np.clip(self.progress[row], 0.0, self.ps[row, n - 1]))
-        xs, ys, ss = self.px[row, :n], self.py[row, :n], self.ps[row, :n]
+        p = float(np.clip(self.progress[row], 0.0, self._ps[row, n - 1]))
+        zs, ss = self._pz[row, :n], self._ps[row, :n]
         ahead = ss > p
-        start = np.array([[np.interp(p, ss, xs), np.interp(p, ss, ys)]])
-        old = np.vstack([start, np.stack([xs[ahead], ys[ahead]], -1)])
+        start = np.array([[np.interp(p, ss, zs.real), np.interp(p, ss, zs.imag)]])
+        old = np.vstack([start, np.stack([zs.real[ahead], zs.imag[ahead]], -1)])
         seg = self.lanes.paths[lane]
         togo = float(ss[n - 1] - p)
         path = _resampled(np.vstack([old, seg.xy]), self.cfg.path_resolution)
@@ -373,185 +521,178 @@ class ReactiveAgents:
         near = np.abs(d) < 0.5 * self.cfg.minimum_path_length
         return float(min(np.min(s[near]), entry_s)) if near.any() else entry_s
 
-    def _pose_row(self, row: int) -> None:
-        # Cheap enough to recompute all rows; extensions are rare.
-        self._pose()
-
     def _lane_status(self, step: int) -> np.ndarray:
         """LightStatus per lane at ``step``; lanes without a light get -1."""
-        col = self._light_col
-        if self._lights.shape[1] == 0:
-            return np.full(col.shape, -1, dtype=int)
-        step = min(step, self._lights.shape[0] - 1)
-        return np.where(col >= 0, self._lights[step, np.maximum(col, 0)], -1)
+        return self._status[min(step, self._status.shape[0] - 1)][self._light_slot]
+
+    def _drop(self, keep: np.ndarray) -> None:
+        """Delete agents for good (nuPlan removes them from the agent manager)."""
+        for name in ("cols", "length", "width", "progress", "v", "v_target", "extension", "route",
+                     "stop_s", "_pz", "_pu", "_ps", "_ph", "npts", "_plen"):
+            setattr(self, name, getattr(self, name)[keep])
+        self._route_changed()
 
     # ------------------------------------------------------------------------------ stepping
     def advance(self, step: int, ego: EgoState, dt: float) -> None:
         """Move the agents from iteration ``step`` to ``step + 1``, reacting to ego at ``step``."""
-        cfg = self.cfg
-        params = self.scenario.ego.params
-        ecx, ecy = ego.center(params)
         nxt = step + 1
-        k = len(self.npts)
-        if k:
-            far = np.hypot(self.cx - ecx, self.cy - ecy) > cfg.radius
-            self.active &= ~far
+        if self.cols.size:
+            d = self._ego_offset
+            ecz = complex(ego.x + d * math.cos(ego.heading), ego.y + d * math.sin(ego.heading))
+            far = np.abs(self._cz - ecz) > self.cfg.radius
+            if far.any():
+                self._drop(~far)
+        if self.cols.size:
             self._extend_routes(nxt)
-            gap, v_lead, l_rear = self._leaders(nxt, ego, ecx, ecy)
-            # Target speed: the last route segment's speed limit when it has one.
-            last = self.route[np.arange(k), np.sum(self.route >= 0, axis=1) - 1]
-            lim = self.map_index.speed_limits[last]
-            self.v_target = np.where(np.isfinite(lim) & (lim > 0), lim, self.v_target)
-            self._idm(gap, v_lead, l_rear, dt)
+            gap, v_lead = self._leaders(nxt, ego, ecz)
+            self._idm(gap, v_lead, dt)
             self._pose()
         if nxt < self._num_samples:
             self._write(nxt)
 
-    def _leaders(self, nxt: int, ego: EgoState, ecx: float, ecy: float
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Lead state (gap m, lead speed m/s, l_rear m) of every agent (spec C.5 step 3).
+    def _leaders(self, nxt: int, ego: EgoState, ecz: complex) -> tuple[np.ndarray, np.ndarray]:
+        """Lead gap minus l_rear (m) and lead speed (m/s) of every agent (spec C.5 step 3).
 
         Obstacles: the ego box at this step, the other agents' headway-extended boxes from the
         previous step, open-loop objects at the next step, and RED stop lines on the route. An
         obstacle is a leader when its box meets the path-to-go corridor (+-width/2); the nearest
-        one by gap wins. Without one, the free road: (remaining path, 0, length/2).
+        one by gap wins. Without one, the free road: (remaining path, 0, l_rear = length/2).
+
+        Cost: one pass of array operations over the (K, J) agent-obstacle table and the P
+        candidate pairs that survive a bounding-box test, whatever K and J are.
         """
-        cfg, log = self.cfg, self._log
-        params = self.scenario.ego.params
-        k = len(self.npts)
-        rows = np.arange(k)
+        k = self.cols.size
+        cz, u, ext = self._cz, self._u, self.extension
         # ------------------------------------------------------------ obstacle set (J,)
-        ol = self._ol_cols[log.valid[min(nxt, log.num_steps - 1), self._ol_cols]]
-        t_ol = min(nxt, log.num_steps - 1)
-        ego_speed = math.hypot(ego.vx, ego.vy)
-        ext = np.where(self.active, self.extension, 0.0)
-        ox = np.concatenate([[ecx], self.cx + 0.5 * ext * np.cos(self.heading), log.x[t_ol, ol]])
-        oy = np.concatenate([[ecy], self.cy + 0.5 * ext * np.sin(self.heading), log.y[t_ol, ol]])
-        oh = np.concatenate([[ego.heading], self.heading, log.heading[t_ol, ol]])
-        ohl = 0.5 * np.concatenate([[params.length], self.length + ext, log.length[ol]])
-        ohw = 0.5 * np.concatenate([[params.width], self.width, log.width[ol]])
-        ospeed = np.concatenate([[ego_speed], self.v, np.zeros(ol.size)])
-        ovalid = np.concatenate([[True], self.active, np.ones(ol.size, bool)])
-        radius = np.hypot(ohl, ohw)
+        t_ol = min(nxt, self._ol_z.shape[0] - 1)
+        oz, ou, ohl, ospeed = self._oz, self._ou, self._ohl, self._ospeed
+        oz[0] = ecz
+        ou[0] = complex(math.cos(ego.heading), math.sin(ego.heading))
+        ospeed[0] = math.hypot(ego.vx, ego.vy)
+        half_ext = 0.5 * ext
+        oz[1:k + 1] = cz + half_ext * u
+        ou[1:k + 1] = u
+        ohl[1:k + 1] = self._half_l + half_ext
+        ospeed[1:k + 1] = self.v
+        oz[k + 1:] = self._ol_z[t_ol]
+        ou[k + 1:oz.size] = self._ol_u[t_ol]
+        self._ovalid[k + 1:] = self._ol_valid[t_ol]
+        orad = self._orad
+        orad[1:k + 1] = np.hypot(ohl[1:k + 1], self._half_w)
 
         # ------------------------------------------------------------ corridor windows (K, H+1)
-        h = max(1, int(math.ceil(cfg.corridor_horizon / (cfg.path_resolution * cfg.corridor_stride))))
-        wi = self._seg[:, None] + cfg.corridor_stride * np.arange(1, h + 1)[None, :]
-        wi = np.minimum(wi, (self.npts - 1)[:, None])
-        p = np.clip(self.progress, 0.0, self.path_length)
-        wx = np.concatenate([self.cx[:, None], self.px[rows[:, None], wi]], 1)
-        wy = np.concatenate([self.cy[:, None], self.py[rows[:, None], wi]], 1)
-        ws = np.concatenate([np.zeros((k, 1)), self.ps[rows[:, None], wi] - p[:, None]], 1)
-        togo = self.path_length - p
+        # Every corridor_stride-th path point ahead of the pose, clamped to the path's end; the
+        # window starts at the agent's centre (arc length 0).
+        wi = np.minimum(self._j[:, None] + self._win_offsets, self._ilast)
+        win, win_s = self._win, self._win_s
+        win[:, 0] = cz
+        win[:, 1:] = self._pzf[wi]
+        win_s[:, 1:] = self._psf[wi] - self._p[:, None]
 
-        # Prefilter: obstacle centre inside the window's bounding box in the agent frame.
-        c, s = np.cos(self.heading)[:, None], np.sin(self.heading)[:, None]
-        wlon = (wx - self.cx[:, None]) * c + (wy - self.cy[:, None]) * s
-        wlat = -(wx - self.cx[:, None]) * s + (wy - self.cy[:, None]) * c
-        dx, dy = ox[None, :] - self.cx[:, None], oy[None, :] - self.cy[:, None]
-        lon, lat = dx * c + dy * s, -dx * s + dy * c
-        margin = radius[None, :] + 0.5 * self.width[:, None]
-        cand = ((lon >= wlon.min(1, keepdims=True) - margin) & (lon <= wlon.max(1, keepdims=True) + margin)
-                & (lat >= wlat.min(1, keepdims=True) - margin) & (lat <= wlat.max(1, keepdims=True) + margin)
-                & ovalid[None, :] & self.active[:, None])
-        cand[rows, rows + 1] = False  # an agent is not its own leader
+        # Prefilter: obstacle centre inside the window's bounding box in the agent frame, grown
+        # by the obstacle's circumradius and the agent's half width. Only a filter: the exact
+        # corridor test below decides.
+        wx, wy = win.real.copy(), win.imag.copy()  # contiguous: numpy's real loops are fast
+        c, sn = u.real[:, None], u.imag[:, None]
+        cx, cy = wx[:, :1], wy[:, :1]
+        dx, dy = wx - cx, wy - cy
+        lon, lat = dx * c + dy * sn, dy * c - dx * sn  # (K, H+1)
+        qx, qy = oz.real[None, :] - cx, oz.imag[None, :] - cy
+        qlon, qlat = qx * c + qy * sn, qy * c - qx * sn  # (K, J)
+        outside = np.maximum(np.maximum(lon.min(1)[:, None] - qlon, qlon - lon.max(1)[:, None]),
+                             np.maximum(lat.min(1)[:, None] - qlat, qlat - lat.max(1)[:, None]))
+        cand = (outside <= orad[None, :] + self._half_w[:, None]) & self._ovalid[None, :]
+        cand[self._self_idx] = False  # an agent is not its own leader
         a, o = np.nonzero(cand)
 
-        best_gap = np.full(k, np.inf)
-        best_v = np.zeros(k)
+        lead = self._lead  # (K, J + R): gap to every obstacle, then to every route stop line
+        j_all = oz.size
+        lead[:, :j_all] = np.inf
         if a.size:
             # Frenet projection of obstacle centres onto their agent's corridor (P pairs): the
             # nearest window point, then the exact projection onto its two adjacent segments
             # (on a smooth, evenly sampled path the nearest segment is one of them).
-            pwx, pwy = wx[a], wy[a]  # (P, H+1)
-            qx, qy = ox[o], oy[o]
-            near = np.argmin((pwx - qx[:, None]) ** 2 + (pwy - qy[:, None]) ** 2, axis=1)
-            pr = np.arange(a.size)
-            last = wx.shape[1] - 1
-            i0 = np.clip(np.stack([near - 1, near], 1), 0, last - 1)  # (P, 2) segment starts
-            x0, y0 = pwx[pr[:, None], i0], pwy[pr[:, None], i0]
-            sx, sy = pwx[pr[:, None], i0 + 1] - x0, pwy[pr[:, None], i0 + 1] - y0
-            l2 = sx * sx + sy * sy
-            rx0, ry0 = qx[:, None] - x0, qy[:, None] - y0
-            t = np.clip((rx0 * sx + ry0 * sy) / np.maximum(l2, 1e-12), 0.0, 1.0)
-            rx, ry = rx0 - t * sx, ry0 - t * sy
-            pick = np.argmin(rx * rx + ry * ry, axis=1)
-            seg = i0[pr, pick]
-            sxj, syj, tj = sx[pr, pick], sy[pr, pick], t[pr, pick]
-            seg_len = np.sqrt(l2[pr, pick])
-            s_c = ws[a, seg] + tj * seg_len
-            d_c = np.hypot(rx[pr, pick], ry[pr, pick])
-            path_h = np.where(seg_len > 1e-9, np.arctan2(syj, sxj), self.heading[a])
-            rel = oh[o] - path_h
-            cr, sr = np.abs(np.cos(rel)), np.abs(np.sin(rel))
-            e_lon = ohl[o] * cr + ohw[o] * sr  # the box's half extent along the path
-            e_lat = ohl[o] * sr + ohw[o] * cr  # and across it
-            inside = ((d_c <= 0.5 * self.width[a] + e_lat) & (s_c + e_lon >= 0.0)
-                      & (s_c - e_lon <= togo[a]))
-            front = 0.5 * self.length[a] + self.extension[a]
-            gap = np.where(inside, np.maximum(s_c - e_lon - front, 0.0), np.inf)
-            dense = np.full((k, ox.size), np.inf)
-            dense[a, o] = gap
-            jbest = np.argmin(dense, axis=1)
-            best_gap = dense[rows, jbest]
-            best_v = ospeed[jbest] * np.cos(oh[jbest] - self.heading)
+            q = oz[o][:, None]
+            ddx, ddy = wx[a] - q.real, wy[a] - q.imag
+            near = np.argmin(ddx * ddx + ddy * ddy, axis=1)
+            last = win.shape[1] - 1
+            i0 = np.minimum(np.maximum(near[:, None] + _PREV_NEAR, 0), last - 1)  # (P, 2)
+            pr = np.arange(a.size)[:, None]
+            flat = a[:, None] * win.shape[1] + i0  # into the flat window
+            wf = win.reshape(-1)
+            z0 = wf[flat]
+            sg = wf[flat + 1] - z0
+            l2 = sg.real ** 2 + sg.imag ** 2
+            r0 = q - z0
+            t = np.minimum(np.maximum((r0 * sg.conj()).real / np.maximum(l2, 1e-12), 0.0), 1.0)
+            r = r0 - t * sg
+            pick = np.argmin(r.real ** 2 + r.imag ** 2, axis=1)
+            # Values at the picked segment, by flat index into the (P, 2) arrays.
+            pf = 2 * pr[:, 0] + pick
+            seg_len = np.sqrt(l2.reshape(-1)[pf])
+            s_c = win_s[a, i0.reshape(-1)[pf]] + t.reshape(-1)[pf] * seg_len
+            d_c = np.abs(r.reshape(-1)[pf])
+            # Path direction at the projection (the agent's heading on a zero-length segment).
+            ok = seg_len > 1e-9
+            path_u = np.where(ok, sg.reshape(-1)[pf] / np.where(ok, seg_len, 1.0), u[a])
+            rel = ou[o] * path_u.conj()  # exp(i (obstacle heading - path heading))
+            cr, sr = np.abs(rel.real), np.abs(rel.imag)
+            hl, hw = ohl[o], self._ohw[o]
+            e_lon = hl * cr + hw * sr  # the box's half extent along the path
+            e_lat = hl * sr + hw * cr  # and across it
+            inside = ((d_c <= self._half_w[a] + e_lat) & (s_c + e_lon >= 0.0)
+                      & (s_c - e_lon <= self._togo[a]))
+            front = self._half_l[a] + ext[a]
+            lead[a, o] = np.where(inside, np.maximum(s_c - e_lon - front, 0.0), np.inf)
 
         # RED stop lines of route connectors at the next step, ahead of the agent's centre.
-        status = self._lane_status(nxt)
-        red = (self.route >= 0) & (status[np.maximum(self.route, 0)] == LightStatus.RED)
-        stop = np.where(red & (self.stop_s >= p[:, None]), self.stop_s, np.inf).min(axis=1)
-        stop_gap = np.maximum(stop - p - 0.5 * self.length - self.extension, 0.0)
-        use_stop = stop_gap < best_gap
-        best_gap = np.where(use_stop, stop_gap, best_gap)
-        best_v = np.where(use_stop, 0.0, best_v)
+        # They sit after the obstacles, so an obstacle at the same gap wins, as in nuPlan's order.
+        red = self._status[min(nxt, self._status.shape[0] - 1)][self._route_slot] == _RED
+        ahead = self.stop_s - self._p[:, None]
+        stop = np.where(red & (ahead >= 0.0), ahead, np.inf)
+        lead[:, j_all:] = np.maximum(stop - (self._half_l + ext)[:, None], 0.0)
 
-        free = ~np.isfinite(best_gap)
-        gap_out = np.where(free, togo, best_gap)
-        v_out = np.where(free, 0.0, best_v)
-        l_rear = np.where(free, 0.5 * self.length, 0.0)
-        return gap_out, v_out, l_rear
+        jbest = np.argmin(lead, axis=1)
+        best = lead[self._self_idx[0], jbest]
+        free = np.isinf(best)
+        gap = np.where(free, self._togo - self._half_l, best)
+        v_lead = np.where(free, 0.0, ospeed[jbest] * (ou[jbest] * u.conj()).real)
+        return gap, v_lead
 
-    def _idm(self, gap: np.ndarray, v_lead: np.ndarray, l_rear: np.ndarray, dt: float) -> None:
-        """nuPlan's IDM policy with forward Euler; progress moves with the old speed; v >= 0."""
+    def _idm(self, gap: np.ndarray, v_lead: np.ndarray, dt: float) -> None:
+        """nuPlan's IDM policy with forward Euler; progress moves with the old speed; v >= 0.
+
+        ``gap`` is already gap - l_rear (m).
+        """
         cfg = self.cfg
         v = self.v
         s_star = (cfg.min_gap_to_lead_agent + v * cfg.headway_time
                   + v * (v - v_lead) / (2.0 * math.sqrt(cfg.accel_max * cfg.decel_max)))
-        s_gap = np.maximum(gap - l_rear, cfg.min_gap_to_lead_agent)
+        s_gap = np.maximum(gap, cfg.min_gap_to_lead_agent)
         dv = cfg.accel_max * (1.0 - (v / self.v_target) ** cfg.exponent - (s_star / s_gap) ** 2)
-        dv = np.clip(dv, -cfg.decel_max, cfg.accel_max)
-        moving = self.active
-        self.progress = np.where(moving, self.progress + v * dt, self.progress)
-        self.v = np.where(moving, np.maximum(0.0, v + dt * dv), v)
+        dv = np.minimum(np.maximum(dv, -cfg.decel_max), cfg.accel_max)
+        self.progress = self.progress + v * dt
+        self.v = np.maximum(0.0, v + dt * dv)
         self.extension = self.v * cfg.headway_time
 
     def _write(self, step: int) -> None:
-        """Record the active agents' boxes at ``step``: path pose, velocity v (cos, sin) heading."""
-        cols = self.cols[self.active]
+        """Record the agents' boxes at ``step``: path pose, velocity v (cos, sin) heading."""
+        cols = self.cols
         if cols.size == 0:
             return
-        h = self.heading[self.active]
-        v = self.v[self.active]
+        rec = self._rec[step]
+        vel = self.v * self._u
+        rec[:, cols] = (self._cz.real, self._cz.imag, self.heading, vel.real, vel.imag)
         self._valid[step, cols] = True
-        self._x[step, cols] = self.cx[self.active]
-        self._y[step, cols] = self.cy[self.active]
-        self._h[step, cols] = h
-        self._vx[step, cols] = v * np.cos(h)
-        self._vy[step, cols] = v * np.sin(h)
 
     # ------------------------------------------------------------------------------ output
     def view(self, step: int) -> AgentsView:
         idx = np.flatnonzero(self._valid[step])
-        log = self._log
-        return AgentsView(
-            index=idx, ids=tuple(log.ids[i] for i in idx), kind=log.kind[idx],
-            x=self._x[step, idx], y=self._y[step, idx], heading=self._h[step, idx],
-            vx=self._vx[step, idx], vy=self._vy[step, idx],
-            length=log.length[idx], width=log.width[idx],
-        )
+        r = self._rec[step][:, idx]
+        return _agents_view(self._views, self._log, idx, r[0], r[1], r[2], r[3], r[4])
 
     def tracks(self) -> Tracks:
         log = self._log
-        return Tracks(ids=log.ids, kind=log.kind, x=self._x, y=self._y, heading=self._h,
-                      vx=self._vx, vy=self._vy, length=log.length, width=log.width,
-                      valid=self._valid)
+        x, y, h, vx, vy = (np.ascontiguousarray(self._rec[:, f]) for f in range(5))
+        return Tracks(ids=log.ids, kind=log.kind, x=x, y=y, heading=h, vx=vx, vy=vy,
+                      length=log.length, width=log.width, valid=self._valid)

@@ -148,3 +148,87 @@ def test_reactive_agents_react_to_the_ego_state_of_the_same_iteration():
     sc = straight_road_scenario([AgentSpec("car", -12.0, speed=8.0)], ego_speed=0.0, num_steps=21)
     r = rollout(sc, StandStill(), mode=Mode.REACTIVE)
     assert r.agents.vx[1, 0] < 8.0 - 0.1
+
+
+# ------------------------------------------------------------------ batched internals (spec C.5)
+def curved_lane_xy(radius: float = 40.0, sweep: float = 1.2, n: int = 60) -> np.ndarray:
+    a = np.linspace(0.0, sweep, n)
+    return np.stack([radius * np.sin(a), radius * (1.0 - np.cos(a))], -1)
+
+
+def test_batched_lane_projection_and_interpolation_match_the_polyline_rules():
+    from dataclasses import replace as dc_replace
+
+    from dualad_cli.geometry import Polyline
+    from dualad_cli.scenario.map_index import MapIndex
+    from dualad_cli.sim.agents import _lane_cache
+    from tests.factories import straight_road_map
+
+    base = straight_road_map(num_lanes=1)
+    xy = curved_lane_xy()
+    curved = dc_replace(base.lanes[0], id="curve", centerline=xy,
+                        left_boundary=xy + [0.0, 1.75], right_boundary=xy - [0.0, 1.75])
+    mi = MapIndex(dc_replace(base, lanes=(base.lanes[0], curved)))
+    cache = _lane_cache(mi, 1.0)
+    rng = np.random.default_rng(3)
+    lanes = np.array([0, 1, 1, 0, 1, 1])
+    pts = np.array([[10.0, 0.4], [5.0, 1.0], [30.0, 14.0], [-60.0, 0.0], [20.0, 6.0], [0.0, -3.0]])
+    pts = pts + rng.normal(0.0, 0.2, pts.shape)
+    s, hd = cache.project(lanes, pts)
+    for q, (lane, p) in enumerate(zip(lanes, pts)):
+        path = cache.paths[lane]
+        s_ref, _, k = path.project(p[None])
+        assert s[q] == pytest.approx(s_ref[0], abs=1e-9)
+        assert hd[q] == pytest.approx(path.heading[k[0]], abs=1e-12)
+    x, y, h = cache.interpolate(lanes, s)
+    for q, lane in enumerate(lanes):
+        ref = cache.paths[lane].interpolate(s[q])
+        np.testing.assert_allclose([x[q], y[q], h[q]], ref, atol=1e-9)
+    assert isinstance(cache.paths[1], Polyline)
+
+
+def test_a_vehicle_blocked_only_by_an_unspawned_vehicle_is_spawned():
+    # "first" overlaps the ego and is skipped; "second" overlaps "first" but not the ego: only
+    # already spawned agents block (nuPlan builds the agents one after another).
+    sc = straight_road_scenario([AgentSpec("first", 4.5, 0.0, 5.0), AgentSpec("second", 8.0, 0.0, 5.0),
+                                 AgentSpec("third", 10.0, 0.0, 5.0)], num_steps=11)
+    r = rollout(sc, ConstantVelocity(10.0), mode=Mode.REACTIVE)
+    assert not r.agents.valid[:, col(r, "first")].any()
+    assert r.agents.valid[:, col(r, "second")].all()
+    assert not r.agents.valid[:, col(r, "third")].any()  # overlaps the spawned "second"
+
+
+def test_deleting_a_far_agent_leaves_the_others_as_they_were():
+    follow = [AgentSpec("lead", 40.0, 3.5, 3.0), AgentSpec("follower", 20.0, 3.5, 9.0)]
+    away = AgentSpec("away", 90.0, 0.0, 14.0)
+    with_away = straight_road_scenario(follow + [away], ego_speed=0.0, num_steps=81, speed_limit=15.0)
+    without = straight_road_scenario(follow, ego_speed=0.0, num_steps=81, speed_limit=15.0)
+    r1 = rollout(with_away, StandStill(), mode=Mode.REACTIVE)
+    r2 = rollout(without, StandStill(), mode=Mode.REACTIVE)
+    assert not r1.agents.valid[-1, col(r1, "away")]  # deleted on the way
+    for name in ("lead", "follower"):
+        np.testing.assert_allclose(r1.agents.x[:, col(r1, name)], r2.agents.x[:, col(r2, name)], atol=1e-12)
+        np.testing.assert_allclose(r1.agents.vx[:, col(r1, name)], r2.agents.vx[:, col(r2, name)], atol=1e-12)
+
+
+def test_views_list_the_visible_agents_of_each_step_for_both_models():
+    from dualad_cli.scenario.map_index import MapIndex
+    from dualad_cli.sim.agents import LogReplayAgents, ReactiveAgents
+    from dualad_cli.sim.state import AgentsView
+
+    sc = straight_road_scenario([AgentSpec("car", 30.0, 3.5, 5.0),
+                                 AgentSpec("late", 60.0, valid_steps=(10, 41)),
+                                 AgentSpec("ped", 20.0, -3.0, kind=AgentKind.PEDESTRIAN, valid_steps=(0, 20))],
+                                num_steps=41)
+    replay = LogReplayAgents(sc, 40)
+    for step in (0, 5, 15, 25, 39):
+        got, ref = replay.view(step), AgentsView.from_tracks(sc.agents, step)
+        assert got.ids == ref.ids
+        for f in ("index", "kind", "x", "y", "heading", "vx", "vy", "length", "width"):
+            np.testing.assert_array_equal(getattr(got, f), getattr(ref, f))
+    reactive = ReactiveAgents(sc, MapIndex(sc.map), 40)
+    v0 = reactive.view(0)
+    assert v0.ids == ("car", "ped")  # the late vehicle is never spawned
+    assert v0.x[0] == pytest.approx(30.0) and v0.y[0] == pytest.approx(3.5)
+    with pytest.raises(ValueError):
+        v0.length[0] = 1.0  # sizes are shared between views, so they are read-only
