@@ -12,21 +12,28 @@ The two-stage controller follows nuPlan exactly (spec C.2-C.4):
 * the kinematic bicycle (``kinematic_bicycle.py``) applies first-order actuator lags and integrates
   with forward Euler from the current pose, speed and steering angle.
 
-Speed matters: this runs 150 times per rollout. Both least-squares fits are solved for the
-profiles themselves (velocity, curvature), a change of variables under which their normal
-equations become banded: O(M) LAPACK calls instead of dense (M, M) solves, and no multithreaded
-BLAS on tiny matrices. The 3x3 lateral problem is solved in plain floats.
+Speed matters: this runs 150 times per rollout, so a step is a fixed, small number of numpy and
+LAPACK calls with nothing on the Python side that grows with the horizon. Both least-squares
+fits are solved for the profiles themselves (velocity, curvature), a change of variables under
+which their normal equations become banded; the velocity fit's matrix does not depend on the data
+(headings enter as unit vectors), so its banded Cholesky factor is computed once per length M and
+reused, which yields the same numbers as factorising afresh. One query array resamples x, y and
+heading and also gives the reference pose at the current time; the heading is unwrapped only when
+it jumps by more than pi. The fits keep the whole horizon (results are nuPlan's, not a truncated
+approximation); the 3x3 lateral problem is solved in plain floats.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Protocol
 
 import numpy as np
 from scipy.linalg.lapack import dgtsv as _gtsv
-from scipy.linalg.lapack import dpbsv as _pbsv
+from scipy.linalg.lapack import dpbtrf as _pbtrf
+from scipy.linalg.lapack import dpbtrs as _pbtrs
 
 from dualad_cli.errors import DualadError
 from dualad_cli.scenario.model import VehicleParams
@@ -85,18 +92,16 @@ class Controller(Protocol):
 
 
 # ------------------------------------------------------------------------------- LQR helpers
-def _velocity_fit(proj: np.ndarray, dt: float, jerk_penalty: float) -> np.ndarray:
-    """nuPlan's velocity fit, solved for the velocity profile v (M,) directly.
+def _velocity_bands(m: int, dt: float, jerk_penalty: float) -> np.ndarray:
+    """Normal matrix (M, M) of the velocity fit in LAPACK upper band storage (3, M), kd = 2.
 
     nuPlan minimises sum_k |dp_k - u_k dt v_k|^2 + jerk_penalty sum_j (a_{j+1} - a_j)^2 over the
     initial speed and the accelerations, where v_k = v0 + dt sum_{j<k} a_j and u_k is the unit
     heading vector. As |u_k| = 1 the data term is sum_k (dt v_k - u_k . dp_k)^2 + const, and with
     a_j = (v_{j+1} - v_j) / dt (a bijection) the regulariser is jerk_penalty / dt^2 times the
-    squared second differences of v. The normal equations in v are pentadiagonal and positive
-    definite, so one banded Cholesky solve gives nuPlan's (pseudo-inverse) minimiser exactly.
-    ``proj`` (M,) holds u_k . dp_k.
+    squared second differences of v. The normal equations in v are pentadiagonal, positive
+    definite and, since headings enter only as unit vectors, independent of the data.
     """
-    m = proj.shape[0]
     lam = jerk_penalty / (dt * dt)
     diag = np.full(m, dt * dt)
     off1 = np.zeros(m)
@@ -108,30 +113,107 @@ def _velocity_fit(proj: np.ndarray, dt: float, jerk_penalty: float) -> np.ndarra
         off1[1 : m - 1] -= 2.0 * lam
         off1[2:] -= 2.0 * lam
         off2[2:] += lam
-    bands = np.stack([off2, off1, diag])  # LAPACK upper band storage, kd = 2
-    return _pbsv(bands, dt * proj)[1]
+    return np.stack([off2, off1, diag])
+
+
+@lru_cache(maxsize=512)
+def _fit_factors(m: int, dt: float, jerk_penalty: float,
+                 rate_penalty: float) -> tuple[np.ndarray, np.ndarray]:
+    """Data-independent parts of both fits for M pose differences, computed once per (M, dt).
+
+    Returns the banded Cholesky factor (3, M) of the velocity fit's normal matrix (LAPACK dpbsv
+    is exactly dpbtrf followed by dpbtrs, so solving with the cached factor gives the same
+    numbers as a fresh factorisation) and the constant off-diagonal (M-1,) of the curvature fit.
+    Both arrays are read-only: they are shared by every call with the same M.
+    """
+    factor, info = _pbtrf(_velocity_bands(m, dt, jerk_penalty))
+    if info != 0:  # cannot happen for dt > 0: the matrix is dt^2 I plus a PSD regulariser
+        raise DualadError(f"velocity fit: normal matrix of size {m} is not positive definite")
+    off = np.full(max(m - 1, 0), -rate_penalty / (dt * dt))
+    factor.setflags(write=False)
+    off.setflags(write=False)
+    return factor, off
 
 
 def _curvature_fit(dpsi: np.ndarray, velocity: np.ndarray, dt: float, rate_penalty: float,
-                   initial_penalty: float) -> np.ndarray:
-    """nuPlan's curvature fit, solved for the curvature profile c (M,) directly.
+                   initial_penalty: float, off: np.ndarray | None = None) -> np.ndarray:
+    """nuPlan's curvature fit, solved for the curvature profile c (M,) 1/m directly.
 
     nuPlan minimises sum_k (dpsi_k - dt v_k c_k)^2 + rate_penalty sum_j kdot_j^2
     + initial_penalty kappa0^2 over kappa0 and the curvature rates kdot, where
     c_k = kappa0 + dt sum_{j<k} kdot_j. Substituting kdot_j = (c_{j+1} - c_j) / dt is a bijection,
     so the minimiser is the same, and in c the normal equations are tridiagonal: one O(M) LAPACK
-    call instead of a dense (M, M) solve (which also stays off multithreaded BLAS).
+    call instead of a dense (M, M) solve. Only the diagonal depends on the data (through v);
+    ``off`` is the constant off-diagonal (M-1,), -rate_penalty / dt^2, if the caller has it cached.
     """
     m = dpsi.shape[0]
     w = velocity * dt
     mu = rate_penalty / (dt * dt)
-    diag = w * w + 2.0 * mu
-    diag[0] += initial_penalty - mu
-    diag[-1] -= mu
+    diag = w * w
+    diag += 2.0 * mu
     if m == 1:
         diag[0] = w[0] * w[0] + initial_penalty
-    off = np.full(max(m - 1, 0), -mu)
-    return _gtsv(off, diag, off.copy(), w * dpsi)[3]
+    else:
+        diag[0] += initial_penalty - mu
+        diag[-1] -= mu
+    if off is None:
+        off = np.full(max(m - 1, 0), -mu)
+    # dgtsv copies dl and du (overwrite flags off), so the shared ``off`` is not modified.
+    return _gtsv(off, diag, off, w * dpsi)[3]
+
+
+def _sample_count(start_us: int, end_us: int, step_us: int) -> int:
+    """Number of resample times from start to end every step (integer microseconds, nuPlan).
+
+    Samples start + k step that are < end, plus one more if it fits exactly (<= end); a
+    trajectory shorter than one step still yields its start time.
+    """
+    count = max(0, -(-(end_us - start_us) // step_us))
+    if count == 0 or start_us + count * step_us <= end_us:
+        count += 1
+    return count
+
+
+@lru_cache(maxsize=512)
+def _sample_offsets(count: int, step_us: int) -> np.ndarray:
+    """Offsets k * step (count,) in integer microseconds; read-only, shared."""
+    offsets = np.arange(count, dtype=np.int64) * step_us
+    offsets.setflags(write=False)
+    return offsets
+
+
+def _unwrapped(heading: np.ndarray) -> np.ndarray:
+    """``np.unwrap(heading)``, skipping the work in the usual case where no step exceeds pi.
+
+    With no jump above pi np.unwrap returns its input unchanged, so this is exact either way.
+    """
+    dh = heading[1:] - heading[:-1]
+    if dh.size and (dh.max() > math.pi or dh.min() < -math.pi):
+        return np.unwrap(heading)
+    return heading
+
+
+def _resample(trajectory: Trajectory, dt: float, t_extra: float | None
+              ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Resampled rear-axle poses as three arrays, optionally with one more pose at ``t_extra``.
+
+    Returns (R, times, x, y, heading); the arrays have R entries (R + 1 with ``t_extra``, whose
+    time and pose are the last entry), heading unwrapped. One query array serves all
+    three interpolations, so the tracker's reference pose at the current time costs nothing extra.
+    """
+    t = np.asarray(trajectory.t, dtype=float)
+    start_us, end_us = int(round(float(t[0]) * 1e6)), int(round(float(t[-1]) * 1e6))
+    step_us = int(round(dt * 1e6))
+    count = _sample_count(start_us, end_us, step_us)
+    query = np.empty(count + (t_extra is not None))
+    # Times as nuPlan's TimePoint: integer microseconds, converted to seconds at the end.
+    np.multiply(start_us + _sample_offsets(count, step_us), 1e-6, out=query[:count])
+    if t_extra is not None:
+        query[count] = t_extra
+    xs = np.interp(query, t, trajectory.x)
+    ys = np.interp(query, t, trajectory.y)
+    hs = np.interp(query, t, _unwrapped(np.asarray(trajectory.heading, dtype=float)))
+    return count, query, xs, ys, hs
 
 
 def resample_reference(trajectory: Trajectory, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -140,19 +222,27 @@ def resample_reference(trajectory: Trajectory, dt: float) -> tuple[np.ndarray, n
     Times are built in integer microseconds, as nuPlan's TimePoint arithmetic, so that the last
     sample is added exactly when it fits. Returns times (R,) s and poses (R, 3); heading unwrapped.
     """
-    t = np.asarray(trajectory.t, dtype=float)
-    start_us, end_us = int(round(t[0] * 1e6)), int(round(t[-1] * 1e6))
-    step_us = int(round(dt * 1e6))
-    times_us = np.arange(start_us, end_us, step_us)
-    if times_us.size == 0 or times_us[-1] + step_us <= end_us:
-        times_us = np.append(times_us, times_us[-1] + step_us if times_us.size else start_us)
-    times = times_us * 1e-6
-    heading = np.unwrap(np.asarray(trajectory.heading, dtype=float))
-    poses = np.empty((times.size, 3))
-    poses[:, 0] = np.interp(times, t, trajectory.x)
-    poses[:, 1] = np.interp(times, t, trajectory.y)
-    poses[:, 2] = np.interp(times, t, heading)
-    return times, poses
+    _, times, xs, ys, hs = _resample(trajectory, dt, None)
+    return times, np.column_stack([xs, ys, hs])
+
+
+def _profiles(xs: np.ndarray, ys: np.ndarray, hs: np.ndarray, count: int,
+              cfg: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity (M,) and curvature (M,) profiles from the first ``count`` = M + 1 poses."""
+    dt = cfg.discretization_time
+    m = count - 1
+    factor, off = _fit_factors(m, dt, cfg.jerk_penalty, cfg.curvature_rate_penalty)
+    hd = hs[:m]
+    proj = np.cos(hd) * (xs[1:count] - xs[:m])
+    proj += np.sin(hd) * (ys[1:count] - ys[:m])
+    velocity = _pbtrs(factor, dt * proj)[0]
+    dpsi = hs[1:count] - hd
+    dpsi += math.pi
+    dpsi %= _TWO_PI
+    dpsi -= math.pi
+    curvature = _curvature_fit(dpsi, velocity, dt, cfg.curvature_rate_penalty,
+                               cfg.initial_curvature_penalty, off)
+    return velocity, curvature
 
 
 def velocity_curvature_profiles(poses: np.ndarray, cfg: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -160,17 +250,15 @@ def velocity_curvature_profiles(poses: np.ndarray, cfg: ControllerConfig) -> tup
 
     Returns the velocity profile (M,) m/s and the curvature profile (M,) 1/m, M = R - 1.
     """
-    dt = cfg.discretization_time
-    dxy = np.diff(poses[:, :2], axis=0)
-    m = dxy.shape[0]
-    hd = poses[:-1, 2]
-    proj = np.cos(hd) * dxy[:, 0] + np.sin(hd) * dxy[:, 1]
-    velocity = _velocity_fit(proj, dt, cfg.jerk_penalty)
+    return _profiles(poses[:, 0], poses[:, 1], poses[:, 2], poses.shape[0], cfg)
 
-    dpsi = (np.diff(poses[:, 2]) + math.pi) % _TWO_PI - math.pi
-    curvature = _curvature_fit(dpsi, velocity, dt, cfg.curvature_rate_penalty,
-                               cfg.initial_curvature_penalty)
-    return velocity, curvature
+
+@lru_cache(maxsize=64)
+def _horizon_offsets(n: int, dt: float) -> np.ndarray:
+    """dt * k for k < n (n,) s: the tracker's curvature look-ups after t0; read-only, shared."""
+    offsets = dt * np.arange(n)
+    offsets.setflags(write=False)
+    return offsets
 
 
 def propagate_bicycle(ego: EgoState, accel_cmd: float, steering_rate_cmd: float, dt: float,
@@ -221,22 +309,18 @@ class LQRController:
         wheelbase = self.params.wheelbase
         t0 = ego.t
 
-        # Initial errors against the trajectory interpolated at the current time.
-        rx, ry, rh, _ = trajectory.at(t0)
-        ex, ey = ego.x - rx, ego.y - ry
-        lateral_error = -ex * math.sin(rh) + ey * math.cos(rh)
-        heading_error = _principal(ego.heading - rh)
-        v0 = ego.vx
-
-        times, poses = resample_reference(trajectory, dt)
-        if times.size < 3:
+        # The reference pose at t0 rides along as the last query of the resampling.
+        count, times, xs, ys, hs = _resample(trajectory, dt, t0)
+        if count < 3:
             raise DualadError(
                 f"trajectory from t={trajectory.t[0]:.2f} s to {trajectory.t[-1]:.2f} s is too short "
                 f"for the LQR tracker: it needs at least {2 * dt:.1f} s"
             )
-        velocity, curvature = velocity_curvature_profiles(poses, cfg)
-        profile_times = times[:-1]
+        velocity, curvature = _profiles(xs, ys, hs, count, cfg)
+        # Profile times are the resample times without the last one (spec C.4.4).
+        profile_times = times[: count - 1]
         v_ref = float(np.interp(t0 + n * dt, profile_times, velocity))
+        v0 = ego.vx
 
         if v_ref <= cfg.stopping_velocity and v0 <= cfg.stopping_velocity:
             return -cfg.stopping_proportional_gain * (v0 - v_ref), 0.0
@@ -246,7 +330,13 @@ class LQRController:
         q_lon, r_lon = cfg.q_longitudinal, cfg.r_longitudinal
         accel = -(big_b * q_lon * (v0 - v_ref)) / (big_b * q_lon * big_b + r_lon)
 
-        kappa = np.interp(t0 + dt * np.arange(n), profile_times, curvature)
+        # Initial errors against the trajectory interpolated at the current time.
+        rx, ry, rh = xs.item(count), ys.item(count), hs.item(count)
+        ex, ey = ego.x - rx, ego.y - ry
+        lateral_error = -ex * math.sin(rh) + ey * math.cos(rh)
+        heading_error = _principal(ego.heading - rh)
+
+        kappa = np.interp(t0 + _horizon_offsets(n, dt), profile_times, curvature).tolist()
         # Compose the n-step lateral system in floats. Each step's matrix is unit upper
         # triangular [[1, v dt, 0], [0, 1, v dt / L], [0, 0, 1]], which the products keep.
         a01 = a02 = a12 = 0.0
@@ -259,7 +349,7 @@ class LQRController:
             a01 += p
             a12 += q
             b0, b1, b2 = b0 + p * b1, b1 + q * b2, b2 + dt
-            g0, g1 = g0 + p * g1, g1 - vk * float(kappa[k]) * dt
+            g0, g1 = g0 + p * g1, g1 - vk * kappa[k] * dt
         x0, x1, x2 = lateral_error, heading_error, ego.steering
         e0 = x0 + a01 * x1 + a02 * x2 + g0
         e1 = _principal(x1 + a12 * x2 + g1)

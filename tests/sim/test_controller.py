@@ -221,3 +221,111 @@ def test_perfect_tracking_lands_on_the_plan():
 def test_unknown_controller_names_the_choices():
     with pytest.raises(DualadError, match="lqr, perfect"):
         build_controller("mpc")
+
+
+# ------------------------------------------------------------------ pinned outputs on fixed references
+def _pinned_references() -> dict[str, tuple[EgoState, Trajectory]]:
+    """Five fixed (ego, trajectory) pairs covering the tracker's branches.
+
+    IDM-like plans (17 states over 8 s), a log-replay-like plan (151 states at 0.1 s), a heading
+    that crosses +-pi, a start time off the microsecond grid, a plan that starts before the ego's
+    time and ends inside the look-ahead, and a creeping speed just above the stopping threshold.
+    """
+    refs = {}
+    t = 2.3 + np.arange(17) * 0.5
+    s = 8.0 * (t - 2.3) + 0.3 * (t - 2.3) ** 2
+    h = 0.4 + 0.01 * s
+    refs["idm_curve"] = (
+        EgoState(t=2.3, x=0.2, y=-0.3, heading=0.42, vx=7.5, ax=0.2, steering=0.01, yaw_rate=0.05),
+        Trajectory(t, 10.0 + 100 * (np.sin(h) - np.sin(0.4)), -5.0 - 100 * (np.cos(h) - np.cos(0.4)), h,
+                   8.0 + 0.6 * (t - 2.3)))
+    t = 10.0000003 + np.arange(17) * 0.5
+    s = 12.0 * (t - t[0]) - 0.5 * (t - t[0]) ** 2
+    hu = math.pi - 0.2 + 0.015 * s
+    hw = (hu + math.pi) % (2 * math.pi) - math.pi
+    refs["wrap_decel"] = (
+        EgoState(t=10.0000003, x=-0.1, y=0.15, heading=-math.pi + 0.05 - 0.2 + 1e-3, vx=12.3, steering=-0.02),
+        Trajectory(t, 66.7 * np.sin(hu) - 66.7 * np.sin(hu[0]), -66.7 * np.cos(hu) + 66.7 * np.cos(hu[0]), hw,
+                   12.0 - (t - t[0])))
+    t = 4.0 + np.arange(151) * 0.1
+    tau = t - 4.0
+    x = 9.0 * tau + 0.2 * tau ** 2
+    y = 3.0 * np.sin(0.3 * tau)
+    h = np.arctan2(np.gradient(y, t), np.gradient(x, t))
+    refs["log_scurve"] = (
+        EgoState(t=4.0, x=0.05, y=0.1, heading=0.8, vx=9.4, ax=-0.3, steering=0.03),
+        Trajectory(t, x, y, h, np.hypot(np.gradient(x, t), np.gradient(y, t))))
+    t = 0.95 + np.arange(25) * 0.1
+    x = 5.0 * (t - 0.95)
+    refs["short_late"] = (
+        EgoState(t=1.0, x=0.3, y=0.4, heading=-0.05, vx=4.0, steering=0.0),
+        Trajectory(t, x, 0.02 * x ** 1.5, np.arctan(0.03 * x ** 0.5), np.full(25, 5.0)))
+    t = 7.0 + np.arange(17) * 0.5
+    refs["creep"] = (
+        EgoState(t=7.0, x=0.0, y=0.05, heading=0.01, vx=0.3, steering=0.0),
+        Trajectory(t, 0.25 * (t - 7.0), np.zeros(17), np.zeros(17), np.full(17, 0.25)))
+    return refs
+
+
+# Values of the dense pseudo-inverse formulation of C.4 (the fits of _nuplan_dense_fits above,
+# then the tracker's targets, errors and LQR laws), computed before the tracker was optimised;
+# the previous banded implementation agreed with them to 2e-12. Per reference: the first
+# commands (acceleration m/s^2, steering rate rad/s), and (x, y, heading, vx, steering) after
+# 30 closed-loop LQR + bicycle steps along the same trajectory.
+PINNED = {
+    "idm_curve": ((1.0483142166462933, -0.9382310599437643),
+                  (25.459026839359407, 2.4898205699956404, 0.4867041089577131, 9.749285825675654,
+                   0.19343817477254224)),
+    "wrap_decel": ((-1.267155643711901, 0.13974111024917332),
+                   (-31.88498640988094, -1.076547631454159, -2.803547015099033, 9.069286783572734,
+                    0.03278625230419203)),
+    "log_scurve": ((0.05343830403199008, -1.1180610102325845),
+                   (26.254438158479534, 0.5119096037681418, -0.10694021790350039, 10.200711037043456,
+                    0.16051596815001187)),
+    "short_late": ((0.9203190631800546, 0.12478774465668238),
+                   (14.221050563825731, 1.0146056395985261, 0.14479541816841168, 4.994626309062874,
+                    0.012953842480859748)),
+    "creep": ((-0.04545454545454719, -0.004041043784032307),
+              (0.8037900382714724, 0.05780862318239558, 0.009081623554694218, 0.2515087498427759,
+               -0.007252402761999305)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(PINNED))
+def test_tracker_reproduces_the_dense_pseudo_inverse_formulation(name):
+    ego, traj = _pinned_references()[name]
+    ctrl = LQRController()
+    commands, closed = PINNED[name]
+    np.testing.assert_allclose(ctrl.commands(ego, traj), commands, rtol=1e-9, atol=1e-9)
+    for _ in range(30):
+        ego = ctrl.step(ego, traj, round(ego.t + 0.1, 9))
+    np.testing.assert_allclose((ego.x, ego.y, ego.heading, ego.vx, ego.steering), closed,
+                               rtol=1e-9, atol=1e-9)
+
+
+def test_tracker_matches_the_dense_fits_on_a_heading_that_crosses_pi():
+    # The resampled heading must be continuous across the +-pi seam (nuPlan unwraps it), or the
+    # curvature fit would see a 2 pi jump.
+    ego, traj = _pinned_references()["wrap_decel"]
+    times, poses = resample_reference(traj, CFG.discretization_time)
+    assert np.abs(np.diff(poses[:, 2])).max() < 0.1
+    assert poses[-1, 2] > math.pi  # unwrapped, not folded back
+    v, k = velocity_curvature_profiles(poses, CFG)
+    v_ref, k_ref = _nuplan_dense_fits(poses, CFG.discretization_time)
+    np.testing.assert_allclose(v, v_ref, rtol=1e-7, atol=1e-7)
+    np.testing.assert_allclose(k, k_ref, rtol=1e-5, atol=1e-7)
+
+
+def test_fits_of_different_lengths_do_not_disturb_each_other():
+    # The data-independent parts of the fits are shared per length M; a fit of one length
+    # must give the same profile before and after fits of other lengths.
+    _, traj = _pinned_references()["log_scurve"]
+    _, poses = resample_reference(traj, CFG.discretization_time)
+    first = velocity_curvature_profiles(poses[:41], CFG)
+    for r in (81, 151, 3, 41):
+        velocity_curvature_profiles(poses[:r], CFG)
+    again = velocity_curvature_profiles(poses[:41], CFG)
+    dense = _nuplan_dense_fits(poses[:41], CFG.discretization_time)
+    np.testing.assert_array_equal(first[0], again[0])
+    np.testing.assert_array_equal(first[1], again[1])
+    np.testing.assert_allclose(first[0], dense[0], rtol=1e-7, atol=1e-7)
