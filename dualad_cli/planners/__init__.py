@@ -4,3 +4,4 @@ Importing this package imports every planner module so that the registry is comp
 """
 
 from dualad_cli.planners import log_replay, idm, lattice_idm  # noqa: F401
+from dualad_cli.planners import frenetix, pdm_closed  # noqa: F401

@@ -1,0 +1,362 @@
+"""The PDM scorer: nuPlan's closed-loop metrics re-implemented on short simulated proposals.
+
+tuplan_garage's ``pdm_scorer.py`` (spec D.4) scores every simulated proposal (P proposals x T
+states, T = 41 for 4 s at 0.1 s) against constant-velocity forecasts of the other objects:
+
+* multipliers: no at-fault collision (0 for an agent, 0.5 for a static object), drivable area
+  (0 if a corner leaves the drivable area), driving direction (1 / 0.5 / 0 by the longest
+  oncoming stretch: < 2 m, < 6 m, more);
+* weighted: progress along the centreline 5, time to collision 5, comfort 2 (denominator 12);
+* score = product of multipliers x weighted mean; the best proposal is the first argmax.
+
+Geometry is batched: every ego box of every proposal and state is tested against every forecast
+box of the same step with a separating-axis test in numpy, after a circle pre-filter, so the
+cost is a handful of array operations whatever P, T and the number of objects are.
+
+Deviations from tuplan, all because the inputs differ: the drivable-area test uses the map's
+drivable-area union (lanes, road surface, intersections, car parks) rather than the lanes within
+50 m; a TTC or collision hit with a token is classified at its first contact only (tuplan's
+ignore lists have the same effect in practice).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from scipy.signal import savgol_filter
+
+from dualad_cli.geometry import box_corners, unwrap_angle
+from dualad_cli.scenario.map_index import MapIndex
+from dualad_cli.scenario.model import VehicleParams
+
+
+@dataclass(frozen=True, slots=True)
+class PDMScorerConfig:
+    """Constants of the PDM scorer with their sources (tuplan_garage pdm_scorer.py unless noted)."""
+
+    weight_progress: float = 5.0  # tuplan: ego_progress weight 5
+    weight_ttc: float = 5.0  # tuplan: time_to_collision weight 5
+    weight_comfort: float = 2.0  # tuplan: comfortable weight 2
+    #: Static-object at-fault collision multiplier (tuplan: 0.5; agents give 0).
+    object_collision_score: float = 0.5
+    #: Progress below this for every proposal makes progress 1 for all valid ones (tuplan: 0.1 m).
+    progress_distance_threshold: float = 0.1
+    #: Driving direction thresholds (nuPlan yaml: compliance 2 m, violation 6 m).
+    direction_compliance_m: float = 2.0
+    direction_violation_m: float = 6.0
+    #: TTC look-ahead offsets (tuplan: 0, 0.3, 0.6, 0.9 s) and the ego-stopped speed (5e-3 m/s).
+    ttc_offsets_s: tuple[float, ...] = (0.0, 0.3, 0.6, 0.9)
+    ttc_stopped_speed: float = 0.005
+    #: Stopped threshold for ego and tracks at a collision (nuPlan: 0.05 m/s).
+    stopped_speed: float = 0.05
+    #: Relative angle limits (nuPlan idm/utils.py): ahead < 30 deg, behind > 150 deg.
+    ahead_angle: float = np.deg2rad(30.0)
+    behind_angle: float = np.deg2rad(150.0)
+    #: Comfort bounds (nuPlan ego_*_statistics.yaml; tuplan pdm_comfort_metrics.py). The lateral
+    #: bound (4.89 m/s^2) is left out: the bicycle model's lateral acceleration is always 0.
+    min_lon_accel: float = -4.05
+    max_lon_accel: float = 2.40
+    max_abs_yaw_accel: float = 1.93
+    max_abs_yaw_rate: float = 0.95
+    max_abs_lon_jerk: float = 4.13
+    max_abs_jerk: float = 8.37
+
+
+@dataclass(frozen=True, slots=True)
+class ProposalStates:
+    """Simulated proposals, shapes (P, T): rear-axle pose, speed, acceleration (m/s^2), yaw rate."""
+
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    v: np.ndarray
+    ax: np.ndarray
+    dt: float
+
+
+@dataclass(frozen=True, slots=True)
+class Forecast:
+    """Constant-velocity forecasts of the scored objects over F >= T + 9 steps of ``dt``.
+
+    ``corners`` (F, M, 4, 2) FL, RL, RR, FR; ``center`` (F, M, 2); ``heading``, ``speed`` (M,)
+    box heading (rad) and |v| (m/s); ``is_agent`` (M,) vehicle/pedestrian/bicycle (static objects
+    are always stopped and cost 0.5 when hit).
+    """
+
+    corners: np.ndarray
+    center: np.ndarray
+    heading: np.ndarray
+    speed: np.ndarray
+    is_agent: np.ndarray
+
+    @property
+    def num_objects(self) -> int:
+        return int(self.heading.shape[0])
+
+
+@dataclass(frozen=True, slots=True)
+class ScoreResult:
+    """Per-proposal results, shapes (P,). ``collision_step`` is the first at-fault step (inf if none)."""
+
+    score: np.ndarray
+    collision: np.ndarray
+    drivable: np.ndarray
+    direction: np.ndarray
+    progress: np.ndarray
+    ttc: np.ndarray
+    comfort: np.ndarray
+    collision_step: np.ndarray
+
+    @property
+    def best(self) -> int:
+        """Index of the best proposal; ties go to the first (np.argmax)."""
+        return int(np.argmax(self.score))
+
+
+# ---------------------------------------------------------------------------- geometry helpers
+def _axes(corners: np.ndarray) -> np.ndarray:
+    """Two edge normals of boxes (..., 4, 2) (boxes have two edge directions). Shape (..., 2, 2)."""
+    e = np.stack([corners[..., 1, :] - corners[..., 0, :], corners[..., 2, :] - corners[..., 1, :]], -2)
+    return np.stack([-e[..., 1], e[..., 0]], -1)
+
+
+def _separated(a: np.ndarray, b: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """Whether point sets a (..., Ka, 2) and b (..., Kb, 2) are strictly separated on any axis."""
+    pa = np.einsum("...kd,...jd->...jk", a, axes)
+    pb = np.einsum("...kd,...jd->...jk", b, axes)
+    return np.any((pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1)), -1)
+
+
+def boxes_intersect(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Separating-axis test of oriented boxes a, b (K, 4, 2), pairwise. Touching counts (shapely's
+    ``intersects``). Shape (K,) bool."""
+    axes = np.concatenate([_axes(a), _axes(b)], -2)
+    return ~_separated(a, b, axes)
+
+
+def segment_intersects_box(p: np.ndarray, q: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """Whether segments p-q (K, 2) meet boxes (K, 4, 2): SAT with the box normals and the
+    segment normal. Shape (K,) bool."""
+    seg = np.stack([p, q], -2)
+    d = q - p
+    axes = np.concatenate([_axes(box), np.stack([-d[:, 1], d[:, 0]], -1)[:, None]], -2)
+    return ~_separated(seg, box, axes)
+
+
+def _relative_angle(x, y, heading, px, py) -> np.ndarray:
+    """nuPlan's theta_rel: angle (rad, [0, pi]) between the ego heading and the direction from the
+    ego rear axle to the object centre."""
+    dx, dy = px - x, py - y
+    norm = np.maximum(np.hypot(dx, dy), 1e-9)
+    return np.arccos(np.clip((np.cos(heading) * dx + np.sin(heading) * dy) / norm, -1.0, 1.0))
+
+
+def _candidate_pairs(ego_xy: np.ndarray, ego_r: float, obj_xy: np.ndarray, obj_r: np.ndarray):
+    """Index pairs (proposal-state rows, object columns) whose bounding circles overlap.
+
+    ``ego_xy`` (P, T, 2) against ``obj_xy`` (T, M, 2): the circle pre-filter that keeps the
+    separating-axis test to the few pairs that can touch."""
+    diff = ego_xy[:, :, None, :] - obj_xy[None]
+    close = np.einsum("ptmd,ptmd->ptm", diff, diff) <= (ego_r + obj_r[None, None]) ** 2
+    return np.nonzero(close)
+
+
+# ---------------------------------------------------------------------------- the scorer
+class PDMScorer:
+    """Scores batches of simulated proposals on one map (built once per planner)."""
+
+    def __init__(self, map_index: MapIndex, route_lane_ids: set[int], params: VehicleParams,
+                 cfg: PDMScorerConfig | None = None):
+        self.cfg = cfg or PDMScorerConfig()
+        self.map = map_index
+        self.params = params
+        self.route_lanes = np.zeros(len(map_index.lanes) + 1, bool)
+        self.route_lanes[list(route_lane_ids)] = True
+        self._intersection = map_index.intersection_area
+        self._drivable = map_index.drivable_area
+
+    # -------------------------------------------------------------------- area flags
+    def area_flags(self, corners: np.ndarray, center: np.ndarray, rear: np.ndarray):
+        """Per-state flags (P, T): multiple_lanes, non_drivable, oncoming, in_intersection.
+
+        ``corners`` (P, T, 4, 2), ``center`` and ``rear`` (P, T, 2) rear axle."""
+        shape = center.shape[:2]
+        n = int(np.prod(shape))
+        pts = corners.reshape(n * 4, 2)
+        non_drivable = ~shapely.contains_xy(self._drivable, pts[:, 0], pts[:, 1]).reshape(n, 4).all(1)
+        # Lane containment of corners: (corner point, lane) pairs; count per (state, lane).
+        hit_pt, hit_lane = self.map.lane_tree.query(shapely.points(pts), predicate="within")
+        state = hit_pt // 4
+        num_lanes = len(self.map.lanes)
+        key = state * num_lanes + hit_lane
+        uniq, counts = np.unique(key, return_counts=True)
+        u_state = uniq // num_lanes
+        lanes_touched = np.bincount(u_state, minlength=n)
+        all_four = np.bincount(u_state[counts == 4], minlength=n) > 0
+        multiple_lanes = (lanes_touched > 1) & ~all_four
+        c_pt, c_lane = self.map.lane_tree.query(shapely.points(center.reshape(n, 2)), predicate="within")
+        on_route = np.zeros(n, bool)
+        on_route[c_pt[self.route_lanes[c_lane]]] = True
+        rr = rear.reshape(n, 2)
+        in_inter = shapely.contains_xy(self._intersection, rr[:, 0], rr[:, 1])
+        if self.map.is_connector.any():
+            r_pt, r_lane = self.map.lane_tree.query(shapely.points(rr), predicate="within")
+            in_inter[r_pt[self.map.is_connector[r_lane]]] = True
+        return (multiple_lanes.reshape(shape), non_drivable.reshape(shape),
+                ~on_route.reshape(shape), in_inter.reshape(shape))
+
+    # -------------------------------------------------------------------- metrics
+    def score(self, states: ProposalStates, forecast: Forecast, centerline_progress) -> ScoreResult:
+        """Score P proposals. ``centerline_progress(points (K, 2)) -> s (K,)`` projects centres on
+        the centreline (progress is always measured there)."""
+        cfg, p = self.cfg, self.params
+        num_p, num_t = states.x.shape
+        cx = states.x + p.rear_axle_to_center * np.cos(states.heading)
+        cy = states.y + p.rear_axle_to_center * np.sin(states.heading)
+        center = np.stack([cx, cy], -1)
+        corners = box_corners(cx, cy, states.heading, p.length, p.width)
+        rear = np.stack([states.x, states.y], -1)
+        multi, non_drv, oncoming, in_inter = self.area_flags(corners, center, rear)
+
+        collision, coll_step, ignored = self._collisions(states, corners, center, forecast, multi | non_drv)
+        drivable = np.where(non_drv.any(1), 0.0, 1.0)
+        direction = self._direction(center, oncoming)
+        multiplier = collision * drivable * direction
+
+        s = centerline_progress(np.stack([center[:, 0], center[:, -1]], 1).reshape(-1, 2)).reshape(num_p, 2)
+        raw = np.maximum(0.0, s[:, 1] - s[:, 0]) * multiplier
+        if raw.max() > cfg.progress_distance_threshold:
+            progress = raw / raw.max()
+        else:
+            progress = np.where(multiplier > 0.0, 1.0, 0.0)
+        ttc = self._ttc(states, forecast, ignored, multi | non_drv | in_inter)
+        comfort = self._comfort(states)
+        weighted = (cfg.weight_progress * progress + cfg.weight_ttc * ttc + cfg.weight_comfort * comfort) / (
+            cfg.weight_progress + cfg.weight_ttc + cfg.weight_comfort)
+        return ScoreResult(multiplier * weighted, collision, drivable, direction, progress, ttc,
+                           comfort, coll_step)
+
+    def _collisions(self, states: ProposalStates, corners, center, fc: Forecast, loose: np.ndarray):
+        """At-fault collision multiplier (P,), first at-fault step (P,), ignore mask (P, M).
+
+        ``loose`` (P, T): ego across lanes or off the drivable area (a lateral hit is then at fault).
+        """
+        cfg, p = self.cfg, self.params
+        num_p, num_t = states.x.shape
+        m = fc.num_objects
+        score = np.ones(num_p)
+        step = np.full(num_p, np.inf)
+        ignored = np.zeros((num_p, m), bool)
+        if m == 0:
+            return score, step, ignored
+        ego_r = 0.5 * float(np.hypot(p.length, p.width))
+        obj_r = 0.5 * np.hypot(*(fc.corners[0, :, 0] - fc.corners[0, :, 2]).T)
+        pi, ti, mi = _candidate_pairs(center, ego_r, fc.center[:num_t], obj_r)
+        if pi.size == 0:
+            return score, step, ignored
+        hit = boxes_intersect(corners[pi, ti], fc.corners[ti, mi])
+        pi, ti, mi = pi[hit], ti[hit], mi[hit]
+        if pi.size == 0:
+            return score, step, ignored
+        # First contact per (proposal, object): pairs are in (p, t, m) order, so sort by (p, m, t).
+        order = np.lexsort((ti, mi, pi))
+        pi, ti, mi = pi[order], ti[order], mi[order]
+        first = np.ones(pi.size, bool)
+        first[1:] = (pi[1:] != pi[:-1]) | (mi[1:] != mi[:-1])
+        pi, ti, mi = pi[first], ti[first], mi[first]
+
+        ego_stopped = states.v[pi, ti] <= cfg.stopped_speed
+        track_stopped = ~fc.is_agent[mi] | (fc.speed[mi] <= cfg.stopped_speed)
+        obj_c = fc.center[ti, mi]
+        rel = _relative_angle(states.x[pi, ti], states.y[pi, ti], states.heading[pi, ti],
+                              obj_c[:, 0], obj_c[:, 1])
+        behind = rel > cfg.behind_angle
+        front = segment_intersects_box(corners[pi, ti, 0], corners[pi, ti, 3], fc.corners[ti, mi])
+        at_fault = ~ego_stopped & (track_stopped | (~behind & (front | loose[pi, ti])))
+        value = np.where(fc.is_agent[mi], 0.0, cfg.object_collision_score)
+        np.minimum.at(score, pi[at_fault], value[at_fault])
+        np.minimum.at(step, pi[at_fault], ti[at_fault].astype(float))
+        ignored[pi[~at_fault], mi[~at_fault]] = True
+        return score, step, ignored
+
+    def _direction(self, center: np.ndarray, oncoming: np.ndarray) -> np.ndarray:
+        """Driving-direction multiplier (P,) from the longest run of oncoming progress (m)."""
+        cfg = self.cfg
+        step = np.hypot(*np.moveaxis(np.diff(center, axis=1), -1, 0))  # (P, T-1)
+        on = oncoming[:, 1:]
+        cs = np.cumsum(np.where(on, step, 0.0), 1)
+        # Runs restart where the flag is off: subtract the running total reached at the last off.
+        base = np.maximum.accumulate(np.where(on, 0.0, cs), 1)
+        longest = (cs - base).max(1) if cs.shape[1] else np.zeros(len(center))
+        return np.where(longest < cfg.direction_compliance_m, 1.0,
+                        np.where(longest < cfg.direction_violation_m, 0.5, 0.0))
+
+    def _ttc(self, states: ProposalStates, fc: Forecast, ignored: np.ndarray, loose: np.ndarray) -> np.ndarray:
+        """Time-to-collision score (P,): 0 if a projected ego box meets an object ahead (or not
+        behind while ``loose``: across lanes, off-road or in an intersection) within 0.9 s."""
+        cfg, p = self.cfg, self.params
+        num_p, num_t = states.x.shape
+        out = np.ones(num_p)
+        if fc.num_objects == 0:
+            return out
+        offsets = np.rint(np.asarray(cfg.ttc_offsets_s) / states.dt).astype(int)  # steps
+        tau = offsets * states.dt
+        c, s = np.cos(states.heading), np.sin(states.heading)
+        # Projected rear axles (P, T, K) and their boxes; objects at step t + offset.
+        px = states.x[..., None] + tau * states.v[..., None] * c[..., None]
+        py = states.y[..., None] + tau * states.v[..., None] * s[..., None]
+        hd = np.broadcast_to(states.heading[..., None], px.shape)
+        d = p.rear_axle_to_center
+        cx, cy = px + d * np.cos(hd), py + d * np.sin(hd)
+        t_obj = np.minimum(np.arange(num_t)[:, None] + offsets[None], fc.center.shape[0] - 1)  # (T, K)
+        ego_r = 0.5 * float(np.hypot(p.length, p.width))
+        obj_r = 0.5 * np.hypot(*(fc.corners[0, :, 0] - fc.corners[0, :, 2]).T)
+        ego_xy = np.stack([cx, cy], -1).reshape(num_p, num_t * len(offsets), 2)
+        obj_xy = fc.center[t_obj.ravel()]  # (T*K, M, 2)
+        pi, tk, mi = _candidate_pairs(ego_xy, ego_r, obj_xy, obj_r)
+        ti = tk // len(offsets)
+        keep = (states.v[pi, ti] >= cfg.ttc_stopped_speed) & ~ignored[pi, mi]
+        pi, tk, ti, mi = pi[keep], tk[keep], ti[keep], mi[keep]
+        if pi.size == 0:
+            return out
+        ego_box = box_corners(cx.reshape(num_p, -1)[pi, tk], cy.reshape(num_p, -1)[pi, tk],
+                              hd.reshape(num_p, -1)[pi, tk], p.length, p.width)
+        hit = boxes_intersect(ego_box, fc.corners[t_obj.ravel()[tk], mi])
+        pi, tk, ti, mi = pi[hit], tk[hit], ti[hit], mi[hit]
+        if pi.size == 0:
+            return out
+        # Only the first hit of each (proposal, object) counts; a harmless one ignores the token.
+        order = np.lexsort((tk, mi, pi))
+        pi, tk, ti, mi = pi[order], tk[order], ti[order], mi[order]
+        first = np.ones(pi.size, bool)
+        first[1:] = (pi[1:] != pi[:-1]) | (mi[1:] != mi[:-1])
+        pi, tk, ti, mi = pi[first], tk[first], ti[first], mi[first]
+        obj_c = fc.center[t_obj.ravel()[tk], mi]
+        rel = _relative_angle(px.reshape(num_p, -1)[pi, tk], py.reshape(num_p, -1)[pi, tk],
+                              states.heading[pi, ti], obj_c[:, 0], obj_c[:, 1])
+        critical = (rel < cfg.ahead_angle) | ((rel <= cfg.behind_angle) & loose[pi, ti])
+        out[pi[critical]] = 0.0
+        return out
+
+    def _comfort(self, states: ProposalStates) -> np.ndarray:
+        """Comfort (P,): 1 if the six nuPlan bounds hold at every state (Savitzky-Golay over the
+        whole horizon, as tuplan's pdm_comfort_metrics)."""
+        cfg = self.cfg
+        num_t = states.x.shape[1]
+        dt = states.dt
+        win = num_t if num_t % 2 == 1 else num_t - 1
+        if win < 5:
+            return np.ones(states.x.shape[0])
+        acc = savgol_filter(states.ax, win, 2, axis=1, mode="interp")
+        jerk = savgol_filter(acc, win, 2, deriv=1, delta=dt, axis=1, mode="interp")
+        # Jerk magnitude: the derivative of |a|; simulated lateral acceleration is 0 (bicycle).
+        jerk_mag = savgol_filter(np.abs(acc), win, 2, deriv=1, delta=dt, axis=1, mode="interp")
+        hd = np.apply_along_axis(unwrap_angle, 1, states.heading)
+        yaw_rate = savgol_filter(hd, win, 2, deriv=1, delta=dt, axis=1, mode="interp")
+        yaw_acc = savgol_filter(hd, win, 3, deriv=2, delta=dt, axis=1, mode="interp")
+        ok = ((acc > cfg.min_lon_accel) & (acc < cfg.max_lon_accel)
+              & (np.abs(yaw_acc) < cfg.max_abs_yaw_accel) & (np.abs(yaw_rate) < cfg.max_abs_yaw_rate)
+              & (np.abs(jerk) < cfg.max_abs_lon_jerk) & (np.abs(jerk_mag) < cfg.max_abs_jerk))
+        return ok.all(1).astype(float)
