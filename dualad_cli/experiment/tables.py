@@ -192,22 +192,34 @@ def variant_label(planner: str, llm: str, encoder: str) -> str:
 
 def rich_table(summary: Summary, title: str = "Closed-loop scores (0-100)") -> Table:
     """The main table for the terminal: one variant column, then per mode the score, its delta
-    to the bare planner, the score with failures as 0, and jobs/failed."""
+    to the bare planner, the score with failures as 0, and jobs/failed.
+
+    Columns that would say nothing are left out so the table fits a narrow terminal: the delta
+    when no planner runs with a language model, the failed-as-0 score when nothing failed.
+    The Markdown and CSV summaries always keep every column.
+    """
     table = Table(title=title)
     df = summary.wide
     table.add_column("planner", no_wrap=True)
     labels = [m for m in MODE_LABEL.values() if m in df.columns]
+    with_llm = bool((df["llm"].astype(str) != "none").any()) if len(df) else False
+    any_failed = any(int(v) > 0 for lb in labels for v in df[f"{lb} failed"].fillna(0))
     for label in labels:
         table.add_column(label, justify="right", no_wrap=True)
-        table.add_column("delta", justify="right", no_wrap=True)
-        table.add_column("fail=0", justify="right", no_wrap=True)
+        if with_llm:
+            table.add_column("delta", justify="right", no_wrap=True)
+        if any_failed:
+            table.add_column("fail=0", justify="right", no_wrap=True)
         table.add_column("n/failed", justify="right", no_wrap=True)
     for rec in df.to_dict("records"):
         cells = [variant_label(str(rec["planner"]), str(rec["llm"]), str(rec["encoder"]))]
         for label in labels:
-            cells += [_cell(rec[label]), _cell(rec[f"{label} delta"], signed=True),
-                      _cell(rec[f"{label} (fail=0)"]),
-                      f"{rec[f'{label} n']}/{rec[f'{label} failed']}"]
+            cells.append(_cell(rec[label]))
+            if with_llm:
+                cells.append(_cell(rec[f"{label} delta"], signed=True))
+            if any_failed:
+                cells.append(_cell(rec[f"{label} (fail=0)"]))
+            cells.append(f"{rec[f'{label} n']}/{rec[f'{label} failed']}")
         table.add_row(*cells)
     return table
 
