@@ -293,7 +293,9 @@ def trajectory_on_path(path: Polyline, t0: float, dt: float, progress: list[floa
 
     The path poses are centre poses (the IDM state is the box centre); the rear axle lies
     ``rear_axle_to_center`` behind. The first speed is reported capped too: the integration
-    keeps the current speed over the first 0.5 s (DualAD), the contract keeps v <= cap.
+    keeps the current speed over the first 0.5 s (DualAD), the contract keeps v <= cap. A log
+    ego rolling back by millimetres per second starts the integration slightly below 0; the
+    reported speed is floored at 0 like every later IDM state (v = max(0, min(v, cap))).
     """
     q = np.minimum(np.maximum(np.asarray(progress), 0.0), path.length)
     i = np.minimum(np.searchsorted(path.s, q, side="right") - 1, len(path.s) - 2)
@@ -302,7 +304,7 @@ def trajectory_on_path(path: Polyline, t0: float, dt: float, progress: list[floa
     off = params.rear_axle_to_center
     x = path.xy[i, 0] + f * (path.xy[i + 1, 0] - path.xy[i, 0]) - off * np.cos(hd)
     y = path.xy[i, 1] + f * (path.xy[i + 1, 1] - path.xy[i, 1]) - off * np.sin(hd)
-    v = np.minimum(np.asarray(speed), max(speed_cap, 0.0))
+    v = np.clip(np.asarray(speed), 0.0, max(speed_cap, 0.0))
     return Trajectory(t=t0 + dt * np.arange(len(progress)), x=x, y=y, heading=hd, v=v)
 
 
