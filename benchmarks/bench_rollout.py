@@ -25,7 +25,7 @@ from dualad_cli.scenario.model import AgentKind
 from dualad_cli.sim import agents as agents_mod
 from dualad_cli.sim import controller as controller_mod
 from dualad_cli.sim.engine import rollout
-from dualad_cli.sim.state import Mode, Trajectory
+from dualad_cli.sim.state import EgoState, Mode, Trajectory
 from tests.factories import AgentSpec, straight_road_scenario
 
 REPEATS = 7
@@ -46,7 +46,8 @@ class ConstantVelocity:
 
 
 def scene():
-    """Three lanes, 34 vehicles in traffic, 10 pedestrians, 6 cones: 50 agents, 151 steps."""
+    """Three lanes, 34 vehicles in traffic, 10 pedestrians, 6 cones: 50 agents, 151 steps (the
+    ego deletes the vehicles beyond 100 m at the first step: about 11 stay reactive)."""
     specs = [AgentSpec(f"car{i}", -30.0 + 11.0 * i, 3.5 * (i % 3), 6.0 + (i % 4), kind=AgentKind.VEHICLE)
              for i in range(34)]
     specs += [AgentSpec(f"ped{i}", 10.0 + 15.0 * i, -4.0, 1.2, heading=math.pi / 2,
@@ -103,6 +104,30 @@ def report(label: str, row: dict[str, float]) -> None:
           f"agents {row['agents']:6.1f}  engine {rest:5.1f}")
 
 
+def agents_alone(sc, mi, repeats: int = 3 * REPEATS) -> dict[str, float]:
+    """CPU ms of the reactive agents alone over one rollout (set-up + every ``advance``), fed
+    the ego states of a constant-velocity rollout; best of ``repeats``. Also the same with the
+    full agent x obstacle check at every step (pair_refresh_steps = 1), which chooses the same
+    leaders: the difference is what reusing the candidate pairs saves."""
+    ref = rollout(sc, ConstantVelocity(), mode=Mode.REACTIVE, map_index=mi)
+    e = ref.ego
+    egos = [EgoState(t=float(e.t[i]), x=float(e.x[i]), y=float(e.y[i]), heading=float(e.heading[i]),
+                     vx=float(e.vx[i]), vy=float(e.vy[i])) for i in range(len(e.x) - 1)]
+    dts = np.diff(sc.timestamps)
+    out = {}
+    for label, cfg in (("agents", None), ("agents_full_check", agents_mod.IDMAgentsConfig(pair_refresh_steps=1))):
+        best = math.inf
+        for _ in range(repeats):
+            c0 = time.process_time()
+            model = agents_mod.ReactiveAgents(sc, mi, sc.num_steps - 1, cfg)
+            for i, ego in enumerate(egos):
+                model.advance(i, ego, float(dts[i]))
+            best = min(best, time.process_time() - c0)
+        out[label] = 1e3 * best
+    out["steps"] = len(egos)
+    return out
+
+
 def main() -> None:
     sc = scene()
     mi = MapIndex(sc.map)
@@ -122,6 +147,12 @@ def main() -> None:
         for mode in (Mode.NON_REACTIVE, Mode.REACTIVE):
             row = measure(sc, lambda: build_planner(name, PlannerContext(sc, mi)), mode, "lqr", mi)
             report(f"{name} {mode.value:>2} lqr", row)
+    a = agents_alone(sc, mi)
+    n = a["steps"]
+    print(f"{'reactive agents alone (cpu)':34s} {a['agents']:7.1f} ms/rollout  "
+          f"({1e3 * a['agents'] / n:5.1f} us/step)   full check every step "
+          f"{a['agents_full_check']:6.1f} ms ({1e3 * a['agents_full_check'] / n:5.1f} us/step)")
+    print("load average (1, 5, 15 min): " + ", ".join(f"{v:.2f}" for v in os.getloadavg()))
 
 
 if __name__ == "__main__":

@@ -9,10 +9,14 @@ Both models share one small interface used by the engine:
 
 The reactive model follows nuPlan's IDM agents (spec C.5) with state as arrays over agents: paths
 are padded (K, G) arrays resampled at an even arc-length spacing, stored once per route change,
-and one step is a fixed number of array operations whatever the number of agents (about a hundred
-numpy calls: the step's cost is their count, not the array sizes). Per-agent Python work happens
-only at spawning, when a route is extended (once every few seconds per agent) and when an agent
-is deleted.
+and one step is a fixed number of array operations whatever the number of agents (the step's cost
+is their count more than the array sizes). The leader search projects only candidate (agent,
+obstacle) pairs; the agent x obstacle table that picks them is built once every
+``pair_refresh_steps`` steps, with bounds on how far everything can move meanwhile, so that the
+leaders are exactly those of a full check at every step (``ReactiveAgents._refresh_pairs``).
+Per-agent Python work happens only at spawning, when a route is extended (once every few seconds
+per agent; a route held at a red light is asked again only when a light changes) and when an
+agent is deleted.
 
 Simplifications against nuPlan's sequential per-agent update, all documented where they act:
 
@@ -37,6 +41,7 @@ from typing import Protocol
 import numpy as np
 import shapely
 
+from dualad_cli.errors import DualadError
 from dualad_cli.geometry import Polyline, box_polygons, wrap_angle
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import AgentKind, LightStatus, Scenario, Tracks
@@ -81,6 +86,17 @@ class IDMAgentsConfig:
     corridor_stride: int = 2
     #: How far along the path-to-go obstacles are searched (ours; nuPlan: the whole path-to-go).
     corridor_horizon: float = 120.0
+    #: Steps served by one full agent x obstacle corridor check (ours). The check keeps every
+    #: pair that can meet the corridor within that many steps, by bounds on how far agents and
+    #: objects can move meanwhile, so the leaders are those of a full check at every step;
+    #: 1 checks at every step.
+    pair_refresh_steps: int = 8
+    #: Slack (m) of that check against rounding; it only ever keeps more pairs (ours).
+    pair_slack: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if self.pair_refresh_steps < 1:
+            raise DualadError(f"IDM agents: pair_refresh_steps must be >= 1, got {self.pair_refresh_steps}")
 
 
 class AgentModel(Protocol):
@@ -145,6 +161,7 @@ class _LaneCache:
             np.array([map_index.index_of[s] for s in map_index.outgoing[lid]], dtype=int)
             for lid in map_index.lane_ids
         ]
+        self.dead_end = np.array([o.size == 0 for o in self.outgoing], dtype=bool)
         self.stop_lines: dict[int, np.ndarray] = {}
         for sl in map_index.map.stop_lines:
             if sl.lane_connector_id in map_index.index_of:
@@ -269,6 +286,15 @@ class ReactiveAgents:
         self._ol_u = np.exp(1j * log.heading[:, ol])
         self._ol_valid = log.valid[:, ol]
         self._ol_half = (0.5 * log.length[ol], 0.5 * log.width[ol])
+        self._ol_all_valid = self._ol_valid.all(axis=1).tolist()  # (T,) Python bools
+        # The same positions with invalid steps at -+inf: their min / max over a few steps is
+        # the bounding box of where an object can be while a set of candidate pairs is reused.
+        ox, oy, ov = log.x[:, ol], log.y[:, ol], self._ol_valid
+        self._ol_lo = (np.where(ov, ox, np.inf), np.where(ov, oy, np.inf))
+        self._ol_hi = (np.where(ov, ox, -np.inf), np.where(ov, oy, -np.inf))
+        # Largest log time step: with the speed it bounds how far anything moves per step.
+        ts = np.asarray(scenario.timestamps, dtype=float)
+        self._dt_log = float(np.max(np.diff(ts))) if ts.size > 1 else 0.0
 
         # Traffic lights by lane index: column into the status table, -1 without a light. The
         # table gets one extra never-RED column so that lanes without a light index it directly.
@@ -283,6 +309,10 @@ class ReactiveAgents:
         self._status = np.full((max(tl.status.shape[0], 1), nl + 1), -1, dtype=int)
         self._status[:tl.status.shape[0], :nl] = tl.status
         self._light_slot = np.where(self._has_light, self._light_col, nl)
+        # Light epoch of every step: it grows whenever any status changes. A route blocked by
+        # its lights stays blocked while the epoch is the same, so it is not asked again.
+        changed = np.any(self._status[1:] != self._status[:-1], axis=1)
+        self._epoch = np.concatenate([[0], np.cumsum(changed)])
 
         h = max(1, int(math.ceil(cfg.corridor_horizon / (cfg.path_resolution * cfg.corridor_stride))))
         self._win_offsets = cfg.corridor_stride * np.arange(1, h + 1)
@@ -363,6 +393,7 @@ class ReactiveAgents:
         limits = mi.speed_limits[[c[1] for c in chosen]] if k else np.zeros(0)
         self.v_target = np.where(np.isfinite(limits) & (limits > 0), limits, cfg.target_velocity)
         self.extension = np.zeros(k)
+        self._blocked = np.full(k, -1)  # light epoch at which a route was found blocked, or -1
         self.route = np.full((k, cfg.max_route_segments), -1, dtype=int)
         self.stop_s = np.full((k, cfg.max_route_segments), np.nan)
         g = max([len(lanes.paths[c[1]].s) for c in chosen], default=2)
@@ -418,12 +449,24 @@ class ReactiveAgents:
         self._ilast = (self._off + self.npts - 1)[:, None]
         self._pzf, self._puf = self._pz.reshape(-1), self._pu.reshape(-1)
         self._psf, self._phf = self._ps.reshape(-1), self._ph.reshape(-1)
+        # Length (floored at 1e-12 m) and complex delta of the segment leaving every flat point
+        # (the one leaving a row's last point is never used: the index stops before it).
+        self._seg_len = np.ones(k * g)
+        self._seg_dz = np.zeros(k * g, dtype=complex)
+        if k * g > 1:
+            self._seg_len[:-1] = np.maximum(self._psf[1:] - self._psf[:-1], 1e-12)
+            self._seg_dz[:-1] = self._pzf[1:] - self._pzf[:-1]
         last = self.route[np.arange(k), np.sum(self.route >= 0, axis=1) - 1]
         lim = self.map_index.speed_limits[last] if k else np.zeros(0)
         self.v_target = np.where(np.isfinite(lim) & (lim > 0), lim, self.v_target)
-        self._need = cfg.minimum_path_length + self.v_target * cfg.headway_time
+        # Path left below which the route is extended; never for a route ending in a dead end
+        # (no outgoing lane can ever be appended, whatever the lights).
+        self._need = np.where(self.lanes.dead_end[last], -np.inf,
+                              cfg.minimum_path_length + self.v_target * cfg.headway_time)
         self._route_slot = np.where(self.route >= 0, self._light_slot[np.maximum(self.route, 0)],
                                     self._status.shape[1] - 1)
+        # Without a light on any route no stop line can lead, and the step skips them.
+        self._route_lit = bool(np.any(self._route_slot != self._status.shape[1] - 1))
         self._half_l = 0.5 * self.length
         self._half_w = 0.5 * self.width
         # Obstacles: ego (column 0), agents (1..K), open-loop objects (K+1..J-1); then the
@@ -441,6 +484,8 @@ class ReactiveAgents:
         self._win = np.zeros((k, self._win_offsets.size + 1), dtype=complex)
         self._win_s = np.zeros((k, self._win_offsets.size + 1))
         self._lead = np.full((k, j + cfg.max_route_segments), np.inf)
+        self._pairs_until = -1  # paths or indices changed: the next step checks every pair
+        self._pairs_dt = 0.0
         self._pose()
 
     def _pose(self) -> None:
@@ -450,11 +495,9 @@ class ReactiveAgents:
         p = np.minimum(self.progress, self._plen)
         # Paths are evenly resampled, so the segment index is a division, not a search.
         j = np.minimum((p / self.cfg.path_resolution).astype(int) + self._off, self._imax)
-        s0 = self._psf[j]
         z0 = self._pzf[j]
-        j1 = j + 1
-        f = (p - s0) / np.maximum(self._psf[j1] - s0, 1e-12)
-        self._cz = z0 + f * (self._pzf[j1] - z0)
+        f = (p - self._psf[j]) / self._seg_len[j]
+        self._cz = z0 + f * self._seg_dz[j]
         self.heading = self._phf[j]
         self._u = self._puf[j]
         self._j, self._p, self._togo = j, p, self._plen - p
@@ -468,10 +511,16 @@ class ReactiveAgents:
         """
         cfg = self.cfg
         need = self._togo < self._need
-        if not need.any():
+        if not need.any():  # the common case: one comparison per step
+            return
+        epoch = int(self._epoch[min(next_step, self._epoch.size - 1)])
+        rows = np.flatnonzero(need & (self._blocked != epoch))
+        if rows.size == 0:
             return
         status = self._lane_status(next_step)
-        for row in np.flatnonzero(need):
+        appended = False
+        for row in rows.tolist():
+            first = True
             while True:
                 last = self.route[row, self.route[row] >= 0][-1]
                 cand = self.lanes.outgoing[last]
@@ -480,14 +529,20 @@ class ReactiveAgents:
                     ok = np.where(lit, status[cand] == LightStatus.GREEN, status[cand] != LightStatus.RED)
                     cand = cand[ok]
                 if cand.size == 0:
+                    if first:  # nothing changed: the same lights give the same answer
+                        self._blocked[row] = epoch
                     break
+                first = False
                 nxt = int(cand[np.argmin(np.abs(self.lanes.start_curvature[cand]))])
                 self._append_segment(row, nxt)
+                appended = True
                 if self.path_length[row] - self.progress[row] >= (
                         cfg.minimum_path_length + self.v_target[row] * cfg.headway_time):
                     break
-        # v_target of the new last segments applies from this step's IDM on, as in nuPlan.
-        self._route_changed()
+        # v_target of the new last segments applies from this step's IDM on, as in nuPlan. An
+        # agent at a dead end asks again at every step; it changes nothing, so nothing is rebuilt.
+        if appended:
+            self._route_changed()
 
     def _append_segment(self, row: int, lane: int) -> None:
         """Path := path-to-go from the current progress + the lane's baseline; progress := 0."""
@@ -509,6 +564,7 @@ class ReactiveAgents:
         route[used] = lane
         stop_s[used] = self._stop_line_s(lane, togo, path) if self.map_index.is_connector[lane] else np.nan
         self.stop_s[row] = stop_s
+        self._blocked[row] = -1
         self._set_path(row, path)
         self.progress[row] = 0.0
 
@@ -528,7 +584,7 @@ class ReactiveAgents:
     def _drop(self, keep: np.ndarray) -> None:
         """Delete agents for good (nuPlan removes them from the agent manager)."""
         for name in ("cols", "length", "width", "progress", "v", "v_target", "extension", "route",
-                     "stop_s", "_pz", "_pu", "_ps", "_ph", "npts", "_plen"):
+                     "stop_s", "_pz", "_pu", "_ps", "_ph", "npts", "_plen", "_blocked"):
             setattr(self, name, getattr(self, name)[keep])
         self._route_changed()
 
@@ -539,18 +595,18 @@ class ReactiveAgents:
         if self.cols.size:
             d = self._ego_offset
             ecz = complex(ego.x + d * math.cos(ego.heading), ego.y + d * math.sin(ego.heading))
-            far = np.abs(self._cz - ecz) > self.cfg.radius
-            if far.any():
-                self._drop(~far)
+            dist = np.abs(self._cz - ecz)
+            if dist.max() > self.cfg.radius:
+                self._drop(dist <= self.cfg.radius)
         if self.cols.size:
             self._extend_routes(nxt)
-            gap, v_lead = self._leaders(nxt, ego, ecz)
+            gap, v_lead = self._leaders(nxt, ego, ecz, dt)
             self._idm(gap, v_lead, dt)
             self._pose()
         if nxt < self._num_samples:
             self._write(nxt)
 
-    def _leaders(self, nxt: int, ego: EgoState, ecz: complex) -> tuple[np.ndarray, np.ndarray]:
+    def _leaders(self, nxt: int, ego: EgoState, ecz: complex, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Lead gap minus l_rear (m) and lead speed (m/s) of every agent (spec C.5 step 3).
 
         Obstacles: the ego box at this step, the other agents' headway-extended boxes from the
@@ -558,8 +614,9 @@ class ReactiveAgents:
         obstacle is a leader when its box meets the path-to-go corridor (+-width/2); the nearest
         one by gap wins. Without one, the free road: (remaining path, 0, l_rear = length/2).
 
-        Cost: one pass of array operations over the (K, J) agent-obstacle table and the P
-        candidate pairs that survive a bounding-box test, whatever K and J are.
+        Cost: a fixed number of array operations on the P candidate pairs, whatever K and J
+        are; the (K, J) table that chooses the pairs is built once every ``pair_refresh_steps``
+        steps (``_refresh_pairs``).
         """
         k = self.cols.size
         cz, u, ext = self._cz, self._u, self.extension
@@ -574,11 +631,10 @@ class ReactiveAgents:
         ou[1:k + 1] = u
         ohl[1:k + 1] = self._half_l + half_ext
         ospeed[1:k + 1] = self.v
-        oz[k + 1:] = self._ol_z[t_ol]
-        ou[k + 1:oz.size] = self._ol_u[t_ol]
-        self._ovalid[k + 1:] = self._ol_valid[t_ol]
-        orad = self._orad
-        orad[1:k + 1] = np.hypot(ohl[1:k + 1], self._half_w)
+        if self._ol_cols.size:
+            oz[k + 1:] = self._ol_z[t_ol]
+            ou[k + 1:oz.size] = self._ol_u[t_ol]
+            self._ovalid[k + 1:] = self._ol_valid[t_ol]
 
         # ------------------------------------------------------------ corridor windows (K, H+1)
         # Every corridor_stride-th path point ahead of the pose, clamped to the path's end; the
@@ -589,68 +645,60 @@ class ReactiveAgents:
         win[:, 1:] = self._pzf[wi]
         win_s[:, 1:] = self._psf[wi] - self._p[:, None]
 
-        # Prefilter: obstacle centre inside the window's bounding box in the agent frame, grown
-        # by the obstacle's circumradius and the agent's half width. Only a filter: the exact
-        # corridor test below decides.
-        wx, wy = win.real.copy(), win.imag.copy()  # contiguous: numpy's real loops are fast
-        c, sn = u.real[:, None], u.imag[:, None]
-        cx, cy = wx[:, :1], wy[:, :1]
-        dx, dy = wx - cx, wy - cy
-        lon, lat = dx * c + dy * sn, dy * c - dx * sn  # (K, H+1)
-        qx, qy = oz.real[None, :] - cx, oz.imag[None, :] - cy
-        qlon, qlat = qx * c + qy * sn, qy * c - qx * sn  # (K, J)
-        outside = np.maximum(np.maximum(lon.min(1)[:, None] - qlon, qlon - lon.max(1)[:, None]),
-                             np.maximum(lat.min(1)[:, None] - qlat, qlat - lat.max(1)[:, None]))
-        cand = (outside <= orad[None, :] + self._half_w[:, None]) & self._ovalid[None, :]
-        cand[self._self_idx] = False  # an agent is not its own leader
-        a, o = np.nonzero(cand)
+        if nxt >= self._pairs_until or dt > self._pairs_dt:
+            self._refresh_pairs(nxt, dt)
+        a, o = self._pair_a, self._pair_o
 
         lead = self._lead  # (K, J + R): gap to every obstacle, then to every route stop line
         j_all = oz.size
         lead[:, :j_all] = np.inf
-        if a.size:
-            # Frenet projection of obstacle centres onto their agent's corridor (P pairs): the
-            # nearest window point, then the exact projection onto its two adjacent segments
-            # (on a smooth, evenly sampled path the nearest segment is one of them).
-            q = oz[o][:, None]
-            ddx, ddy = wx[a] - q.real, wy[a] - q.imag
-            near = np.argmin(ddx * ddx + ddy * ddy, axis=1)
-            last = win.shape[1] - 1
-            i0 = np.minimum(np.maximum(near[:, None] + _PREV_NEAR, 0), last - 1)  # (P, 2)
-            pr = np.arange(a.size)[:, None]
-            flat = a[:, None] * win.shape[1] + i0  # into the flat window
-            wf = win.reshape(-1)
-            z0 = wf[flat]
-            sg = wf[flat + 1] - z0
-            l2 = sg.real ** 2 + sg.imag ** 2
-            r0 = q - z0
-            t = np.minimum(np.maximum((r0 * sg.conj()).real / np.maximum(l2, 1e-12), 0.0), 1.0)
-            r = r0 - t * sg
-            pick = np.argmin(r.real ** 2 + r.imag ** 2, axis=1)
-            # Values at the picked segment, by flat index into the (P, 2) arrays.
-            pf = 2 * pr[:, 0] + pick
-            seg_len = np.sqrt(l2.reshape(-1)[pf])
-            s_c = win_s[a, i0.reshape(-1)[pf]] + t.reshape(-1)[pf] * seg_len
-            d_c = np.abs(r.reshape(-1)[pf])
-            # Path direction at the projection (the agent's heading on a zero-length segment).
-            ok = seg_len > 1e-9
-            path_u = np.where(ok, sg.reshape(-1)[pf] / np.where(ok, seg_len, 1.0), u[a])
-            rel = ou[o] * path_u.conj()  # exp(i (obstacle heading - path heading))
-            cr, sr = np.abs(rel.real), np.abs(rel.imag)
-            hl, hw = ohl[o], self._ohw[o]
-            e_lon = hl * cr + hw * sr  # the box's half extent along the path
-            e_lat = hl * sr + hw * cr  # and across it
-            inside = ((d_c <= self._half_w[a] + e_lat) & (s_c + e_lon >= 0.0)
-                      & (s_c - e_lon <= self._togo[a]))
-            front = self._half_l[a] + ext[a]
-            lead[a, o] = np.where(inside, np.maximum(s_c - e_lon - front, 0.0), np.inf)
+        # Frenet projection of obstacle centres onto their agent's corridor (P pairs): the
+        # nearest window point, then the exact projection onto its two adjacent segments (on a
+        # smooth, evenly sampled path the nearest segment is one of them).
+        q = oz[o][:, None]
+        dq = win[a] - q
+        near = np.argmin(dq.real ** 2 + dq.imag ** 2, axis=1)
+        i0 = np.minimum(np.maximum(near[:, None] + _PREV_NEAR, 0), win.shape[1] - 2)  # (P, 2)
+        flat = self._pair_base + i0  # into the flat window
+        wf = win.reshape(-1)
+        z0 = wf[flat]
+        sg = wf[flat + 1] - z0
+        l2 = sg.real ** 2 + sg.imag ** 2
+        r0 = q - z0
+        t = np.minimum(np.maximum((r0 * sg.conj()).real / np.maximum(l2, 1e-12), 0.0), 1.0)
+        r = r0 - t * sg
+        # Values at the picked segment, by flat index into the (P, 2) arrays.
+        pf = self._pair_two + np.argmin(r.real ** 2 + r.imag ** 2, axis=1)
+        seg_len = np.sqrt(l2.reshape(-1)[pf])
+        s_c = win_s.reshape(-1)[flat.reshape(-1)[pf]] + t.reshape(-1)[pf] * seg_len
+        d_c = np.abs(r.reshape(-1)[pf])
+        # Path direction at the projection (the agent's heading on a zero-length segment, which
+        # only a path's clamped end has).
+        sgp = sg.reshape(-1)[pf]
+        ok = seg_len > 1e-9
+        if ok.all():
+            path_u = sgp / seg_len
+        else:
+            path_u = np.where(ok, sgp / np.where(ok, seg_len, 1.0), u[a])
+        rel = ou[o] * path_u.conj()  # exp(i (obstacle heading - path heading))
+        cr, sr = np.abs(rel.real), np.abs(rel.imag)
+        hl, hw = ohl[o], self._pair_ohw
+        e_lon = hl * cr + hw * sr  # the box's half extent along the path
+        e_lat = hl * sr + hw * cr  # and across it
+        inside = ((d_c <= self._pair_hw + e_lat) & (s_c + e_lon >= 0.0)
+                  & (s_c - e_lon <= self._togo[a]))
+        if not self._ol_all_valid[t_ol]:
+            inside &= self._ovalid[o]
+        front = self._half_l + ext  # (K,) the headway-extended footprint's front
+        lead[a, o] = np.where(inside, np.maximum(s_c - e_lon - front[a], 0.0), np.inf)
 
         # RED stop lines of route connectors at the next step, ahead of the agent's centre.
         # They sit after the obstacles, so an obstacle at the same gap wins, as in nuPlan's order.
-        red = self._status[min(nxt, self._status.shape[0] - 1)][self._route_slot] == _RED
-        ahead = self.stop_s - self._p[:, None]
-        stop = np.where(red & (ahead >= 0.0), ahead, np.inf)
-        lead[:, j_all:] = np.maximum(stop - (self._half_l + ext)[:, None], 0.0)
+        if self._route_lit:
+            red = self._status[min(nxt, self._status.shape[0] - 1)][self._route_slot] == _RED
+            ahead = self.stop_s - self._p[:, None]
+            stop = np.where(red & (ahead >= 0.0), ahead, np.inf)
+            lead[:, j_all:] = np.maximum(stop - front[:, None], 0.0)
 
         jbest = np.argmin(lead, axis=1)
         best = lead[self._self_idx[0], jbest]
@@ -658,6 +706,128 @@ class ReactiveAgents:
         gap = np.where(free, self._togo - self._half_l, best)
         v_lead = np.where(free, 0.0, ospeed[jbest] * (ou[jbest] * u.conj()).real)
         return gap, v_lead
+
+    def _refresh_pairs(self, nxt: int, dt: float) -> None:
+        """Choose the (agent, obstacle) pairs projected at this step and the next
+        ``pair_refresh_steps - 1`` ones: every pair whose obstacle can meet the agent's corridor
+        in that time, and the ego with every agent (its motion is the planner's, not bounded).
+
+        Why the pairs are the same leaders as a full check at every step. A pair can lead only
+        where the exact test above holds: the obstacle centre q lies within half_w + e_lat of a
+        corridor segment, and e_lat <= the obstacle's circumradius rho (Cauchy-Schwarz). Over
+        the next m = pair_refresh_steps - 1 steps, with dt <= dt_b (the log's largest step, or
+        this call's dt) and speeds growing by at most accel_max dt per step (IDM clip):
+
+        * agent a's progress grows by at most D = m dt_b v + m (m - 1) / 2 accel_max dt_b^2, so
+          its corridor windows (the pose, then every corridor_stride-th path point up to
+          stride H ahead) use only path points j .. j + ceil(D / res) + 1 + stride H. Every
+          window segment lies in their convex hull, so in their bounding box B_a (any frame:
+          here the agent's heading frame at this step);
+        * another agent's extended-box centre c + ext/2 u moves by at most its D (the centre
+          follows its path) + (|ext' - ext| + ext_hi |u' - u|) / 2, with ext' = T v' and v' in
+          [v - m decel_max dt_b, v + m accel_max dt_b], ext_hi = max(ext, T vmax), and |u' - u|
+          at most the largest change of the path heading unit over its next D; its
+          circumradius stays below hypot(l/2 + ext_hi / 2, w/2);
+        * an open-loop object stays in the bounding box of its logged positions over the steps
+          used, a disc around the box centre of the box's half diagonal.
+
+        Take a pair that passes the exact test at one of these steps, with centre q' = q + dq,
+        picked segment in B_a, d_c <= half_w + e_lat' and e_lat' = hl' |sin th| + hw |cos th|
+        (th: its heading against that segment). The per-axis distance of a point from B_a is
+        1-Lipschitz in each coordinate and at most the Euclidean distance, so now:
+
+        * along the agent: lon_out(q) <= half_w + rho + |dq| (e_lat' <= rho, Cauchy-Schwarz);
+        * across it: lat_out(q) <= half_w + min(rho, hl_hi S + hw) + |dq_lat|, where
+          S >= |sin th| is |sin| of the obstacle's heading against the agent's now + the turn of
+          the corridor (every window segment's direction lies within the directions of the
+          path segments it spans) + the obstacle's own turn, and |dq_lat| <= D |sin| along its
+          path + the extension term.
+
+        The pairs kept below pass both: they contain every pair that passes the exact test
+        meanwhile, and the other pairs give no leader there, so the leaders and gaps are those
+        of a full check. The pairs are chosen again when a route changes or an agent is deleted
+        (``_route_changed``), or a longer dt comes.
+        """
+        cfg = self.cfg
+        k = self.cols.size
+        m = cfg.pair_refresh_steps - 1
+        dtb = max(dt, self._dt_log)
+        acc = cfg.accel_max
+        v, ext, cz = self.v, self.extension, self._cz
+        travel = m * dtb * v + 0.5 * m * (m - 1) * acc * dtb * dtb  # (K,) m
+        ahead = int(math.ceil(float(travel.max()) / cfg.path_resolution)) + 1 if m else 1
+        idx = np.minimum(self._j[:, None] + np.arange(self._win_offsets[-1] + ahead + 1), self._ilast)
+        cu = self._u.conj()[:, None]
+        box = (self._pzf[idx] - cz[:, None]) * cu  # path points in the agent frame (K, W)
+        bx, by = box.real, box.imag
+
+        # Per obstacle column (J,): circumradius bound ``rad``; the half length and width that
+        # bound its lateral half extent; how far its centre can move: along its path (``trav``,
+        # lateral only as far as the path turns) and otherwise (``extra``); how far its heading
+        # unit can turn (``turn_o``; 2 = unbounded). Open-loop objects: the disc around the box
+        # of their positions over the steps used, no heading bound. The ego is always kept.
+        nol = self._ol_cols.size
+        j = 1 + k + nol
+        hdw = cfg.headway_time
+        fz = self._oz.copy()
+        rad, hl_hi, hw_o = np.zeros(j), np.zeros(j), self._ohw
+        trav, extra, turn_o = np.zeros(j), np.zeros(j), np.full(j, 2.0)
+        colok = np.ones(j, dtype=bool)
+        e_hi = np.maximum(ext, hdw * (v + m * acc * dtb)) if m else ext
+        hl_hi[1:k + 1] = self._half_l + 0.5 * e_hi
+        rad[1:k + 1] = np.hypot(hl_hi[1:k + 1], self._half_w)
+        if m:
+            e_lo = hdw * np.maximum(v - m * cfg.decel_max * dtb, 0.0)
+            turn = np.abs(self._puf[idx[:, :ahead + 1]] - self._u[:, None]).max(1)  # |u' - u|
+            trav[1:k + 1] = travel
+            extra[1:k + 1] = 0.5 * (np.maximum(e_hi - ext, ext - e_lo) + e_hi * turn)
+            turn_o[1:k + 1] = turn
+        else:
+            turn_o[1:k + 1] = 0.0
+        if nol:
+            t0 = min(nxt, self._ol_z.shape[0] - 1)
+            t1 = min(nxt + m, self._ol_z.shape[0] - 1) + 1
+            xlo, ylo = self._ol_lo[0][t0:t1].min(0), self._ol_lo[1][t0:t1].min(0)
+            xhi, yhi = self._ol_hi[0][t0:t1].max(0), self._ol_hi[1][t0:t1].max(0)
+            seen = np.isfinite(xlo)  # valid at one of these steps at least
+            xlo, ylo = np.where(seen, xlo, 0.0), np.where(seen, ylo, 0.0)
+            xhi, yhi = np.where(seen, xhi, 0.0), np.where(seen, yhi, 0.0)
+            fz[k + 1:] = 0.5 * (xlo + xhi) + 0.5j * (ylo + yhi)
+            trav[k + 1:] = 0.5 * np.hypot(xhi - xlo, yhi - ylo)
+            rad[k + 1:] = hl_hi[k + 1:] = self._orad[k + 1:]
+            colok[k + 1:] = seen
+
+        # In the agent frame: per-axis distance of each obstacle centre from B_a (K, J).
+        qz = (fz[None, :] - cz[:, None]) * cu
+        qx, qy = qz.real, qz.imag
+        lon_out = np.maximum(bx.min(1)[:, None] - qx, qx - bx.max(1)[:, None])
+        lat_out = np.maximum(by.min(1)[:, None] - qy, qy - by.max(1)[:, None])
+        # Lateral bounds: sin of the obstacle's heading against any corridor segment is at most
+        # |sin| against the agent's heading + the turn of the corridor + the obstacle's turn.
+        turn_a = np.abs(self._puf[idx] - self._u[:, None]).max(1)  # (K,) corridor turn
+        sin_now = np.abs((self._ou[None, :j] * cu).imag)
+        s_any = np.minimum(sin_now + (turn_a[:, None] + turn_o[None, :]), 1.0)
+        s_path = np.minimum(sin_now + turn_o[None, :], 1.0)
+        lat_ext = np.minimum(rad[None, :], hl_hi[None, :] * s_any + hw_o[None, :])
+        own = (self._half_w + cfg.pair_slack)[:, None]
+        cand = ((lon_out <= own + (rad + trav + extra)[None, :])
+                & (lat_out <= own + lat_ext + trav[None, :] * s_path + extra[None, :])
+                & colok[None, :])
+        cand[:, 0] = True
+        self._set_pairs(cand, nxt + cfg.pair_refresh_steps, dtb)
+
+    def _set_pairs(self, cand: np.ndarray, until: int, dtb: float) -> None:
+        """Store the pairs of the (K, J) table ``cand`` (an agent is never its own leader) for
+        the steps before ``until``, with what the exact test gathers per pair."""
+        cand[self._self_idx] = False
+        a, o = np.nonzero(cand)
+        self._pair_a, self._pair_o = a, o
+        self._pair_base = (a * self._win.shape[1])[:, None]
+        self._pair_two = 2 * np.arange(a.size)
+        self._pair_hw = self._half_w[a]
+        self._pair_ohw = self._ohw[o]
+        self._pairs_until = until
+        self._pairs_dt = dtb
 
     def _idm(self, gap: np.ndarray, v_lead: np.ndarray, dt: float) -> None:
         """nuPlan's IDM policy with forward Euler; progress moves with the old speed; v >= 0.

@@ -232,3 +232,150 @@ def test_views_list_the_visible_agents_of_each_step_for_both_models():
     assert v0.x[0] == pytest.approx(30.0) and v0.y[0] == pytest.approx(3.5)
     with pytest.raises(ValueError):
         v0.length[0] = 1.0  # sizes are shared between views, so they are read-only
+
+
+# ------------------------------------------------------------------ reused candidate pairs
+class _RecordingAgents:
+    """Runs ``ReactiveAgents`` on a fixed ego sequence and records every step's lead gap and
+    lead speed, so two set-ups can be compared leader by leader. ``every_pair``: the exact
+    corridor test on every (agent, obstacle) pair at every step, no candidate filter at all."""
+
+    def __init__(self, scenario, map_index, cfg=None, every_pair=False):
+        from dualad_cli.sim.agents import ReactiveAgents
+
+        self.model = m = ReactiveAgents(scenario, map_index, scenario.num_steps - 1, cfg)
+        self.leads: list[tuple[np.ndarray, np.ndarray]] = []
+        inner = m._leaders
+
+        def leaders(*args):
+            gap, v_lead = inner(*args)
+            self.leads.append((gap.copy(), v_lead.copy()))
+            return gap, v_lead
+
+        m._leaders = leaders
+        if every_pair:
+            m._refresh_pairs = lambda nxt, dt: m._set_pairs(
+                np.ones((m.cols.size, m._oz.size), dtype=bool), nxt + 1, dt)
+
+    def run(self, egos, dts):
+        for i, (ego, dt) in enumerate(zip(egos, dts)):
+            self.model.advance(i, ego, dt)
+        return self.model.tracks()
+
+
+def _ego_states(rollout_result):
+    from dualad_cli.sim.state import EgoState
+
+    e = rollout_result.ego
+    return [EgoState(t=0.0, x=float(e.x[i]), y=float(e.y[i]), heading=float(e.heading[i]),
+                     vx=float(e.vx[i]), vy=float(e.vy[i])) for i in range(len(e.x) - 1)]
+
+
+def _assert_same_leaders(scenario, cfg=None, dts=None, egos=None):
+    """Every pair at every step vs the candidate pairs (reused for ``pair_refresh_steps``):
+    identical gaps and lead speeds at every step and identical tracks, driven by the ego of an
+    IDM rollout (it brakes, follows and changes speed). Returns how many agent-steps had a
+    leader, so that a caller can check the comparison is not vacuous."""
+    from dualad_cli.planners.base import PlannerContext, build_planner
+    from dualad_cli.scenario.map_index import MapIndex
+
+    mi = MapIndex(scenario.map)
+    if egos is None:
+        planner = build_planner("idm", PlannerContext(scenario, mi))
+        egos = _ego_states(rollout(scenario, planner, mode=Mode.REACTIVE, map_index=mi))
+    dts = np.diff(scenario.timestamps)[:len(egos)] if dts is None else dts
+    full = _RecordingAgents(scenario, mi, cfg, every_pair=True)
+    reused = _RecordingAgents(scenario, mi, cfg)
+    ta, tb = full.run(egos, dts), reused.run(egos, dts)
+    assert len(full.leads) == len(reused.leads)
+    led = 0
+    for (ga, va), (gb, vb) in zip(full.leads, reused.leads):
+        np.testing.assert_array_equal(ga, gb)
+        np.testing.assert_array_equal(va, vb)
+        led += int(np.sum(va != 0.0))
+    np.testing.assert_array_equal(ta.valid, tb.valid)
+    for f in ("x", "y", "heading", "vx", "vy"):
+        np.testing.assert_allclose(getattr(ta, f), getattr(tb, f), rtol=0.0, atol=1e-12)
+    return led
+
+
+def dense_traffic_scenario():
+    """Three lanes of traffic at mixed speeds with pedestrians crossing and cones on the road."""
+    specs = [AgentSpec(f"car{i}", -30.0 + 11.0 * i, 3.5 * (i % 3), 6.0 + (i % 4)) for i in range(34)]
+    specs += [AgentSpec(f"ped{i}", 10.0 + 15.0 * i, -4.0, 1.2, heading=np.pi / 2, kind=AgentKind.PEDESTRIAN,
+                        length=0.6, width=0.6) for i in range(10)]
+    specs += [AgentSpec(f"cone{i}", 60.0 + 20.0 * i, 8.6, kind=AgentKind.TRAFFIC_CONE, length=0.5, width=0.5)
+              for i in range(6)]
+    return straight_road_scenario(specs, num_steps=151, num_lanes=3)
+
+
+def crossing_scenario():
+    """A two-lane road along +x crossed at x = 40 by a lane along +y with fast traffic, whose
+    headway-extended boxes sweep across the road's corridors sideways, and a cone 130 m ahead
+    on lane 1 that enters a fast agent's 120 m corridor horizon from beyond it."""
+    from dataclasses import replace as dc_replace
+
+    from tests.factories import straight_road_map
+
+    base = straight_road_scenario(
+        [AgentSpec("slow", 15.0, 3.5, 3.0), AgentSpec("fast", -5.0, 3.5, 15.0),
+         AgentSpec("cross0", 40.0, -60.0, 14.0, heading=np.pi / 2),
+         AgentSpec("cross1", 40.0, -30.0, 12.0, heading=np.pi / 2),
+         AgentSpec("cone", 125.0, 3.5, kind=AgentKind.TRAFFIC_CONE, length=0.5, width=0.5)],
+        num_steps=121, ego_speed=2.0)
+    road = straight_road_map(num_lanes=2)
+    y = np.linspace(-80.0, 120.0, 41)
+    xy = np.stack([np.full_like(y, 40.0), y], -1)
+    cross = dc_replace(road.lanes[0], id="cross", centerline=xy, left_boundary=xy - [1.75, 0.0],
+                       right_boundary=xy + [1.75, 0.0], roadblock_id="rb_cross")
+    return dc_replace(base, map=dc_replace(road, lanes=road.lanes + (cross,)))
+
+
+@pytest.mark.parametrize("refresh_steps", [1, 3, IDMAgentsConfig().pair_refresh_steps, 20])
+def test_candidate_pairs_give_the_leaders_of_every_pair_on_dense_traffic(refresh_steps):
+    led = _assert_same_leaders(dense_traffic_scenario(), IDMAgentsConfig(pair_refresh_steps=refresh_steps))
+    assert led > 100  # the comparison is not vacuous: agents do follow leaders
+
+
+@pytest.mark.parametrize("refresh_steps", [1, IDMAgentsConfig().pair_refresh_steps, 20])
+def test_candidate_pairs_give_the_leaders_of_every_pair_with_crossing_traffic(refresh_steps):
+    led = _assert_same_leaders(crossing_scenario(), IDMAgentsConfig(pair_refresh_steps=refresh_steps))
+    assert led > 50
+
+
+def test_the_ego_is_a_leader_candidate_at_every_step_whatever_it_does():
+    # The ego's motion is the planner's and has no bound: here it jumps onto the road and
+    # crosses both lanes sideways at x = 40, in front of agents that must brake for it.
+    from dualad_cli.sim.state import EgoState
+
+    sc = crossing_scenario()
+    egos = [EgoState(t=0.0, x=38.6 if i >= 37 else -200.0, y=-8.0 + 0.4 * max(i - 37, 0),
+                     heading=np.pi / 2, vx=4.0) for i in range(sc.num_steps - 2)]
+    cfg = IDMAgentsConfig(pair_refresh_steps=20, radius=1e4)  # nobody is deleted while it is away
+    assert _assert_same_leaders(sc, cfg, egos=egos) > 50
+
+
+def test_candidate_pairs_give_the_leaders_of_every_pair_on_generated_scenes(tmp_path):
+    from dualad_cli.scenario.io import load_scenario
+    from dualad_cli.scenario.synth import generate_suite
+
+    # Junctions with lights, turns, dense and stop-and-go traffic, hard braking, a cyclist.
+    types = ["near_multiple_vehicles", "starting_left_turn", "stopping_with_lead", "lead_vehicle_hard_braking",
+             "cyclist_merging"]
+    paths = generate_suite(tmp_path, len(types), seed=7, types=types, workers=1)
+    assert sum(_assert_same_leaders(load_scenario(p)) for p in paths) > 100
+
+
+def test_a_longer_time_step_than_the_logs_still_gives_the_leaders_of_every_pair():
+    # The bounds assume the log's largest dt; a caller stepping farther makes the agents choose
+    # the pairs again, so the leaders stay exact.
+    sc = dense_traffic_scenario()
+    dts = np.where(np.arange(sc.num_steps - 2) % 7 == 3, 0.35, 0.1)
+    _assert_same_leaders(sc, dts=dts)
+
+
+def test_pair_refresh_steps_must_be_positive():
+    from dualad_cli.errors import DualadError
+
+    with pytest.raises(DualadError, match="pair_refresh_steps"):
+        IDMAgentsConfig(pair_refresh_steps=0)
