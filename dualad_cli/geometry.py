@@ -115,19 +115,24 @@ class Polyline:
         closest projection wins, as the DualAD reference's Frenet helper does.
         """
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
-        a = self.xy[:-1]  # (S, 2)
-        ab = self.xy[1:] - a
-        seg_len2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
-        ap = pts[:, None, :] - a[None]  # (M, S, 2)
-        t = np.clip(np.einsum("msk,sk->ms", ap, ab) / seg_len2, 0.0, 1.0)
-        proj = a[None] + t[..., None] * ab[None]
-        dist2 = np.sum((pts[:, None, :] - proj) ** 2, -1)
+        # Separate x and y (M, S) arrays: a dozen plain ufunc calls, cheaper than (M, S, 2)
+        # temporaries and einsum for the few hundred segments and points of a typical call.
+        ax, ay = self.xy[:-1, 0], self.xy[:-1, 1]
+        bx, by = self.xy[1:, 0] - ax, self.xy[1:, 1] - ay
+        seg_len2 = np.maximum(bx * bx + by * by, 1e-12)
+        dx = pts[:, :1] - ax
+        dy = pts[:, 1:] - ay
+        t = (dx * bx + dy * by) / seg_len2
+        np.clip(t, 0.0, 1.0, out=t)
+        ex = dx - t * bx
+        ey = dy - t * by
+        dist2 = ex * ex + ey * ey
         k = np.argmin(dist2, axis=1)
         rows = np.arange(len(pts))
         tk = t[rows, k]
         s = self.s[k] + tk * np.sqrt(seg_len2[k])
-        rel = pts - proj[rows, k]
-        cross = ab[k, 0] * rel[:, 1] - ab[k, 1] * rel[:, 0]
+        rx, ry = ex[rows, k], ey[rows, k]  # point minus its projection
+        cross = bx[k] * ry - by[k] * rx
         d = np.sign(cross) * np.sqrt(dist2[rows, k])
         return s, d, k
 

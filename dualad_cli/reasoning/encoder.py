@@ -15,6 +15,7 @@ The layout, the phrases and the rounding follow the public DualAD code (dualad-r
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -85,20 +86,69 @@ class SelectedAgents:
         return len(self.ids)
 
 
-def _window(xy: np.ndarray, centre: tuple[float, float], reach: float) -> np.ndarray:
-    """The contiguous part of a path (P, 2) that can hold the nearest point of anything within
-    ``reach / 2`` of ``centre``: segments within ``reach`` + the path's own distance to the
-    centre (triangle inequality). Frenet offsets *relative to the ego* are unchanged by the
-    cut, and projecting onto a 100 m window instead of a whole route keeps the cost flat."""
-    if len(xy) < 3:
-        return xy
-    a, ab = xy[:-1], np.diff(xy, axis=0)
-    ap = np.asarray(centre) - a
-    t = np.clip(np.einsum("ij,ij->i", ap, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12),
-                0.0, 1.0)
-    dist = np.hypot(*(ap - t[:, None] * ab).T)
-    near = np.flatnonzero(dist <= dist.min() + reach)
-    return xy[near[0]:near[-1] + 2]
+@lru_cache(maxsize=8)
+def _kept_kinds(excluded: frozenset[AgentKind]) -> np.ndarray:
+    """Lookup table by AgentKind value: True for the kinds the encoder keeps.
+
+    Built once per exclusion set; indexing it costs far less than ``np.isin`` at every call.
+    """
+    keep = np.ones(max(int(k) for k in AgentKind) + 1, bool)
+    keep[[int(k) for k in excluded]] = False
+    return keep
+
+
+@dataclass(frozen=True, slots=True)
+class _Reference:
+    """A planner path prepared for windowed Frenet projection: the whole path as a Polyline and
+    its segments' start points ``a`` (S, 2), vectors ``ab`` (S, 2) and squared lengths (S,)."""
+
+    source: np.ndarray
+    extend_back: float
+    line: Polyline
+    a: np.ndarray
+    ab: np.ndarray
+    ab2: np.ndarray
+
+    @staticmethod
+    def build(path: np.ndarray, extend_back: float) -> "_Reference":
+        xy = path[:, :2]
+        if extend_back > 0:
+            h = Polyline.from_xy(xy[:2]).heading[0]
+            xy = np.vstack([xy[0] - extend_back * np.array([np.cos(h), np.sin(h)]), xy])
+        line = Polyline.from_xy(xy)
+        ab = np.diff(line.xy, axis=0)
+        return _Reference(path, extend_back, line, line.xy[:-1], ab,
+                          np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12))
+
+    def window(self, centre: tuple[float, float], reach: float) -> Polyline:
+        """The contiguous part of the path that can hold the nearest point of anything within
+        ``reach / 2`` of ``centre``: segments within ``reach`` + the path's own distance to the
+        centre (triangle inequality). Frenet offsets *relative to the ego* are unchanged by the
+        cut, and projecting onto a 100 m window instead of a whole route keeps the cost flat."""
+        line = self.line
+        if len(line.xy) < 3:
+            return line
+        ap = np.asarray(centre) - self.a
+        t = np.clip(np.einsum("ij,ij->i", ap, self.ab) / self.ab2, 0.0, 1.0)
+        dist = np.hypot(*(ap - t[:, None] * self.ab).T)
+        near = np.flatnonzero(dist <= dist.min() + reach)
+        cut = slice(near[0], near[-1] + 2)
+        return Polyline(line.xy[cut], line.s[cut], line.heading[cut])
+
+
+#: The last reference prepared. Planners hand out the same path array until they replan (a fixed
+#: route is asked for ~15 times per rollout), so it is prepared once per path, not per call.
+_LAST_REFERENCE: list[_Reference] = []
+
+
+def _reference(path: np.ndarray, extend_back: float) -> _Reference:
+    if _LAST_REFERENCE:
+        ref = _LAST_REFERENCE[0]
+        if ref.source is path and ref.extend_back == extend_back:
+            return ref
+    ref = _Reference.build(path, extend_back)
+    _LAST_REFERENCE[:] = [ref]
+    return ref
 
 
 def _path_polyline(path: np.ndarray | None, obs: Observation, cfg: EncoderConfig,
@@ -107,20 +157,14 @@ def _path_polyline(path: np.ndarray | None, obs: Observation, cfg: EncoderConfig
     if path is None or len(path) < 2:
         e = obs.ego
         s = np.linspace(0.0, cfg.fallback_path_length, 2)
-        xy = np.stack([e.x + s * np.cos(e.heading), e.y + s * np.sin(e.heading)], -1)
-    else:
+        return Polyline.from_xy(np.stack([e.x + s * np.cos(e.heading),
+                                          e.y + s * np.sin(e.heading)], -1))
+    if not isinstance(path, np.ndarray) or path.dtype != float:
         path = np.asarray(path, dtype=float)
-        if path.ndim != 2 or path.shape[1] < 2 or not np.all(np.isfinite(path[:, :2])):
-            raise DualadError(f"planner reference path must be a finite (P, 3) array, got shape "
-                              f"{path.shape}")
-        xy = path[:, :2]
-        if cfg.extend_back > 0:
-            start = Polyline.from_xy(xy[:2])
-            h = start.heading[0]
-            xy = np.vstack([xy[0] - cfg.extend_back * np.array([np.cos(h), np.sin(h)]), xy])
-        xy = _window(xy, centre, 2.0 * cfg.radius)
-    line = Polyline.from_xy(xy)
-    return line
+    if path.ndim != 2 or path.shape[1] < 2 or not np.all(np.isfinite(path[:, :2])):
+        raise DualadError(f"planner reference path must be a finite (P, 3) array, got shape "
+                          f"{path.shape}")
+    return _reference(path, cfg.extend_back).window(centre, 2.0 * cfg.radius)
 
 
 def select_agents(obs: Observation, path: np.ndarray | None, params: VehicleParams,
@@ -136,7 +180,7 @@ def select_agents(obs: Observation, path: np.ndarray | None, params: VehiclePara
     ego_speed = float(np.hypot(vcx, vcy))
     kind = np.asarray(ag.kind, dtype=int)
     near = np.hypot(ag.x - cx, ag.y - cy) <= cfg.radius
-    keep_kind = ~np.isin(kind, [int(k) for k in cfg.excluded_kinds])
+    keep_kind = _kept_kinds(cfg.excluded_kinds)[kind]
     cand = np.flatnonzero(near & keep_kind)
 
     line = _path_polyline(path, obs, cfg, (cx, cy))

@@ -55,6 +55,9 @@ class LightStatus(IntEnum):
     UNKNOWN = 3
 
 
+_RED = int(LightStatus.RED)
+
+
 @dataclass(frozen=True, slots=True)
 class VehicleParams:
     """Ego vehicle geometry. Defaults: nuPlan's Chrysler Pacifica (nuplan_vehicle_parameters.yaml)."""
@@ -203,8 +206,9 @@ class TrafficLights:
         return TrafficLights((), np.zeros((num_steps, 0), np.int8))
 
     def red_connectors(self, step: int) -> tuple[str, ...]:
-        row = self.status[step]
-        return tuple(c for c, s in zip(self.lane_connector_ids, row) if s == LightStatus.RED)
+        """Connectors whose light is RED at ``step`` (called every simulation step)."""
+        ids = self.lane_connector_ids
+        return tuple(ids[i] for i in np.flatnonzero(self.status[step] == _RED))
 
 
 @dataclass(frozen=True, slots=True)
