@@ -96,7 +96,7 @@ def test_closed_loop_rollouts_complete_in_both_modes(fmt, path, planner):
 
     sc, index = imported(fmt, path)
     for mode in Mode:
-        # Perfect tracking keeps this fast; the LQR tracker is exercised by the slow test below.
+        # Perfect tracking keeps this fast; the LQR tracker is exercised by the score test below.
         ro = rollout(sc, build_planner(planner, PlannerContext(sc, index)), mode=mode,
                      controller="perfect", map_index=index)
         assert len(ro.ego) == sc.num_steps - 1
@@ -121,7 +121,9 @@ def test_log_replay_scores_at_least_90_nr_cls_on_average():
     assert mean >= MIN_MEAN_LOG_REPLAY, f"mean {mean:.3f}; per scene {scores}"
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize(("fmt", "path"), INPUTS, ids=IDS)
-def test_log_replay_with_the_lqr_tracker_completes(fmt, path):
-    assert 0.0 <= _log_replay_nr_cls(fmt, path, "lqr") <= 1.0
+def test_log_replay_through_the_lqr_tracker_also_scores_at_least_90_on_average():
+    """nuPlan's own figure (~94 NR-CLS on Val14) is log replay through the two-stage LQR
+    controller; the tracker smooths the recorded jitter, so the bar holds here too."""
+    scores = {f"{fmt}:{p.name}": _log_replay_nr_cls(fmt, p, "lqr") for fmt, p in INPUTS}
+    mean = float(np.mean(list(scores.values())))
+    assert mean >= MIN_MEAN_LOG_REPLAY, f"mean {mean:.3f}; per scene {scores}"
