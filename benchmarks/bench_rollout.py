@@ -106,24 +106,27 @@ def report(label: str, row: dict[str, float]) -> None:
 
 def agents_alone(sc, mi, repeats: int = 3 * REPEATS) -> dict[str, float]:
     """CPU ms of the reactive agents alone over one rollout (set-up + every ``advance``), fed
-    the ego states of a constant-velocity rollout; best of ``repeats``. Also the same with the
-    full agent x obstacle check at every step (pair_refresh_steps = 1), which chooses the same
-    leaders: the difference is what reusing the candidate pairs saves."""
+    the ego states of a constant-velocity rollout; best of ``repeats``; and of the set-up alone.
+    Also the same with every agent x obstacle pair tested (leader_prefilter=False), which
+    chooses the same leaders: the difference is what the corridor prefilter saves."""
     ref = rollout(sc, ConstantVelocity(), mode=Mode.REACTIVE, map_index=mi)
     e = ref.ego
     egos = [EgoState(t=float(e.t[i]), x=float(e.x[i]), y=float(e.y[i]), heading=float(e.heading[i]),
                      vx=float(e.vx[i]), vy=float(e.vy[i])) for i in range(len(e.x) - 1)]
     dts = np.diff(sc.timestamps)
     out = {}
-    for label, cfg in (("agents", None), ("agents_full_check", agents_mod.IDMAgentsConfig(pair_refresh_steps=1))):
-        best = math.inf
+    for label, cfg in (("agents", None), ("agents_full_check", agents_mod.IDMAgentsConfig(leader_prefilter=False))):
+        best = best_setup = math.inf
         for _ in range(repeats):
             c0 = time.process_time()
             model = agents_mod.ReactiveAgents(sc, mi, sc.num_steps - 1, cfg)
+            c1 = time.process_time()
             for i, ego in enumerate(egos):
                 model.advance(i, ego, float(dts[i]))
             best = min(best, time.process_time() - c0)
+            best_setup = min(best_setup, c1 - c0)
         out[label] = 1e3 * best
+        out[label + "_setup"] = 1e3 * best_setup
     out["steps"] = len(egos)
     return out
 
@@ -150,8 +153,8 @@ def main() -> None:
     a = agents_alone(sc, mi)
     n = a["steps"]
     print(f"{'reactive agents alone (cpu)':34s} {a['agents']:7.1f} ms/rollout  "
-          f"({1e3 * a['agents'] / n:5.1f} us/step)   full check every step "
-          f"{a['agents_full_check']:6.1f} ms ({1e3 * a['agents_full_check'] / n:5.1f} us/step)")
+          f"(set-up {a['agents_setup']:5.1f} ms, steps {1e3 * (a['agents'] - a['agents_setup']) / n:5.1f} us/step)"
+          f"   every pair tested {a['agents_full_check']:6.1f} ms")
     print("load average (1, 5, 15 min): " + ", ".join(f"{v:.2f}" for v in os.getloadavg()))
 
 

@@ -8,15 +8,11 @@ Both models share one small interface used by the engine:
 * ``tracks() -> Tracks``: everything recorded, with the scenario's agent columns.
 
 The reactive model follows nuPlan's IDM agents (spec C.5) with state as arrays over agents: paths
-are padded (K, G) arrays resampled at an even arc-length spacing, stored once per route change,
-and one step is a fixed number of array operations whatever the number of agents (the step's cost
-is their count more than the array sizes). The leader search projects only candidate (agent,
-obstacle) pairs; the agent x obstacle table that picks them is built once every
-``pair_refresh_steps`` steps, with bounds on how far everything can move meanwhile, so that the
-leaders are exactly those of a full check at every step (``ReactiveAgents._refresh_pairs``).
-Per-agent Python work happens only at spawning, when a route is extended (once every few seconds
-per agent; a route held at a red light is asked again only when a light changes) and when an
-agent is deleted.
+are padded (K, G) arrays resampled at an even arc-length spacing, stored once per route change.
+A step is one pass of compiled kernels (``sim.agents_kernel``): every agent's leader over every
+obstacle, the IDM update, the new pose and the recorded box. Per-agent Python work happens only
+at spawning, when a route is extended (once every few seconds per agent; a route held at a red
+light is asked again only when a light changes) and when an agent is deleted.
 
 Simplifications against nuPlan's sequential per-agent update, all documented where they act:
 
@@ -45,6 +41,7 @@ from dualad_cli.errors import DualadError
 from dualad_cli.geometry import Polyline, box_polygons, wrap_angle
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import AgentKind, LightStatus, Scenario, Tracks
+from dualad_cli.sim import agents_kernel as kernel
 from dualad_cli.sim.state import AgentsView, EgoState
 
 #: Classes replayed from the log in the reactive simulation (nuPlan idm_agents_observation.yaml:
@@ -86,17 +83,17 @@ class IDMAgentsConfig:
     corridor_stride: int = 2
     #: How far along the path-to-go obstacles are searched (ours; nuPlan: the whole path-to-go).
     corridor_horizon: float = 120.0
-    #: Steps served by one full agent x obstacle corridor check (ours). The check keeps every
-    #: pair that can meet the corridor within that many steps, by bounds on how far agents and
-    #: objects can move meanwhile, so the leaders are those of a full check at every step;
-    #: 1 checks at every step.
-    pair_refresh_steps: int = 8
-    #: Slack (m) of that check against rounding; it only ever keeps more pairs (ours).
-    pair_slack: float = 1e-6
+    #: Skip the corridor test of an obstacle that cannot pass it: its centre lies farther than
+    #: half_w + its circumradius outside the corridor's bounding box (ours; exact, it only saves
+    #: work; False tests every agent x obstacle pair).
+    leader_prefilter: bool = True
+    #: Slack (m) of that bound against rounding; it only ever tests more pairs (ours).
+    prefilter_slack: float = 1e-6
 
     def __post_init__(self) -> None:
-        if self.pair_refresh_steps < 1:
-            raise DualadError(f"IDM agents: pair_refresh_steps must be >= 1, got {self.pair_refresh_steps}")
+        if self.path_resolution <= 0.0 or self.corridor_stride < 1:
+            raise DualadError("IDM agents: path_resolution must be > 0 and corridor_stride >= 1, got "
+                              f"{self.path_resolution} and {self.corridor_stride}")
 
 
 class AgentModel(Protocol):
@@ -144,12 +141,6 @@ def _agents_view(cache: dict[bytes, tuple], log: Tracks, idx: np.ndarray, x, y, 
                       length=length, width=width)
 
 
-_RED = int(LightStatus.RED)
-
-#: Offsets of the two segments around a nearest window point (the one before, the one after).
-_PREV_NEAR = np.array([-1, 0])
-
-
 # ----------------------------------------------------------------------------------- map cache
 class _LaneCache:
     """Per-map data of the reactive agents: resampled baselines, curvature at the lane start."""
@@ -169,37 +160,37 @@ class _LaneCache:
                 prev = self.stop_lines.get(idx)
                 pts = np.asarray(sl.polygon, dtype=float).reshape(-1, 2)
                 self.stop_lines[idx] = pts if prev is None else np.vstack([prev, pts])
+        # Every path padded with its last point to the longest one, once per map, so that the
+        # paths of any set of lanes are one gather: points ``xy`` (L, G, 2) and ``z`` (L, G)
+        # complex, arc lengths ``s`` and headings ``hd`` (L, G), point counts ``n`` (L,).
+        self.n = np.array([len(p.s) for p in self.paths], dtype=np.int64)
+        g = int(self.n.max()) if self.n.size else 2
+        self.xy = np.empty((self.n.size, g, 2))
+        self.s = np.empty((self.n.size, g))
+        self.hd = np.empty((self.n.size, g))
+        for q, p in enumerate(self.paths):
+            m = len(p.s)
+            self.xy[q, :m], self.xy[q, m:] = p.xy, p.xy[-1]
+            self.s[q, :m], self.s[q, m:] = p.s, p.s[-1]
+            self.hd[q, :m], self.hd[q, m:] = p.heading, p.heading[-1]
+        self.z = self.xy[..., 0] + 1j * self.xy[..., 1]
 
     def _padded(self, lanes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Points (Q, G, 2), arc lengths (Q, G), headings (Q, G) and point counts (Q,) of the
-        paths of ``lanes`` (Q,), each padded with its last point."""
-        paths = [self.paths[l] for l in lanes.tolist()]
-        n = np.array([len(p.s) for p in paths])
+        paths of ``lanes`` (Q,), each padded with its last point (G: the longest of them)."""
+        n = self.n[lanes]
         g = int(n.max())
-        xy = np.empty((len(paths), g, 2))
-        s = np.empty((len(paths), g))
-        hd = np.empty((len(paths), g))
-        for q, p in enumerate(paths):
-            m = len(p.s)
-            xy[q, :m], xy[q, m:] = p.xy, p.xy[-1]
-            s[q, :m], s[q, m:] = p.s, p.s[-1]
-            hd[q, :m], hd[q, m:] = p.heading, p.heading[-1]
-        return xy, s, hd, n
+        return self.xy[lanes, :g], self.s[lanes, :g], self.hd[lanes, :g], n
 
     def project(self, lanes: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Arc length (m) and nearest-segment heading (rad) of points (Q, 2), each projected
         onto the path of its lane ``lanes`` (Q,). Same rule as ``Polyline.project`` (every
-        segment, parameter clamped, first nearest wins), batched over the Q pairs."""
-        xy, s, hd, n = self._padded(lanes)
-        a = xy[:, :-1]
-        ab = xy[:, 1:] - a
-        l2 = np.maximum(np.einsum("qgk,qgk->qg", ab, ab), 1e-12)
-        t = np.clip(np.einsum("qgk,qgk->qg", points[:, None, :] - a, ab) / l2, 0.0, 1.0)
-        d2 = np.sum((points[:, None, :] - (a + t[..., None] * ab)) ** 2, -1)
-        d2[np.arange(d2.shape[1])[None, :] >= (n - 1)[:, None]] = np.inf  # padding
-        k = np.argmin(d2, axis=1)
-        rows = np.arange(len(lanes))
-        return s[rows, k] + t[rows, k] * np.sqrt(l2[rows, k]), hd[rows, k]
+        segment, parameter clamped, first nearest wins), batched over the Q pairs
+        (``agents_kernel.project``)."""
+        s_out, hd_out = np.empty(len(lanes)), np.empty(len(lanes))
+        kernel.project(self.xy, self.s, self.hd, self.n, np.asarray(lanes, dtype=np.int64),
+                       np.ascontiguousarray(points, dtype=float), s_out, hd_out)
+        return s_out, hd_out
 
     def interpolate(self, lanes: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Poses x, y, heading (Q,) at arc lengths ``s`` (Q,) on the paths of ``lanes`` (Q,);
@@ -255,7 +246,10 @@ class ReactiveAgents:
     (the headway extension v T of the footprint stored at the last step), route deque ``route``
     (K, R) lane indices with each segment's stop-line arc length ``stop_s`` (K, R) (NaN for
     lanes) in the current path's coordinates. Deleted agents are dropped from every array, so
-    no step spends work on them.
+    no step spends work on them. The compiled step (``agents_kernel``) updates ``progress``,
+    ``v``, ``extension`` and the pose arrays in place (all C-contiguous float64 / complex128 /
+    int64, one kernel signature) and keeps the step's leaders in ``gap`` (gap - l_rear, m) and
+    ``v_lead`` (m/s), (K,).
     """
 
     def __init__(self, scenario: Scenario, map_index: MapIndex, num_samples: int,
@@ -282,19 +276,13 @@ class ReactiveAgents:
 
         # Open-loop obstacles of every step, precomputed (T, L): centre, heading unit, validity.
         self._ol_cols = ol = np.flatnonzero(self._open_loop)
-        self._ol_z = log.x[:, ol] + 1j * log.y[:, ol]
-        self._ol_u = np.exp(1j * log.heading[:, ol])
-        self._ol_valid = log.valid[:, ol]
-        self._ol_half = (0.5 * log.length[ol], 0.5 * log.width[ol])
-        self._ol_all_valid = self._ol_valid.all(axis=1).tolist()  # (T,) Python bools
-        # The same positions with invalid steps at -+inf: their min / max over a few steps is
-        # the bounding box of where an object can be while a set of candidate pairs is reused.
-        ox, oy, ov = log.x[:, ol], log.y[:, ol], self._ol_valid
-        self._ol_lo = (np.where(ov, ox, np.inf), np.where(ov, oy, np.inf))
-        self._ol_hi = (np.where(ov, ox, -np.inf), np.where(ov, oy, -np.inf))
-        # Largest log time step: with the speed it bounds how far anything moves per step.
-        ts = np.asarray(scenario.timestamps, dtype=float)
-        self._dt_log = float(np.max(np.diff(ts))) if ts.size > 1 else 0.0
+        # float64 / complex128 whatever the log's dtype: the compiled kernels take one signature.
+        ox, oy = log.x[:, ol].astype(float), log.y[:, ol].astype(float)
+        self._ol_z = ox + 1j * oy
+        self._ol_u = np.exp(1j * log.heading[:, ol].astype(float))
+        self._ol_valid = np.ascontiguousarray(log.valid[:, ol])
+        self._ol_half = (np.ascontiguousarray(0.5 * log.length[ol], dtype=float),
+                         np.ascontiguousarray(0.5 * log.width[ol], dtype=float))
 
         # Traffic lights by lane index: column into the status table, -1 without a light. The
         # table gets one extra never-RED column so that lanes without a light index it directly.
@@ -306,7 +294,7 @@ class ReactiveAgents:
         self._lights = tl.status
         self._has_light = self._light_col >= 0
         nl = tl.status.shape[1]
-        self._status = np.full((max(tl.status.shape[0], 1), nl + 1), -1, dtype=int)
+        self._status = np.full((max(tl.status.shape[0], 1), nl + 1), -1, dtype=np.int64)
         self._status[:tl.status.shape[0], :nl] = tl.status
         self._light_slot = np.where(self._has_light, self._light_col, nl)
         # Light epoch of every step: it grows whenever any status changes. A route blocked by
@@ -315,7 +303,7 @@ class ReactiveAgents:
         self._epoch = np.concatenate([[0], np.cumsum(changed)])
 
         h = max(1, int(math.ceil(cfg.corridor_horizon / (cfg.path_resolution * cfg.corridor_stride))))
-        self._win_offsets = cfg.corridor_stride * np.arange(1, h + 1)
+        self._win_offsets = cfg.corridor_stride * np.arange(1, h + 1, dtype=np.int64)
         self._spawn()
         if num_samples > 0:
             self._write(0)
@@ -388,7 +376,7 @@ class ReactiveAgents:
         self.cols = np.array([c[0] for c in chosen], dtype=int)
         self.length = log.length[self.cols].astype(float)
         self.width = log.width[self.cols].astype(float)
-        self.progress = np.array([c[2] for c in chosen], dtype=float)
+        self.progress = np.array([c[2] for c in chosen], dtype=float)  # updated in place
         self.v = np.array([c[3] for c in chosen], dtype=float)
         limits = mi.speed_limits[[c[1] for c in chosen]] if k else np.zeros(0)
         self.v_target = np.where(np.isfinite(limits) & (limits > 0), limits, cfg.target_velocity)
@@ -396,16 +384,16 @@ class ReactiveAgents:
         self._blocked = np.full(k, -1)  # light epoch at which a route was found blocked, or -1
         self.route = np.full((k, cfg.max_route_segments), -1, dtype=int)
         self.stop_s = np.full((k, cfg.max_route_segments), np.nan)
-        g = max([len(lanes.paths[c[1]].s) for c in chosen], default=2)
-        self._pz = np.zeros((k, g), dtype=complex)
-        self._pu = np.ones((k, g), dtype=complex)
-        self._ps = np.zeros((k, g))
-        self._ph = np.zeros((k, g))
-        self.npts = np.zeros(k, dtype=int)
-        self._plen = np.zeros(k)
-        for row, c in enumerate(chosen):
-            self.route[row, 0] = c[1]
-            self._set_path(row, lanes.paths[c[1]])
+        # Every path is its starting lane's: one gather from the map's padded paths.
+        first = np.array([c[1] for c in chosen], dtype=np.int64)
+        g = int(lanes.n[first].max()) if k else 2
+        self.route[:, 0] = first
+        self.npts = lanes.n[first]
+        self._pz = np.ascontiguousarray(lanes.z[first, :g])
+        self._ps = np.ascontiguousarray(lanes.s[first, :g])
+        self._ph = np.ascontiguousarray(lanes.hd[first, :g])
+        self._pu = np.exp(1j * self._ph)
+        self._plen = self._ps[np.arange(k), self.npts - 1] if k else np.zeros(0)
         self._route_changed()
 
     # ------------------------------------------------------------------------------ paths
@@ -444,9 +432,9 @@ class ReactiveAgents:
         deletion): flat views, per-agent constants, step buffers, and the pose."""
         cfg = self.cfg
         k, g = self._pz.shape
-        self._off = np.arange(k) * g
+        self._off = np.arange(k, dtype=np.int64) * g
         self._imax = self._off + np.maximum(self.npts - 2, 0)
-        self._ilast = (self._off + self.npts - 1)[:, None]
+        self._ilast = self._off + self.npts - 1
         self._pzf, self._puf = self._pz.reshape(-1), self._pu.reshape(-1)
         self._psf, self._phf = self._ps.reshape(-1), self._ph.reshape(-1)
         # Length (floored at 1e-12 m) and complex delta of the segment leaving every flat point
@@ -464,43 +452,29 @@ class ReactiveAgents:
         self._need = np.where(self.lanes.dead_end[last], -np.inf,
                               cfg.minimum_path_length + self.v_target * cfg.headway_time)
         self._route_slot = np.where(self.route >= 0, self._light_slot[np.maximum(self.route, 0)],
-                                    self._status.shape[1] - 1)
+                                    self._status.shape[1] - 1).astype(np.int64)
         # Without a light on any route no stop line can lead, and the step skips them.
         self._route_lit = bool(np.any(self._route_slot != self._status.shape[1] - 1))
         self._half_l = 0.5 * self.length
         self._half_w = 0.5 * self.width
-        # Obstacles: ego (column 0), agents (1..K), open-loop objects (K+1..J-1); then the
-        # route's stop lines (J..J+R-1), which only ever lead, never obstruct other agents.
-        nol = self._ol_cols.size
-        j = 1 + k + nol
-        self._self_idx = (np.arange(k), np.arange(1, k + 1))
-        self._oz = np.zeros(j, dtype=complex)
-        self._ou = np.ones(j + cfg.max_route_segments, dtype=complex)
-        self._ohl = np.concatenate([[self._ego_half[0]], self._half_l, self._ol_half[0]])
-        self._ohw = np.concatenate([[self._ego_half[1]], self._half_w, self._ol_half[1]])
-        self._orad = np.hypot(self._ohl, self._ohw)
-        self._ospeed = np.zeros(j + cfg.max_route_segments)
-        self._ovalid = np.ones(j, dtype=bool)
-        self._win = np.zeros((k, self._win_offsets.size + 1), dtype=complex)
-        self._win_s = np.zeros((k, self._win_offsets.size + 1))
-        self._lead = np.full((k, j + cfg.max_route_segments), np.inf)
-        self._pairs_until = -1  # paths or indices changed: the next step checks every pair
-        self._pairs_dt = 0.0
+        # Per-step outputs of the kernels, written in place: pose, then lead gap and speed.
+        self._cz = np.zeros(k, dtype=complex)
+        self._u = np.ones(k, dtype=complex)
+        self.heading = np.zeros(k)
+        self._j = np.zeros(k, dtype=np.int64)
+        self._p = np.zeros(k)
+        self._togo = np.zeros(k)
+        self.gap = np.zeros(k)
+        self.v_lead = np.zeros(k)
         self._pose()
 
     def _pose(self) -> None:
         """Centre pose of every agent at its progress clamped to the path: ``_cz`` (K,) complex,
         ``heading`` (K,) rad, ``_u`` = exp(i heading), segment index ``_j`` into the flat paths,
-        clamped progress ``_p`` and the path left ``_togo`` (m)."""
-        p = np.minimum(self.progress, self._plen)
-        # Paths are evenly resampled, so the segment index is a division, not a search.
-        j = np.minimum((p / self.cfg.path_resolution).astype(int) + self._off, self._imax)
-        z0 = self._pzf[j]
-        f = (p - self._psf[j]) / self._seg_len[j]
-        self._cz = z0 + f * self._seg_dz[j]
-        self.heading = self._phf[j]
-        self._u = self._puf[j]
-        self._j, self._p, self._togo = j, p, self._plen - p
+        clamped progress ``_p`` and the path left ``_togo`` (m) (``agents_kernel.pose``)."""
+        kernel.pose(self.progress, self._plen, float(self.cfg.path_resolution), self._off, self._imax,
+                    self._pzf, self._psf, self._phf, self._puf, self._seg_len, self._seg_dz,
+                    self._cz, self._u, self.heading, self._j, self._p, self._togo)
 
     def _extend_routes(self, next_step: int) -> None:
         """Append outgoing segments while less than min_path_length + v_target T is left.
@@ -510,9 +484,9 @@ class ReactiveAgents:
         path is rebuilt from the current progress, which becomes 0 (nuPlan idm_agent.py).
         """
         cfg = self.cfg
-        need = self._togo < self._need
-        if not need.any():  # the common case: one comparison per step
+        if not kernel.needs_route(self._togo, self._need):  # the common case
             return
+        need = self._togo < self._need
         epoch = int(self._epoch[min(next_step, self._epoch.size - 1)])
         rows = np.flatnonzero(need & (self._blocked != epoch))
         if rows.size == 0:
@@ -585,275 +559,55 @@ class ReactiveAgents:
         """Delete agents for good (nuPlan removes them from the agent manager)."""
         for name in ("cols", "length", "width", "progress", "v", "v_target", "extension", "route",
                      "stop_s", "_pz", "_pu", "_ps", "_ph", "npts", "_plen", "_blocked"):
-            setattr(self, name, getattr(self, name)[keep])
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
         self._route_changed()
 
     # ------------------------------------------------------------------------------ stepping
     def advance(self, step: int, ego: EgoState, dt: float) -> None:
-        """Move the agents from iteration ``step`` to ``step + 1``, reacting to ego at ``step``."""
+        """Move the agents from iteration ``step`` to ``step + 1``, reacting to ego at ``step``.
+
+        Python handles the rare events (deletion, route extension); the per-step work is one
+        pass of the compiled kernels (``_step``)."""
         nxt = step + 1
         if self.cols.size:
             d = self._ego_offset
-            ecz = complex(ego.x + d * math.cos(ego.heading), ego.y + d * math.sin(ego.heading))
-            dist = np.abs(self._cz - ecz)
-            if dist.max() > self.cfg.radius:
-                self._drop(dist <= self.cfg.radius)
+            c, s = math.cos(ego.heading), math.sin(ego.heading)
+            ecz = complex(ego.x + d * c, ego.y + d * s)
+            if kernel.farthest(self._cz, ecz) > self.cfg.radius:
+                self._drop(np.abs(self._cz - ecz) <= self.cfg.radius)
         if self.cols.size:
             self._extend_routes(nxt)
-            gap, v_lead = self._leaders(nxt, ego, ecz, dt)
-            self._idm(gap, v_lead, dt)
-            self._pose()
+            self._step(nxt, ecz, complex(c, s), math.hypot(ego.vx, ego.vy), dt)
         if nxt < self._num_samples:
             self._write(nxt)
 
-    def _leaders(self, nxt: int, ego: EgoState, ecz: complex, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Lead gap minus l_rear (m) and lead speed (m/s) of every agent (spec C.5 step 3).
+    def _step(self, nxt: int, ecz: complex, eu: complex, e_speed: float, dt: float) -> None:
+        """Leaders (spec C.5 step 3), IDM update and new pose of every agent.
 
-        Obstacles: the ego box at this step, the other agents' headway-extended boxes from the
-        previous step, open-loop objects at the next step, and RED stop lines on the route. An
-        obstacle is a leader when its box meets the path-to-go corridor (+-width/2); the nearest
-        one by gap wins. Without one, the free road: (remaining path, 0, l_rear = length/2).
-
-        Cost: a fixed number of array operations on the P candidate pairs, whatever K and J
-        are; the (K, J) table that chooses the pairs is built once every ``pair_refresh_steps``
-        steps (``_refresh_pairs``).
+        Obstacles: the ego box at this step (centre ``ecz``, heading unit ``eu``), the other
+        agents' headway-extended boxes from the previous step, open-loop objects at the next
+        step, and RED stop lines on the route. An obstacle is a leader when its box meets the
+        path-to-go corridor (+-width/2); the nearest one by gap wins. Without one, the free
+        road: (remaining path, 0, l_rear = length/2). ``gap`` (K,) (gap - l_rear, m) and
+        ``v_lead`` (K,) (m/s) keep the leaders of the step.
         """
-        k = self.cols.size
-        cz, u, ext = self._cz, self._u, self.extension
-        # ------------------------------------------------------------ obstacle set (J,)
+        cfg = self.cfg
         t_ol = min(nxt, self._ol_z.shape[0] - 1)
-        oz, ou, ohl, ospeed = self._oz, self._ou, self._ohl, self._ospeed
-        oz[0] = ecz
-        ou[0] = complex(math.cos(ego.heading), math.sin(ego.heading))
-        ospeed[0] = math.hypot(ego.vx, ego.vy)
-        half_ext = 0.5 * ext
-        oz[1:k + 1] = cz + half_ext * u
-        ou[1:k + 1] = u
-        ohl[1:k + 1] = self._half_l + half_ext
-        ospeed[1:k + 1] = self.v
-        if self._ol_cols.size:
-            oz[k + 1:] = self._ol_z[t_ol]
-            ou[k + 1:oz.size] = self._ol_u[t_ol]
-            self._ovalid[k + 1:] = self._ol_valid[t_ol]
-
-        # ------------------------------------------------------------ corridor windows (K, H+1)
-        # Every corridor_stride-th path point ahead of the pose, clamped to the path's end; the
-        # window starts at the agent's centre (arc length 0).
-        wi = np.minimum(self._j[:, None] + self._win_offsets, self._ilast)
-        win, win_s = self._win, self._win_s
-        win[:, 0] = cz
-        win[:, 1:] = self._pzf[wi]
-        win_s[:, 1:] = self._psf[wi] - self._p[:, None]
-
-        if nxt >= self._pairs_until or dt > self._pairs_dt:
-            self._refresh_pairs(nxt, dt)
-        a, o = self._pair_a, self._pair_o
-
-        lead = self._lead  # (K, J + R): gap to every obstacle, then to every route stop line
-        j_all = oz.size
-        lead[:, :j_all] = np.inf
-        # Frenet projection of obstacle centres onto their agent's corridor (P pairs): the
-        # nearest window point, then the exact projection onto its two adjacent segments (on a
-        # smooth, evenly sampled path the nearest segment is one of them).
-        q = oz[o][:, None]
-        dq = win[a] - q
-        near = np.argmin(dq.real ** 2 + dq.imag ** 2, axis=1)
-        i0 = np.minimum(np.maximum(near[:, None] + _PREV_NEAR, 0), win.shape[1] - 2)  # (P, 2)
-        flat = self._pair_base + i0  # into the flat window
-        wf = win.reshape(-1)
-        z0 = wf[flat]
-        sg = wf[flat + 1] - z0
-        l2 = sg.real ** 2 + sg.imag ** 2
-        r0 = q - z0
-        t = np.minimum(np.maximum((r0 * sg.conj()).real / np.maximum(l2, 1e-12), 0.0), 1.0)
-        r = r0 - t * sg
-        # Values at the picked segment, by flat index into the (P, 2) arrays.
-        pf = self._pair_two + np.argmin(r.real ** 2 + r.imag ** 2, axis=1)
-        seg_len = np.sqrt(l2.reshape(-1)[pf])
-        s_c = win_s.reshape(-1)[flat.reshape(-1)[pf]] + t.reshape(-1)[pf] * seg_len
-        d_c = np.abs(r.reshape(-1)[pf])
-        # Path direction at the projection (the agent's heading on a zero-length segment, which
-        # only a path's clamped end has).
-        sgp = sg.reshape(-1)[pf]
-        ok = seg_len > 1e-9
-        if ok.all():
-            path_u = sgp / seg_len
-        else:
-            path_u = np.where(ok, sgp / np.where(ok, seg_len, 1.0), u[a])
-        rel = ou[o] * path_u.conj()  # exp(i (obstacle heading - path heading))
-        cr, sr = np.abs(rel.real), np.abs(rel.imag)
-        hl, hw = ohl[o], self._pair_ohw
-        e_lon = hl * cr + hw * sr  # the box's half extent along the path
-        e_lat = hl * sr + hw * cr  # and across it
-        inside = ((d_c <= self._pair_hw + e_lat) & (s_c + e_lon >= 0.0)
-                  & (s_c - e_lon <= self._togo[a]))
-        if not self._ol_all_valid[t_ol]:
-            inside &= self._ovalid[o]
-        front = self._half_l + ext  # (K,) the headway-extended footprint's front
-        lead[a, o] = np.where(inside, np.maximum(s_c - e_lon - front[a], 0.0), np.inf)
-
-        # RED stop lines of route connectors at the next step, ahead of the agent's centre.
-        # They sit after the obstacles, so an obstacle at the same gap wins, as in nuPlan's order.
-        if self._route_lit:
-            red = self._status[min(nxt, self._status.shape[0] - 1)][self._route_slot] == _RED
-            ahead = self.stop_s - self._p[:, None]
-            stop = np.where(red & (ahead >= 0.0), ahead, np.inf)
-            lead[:, j_all:] = np.maximum(stop - front[:, None], 0.0)
-
-        jbest = np.argmin(lead, axis=1)
-        best = lead[self._self_idx[0], jbest]
-        free = np.isinf(best)
-        gap = np.where(free, self._togo - self._half_l, best)
-        v_lead = np.where(free, 0.0, ospeed[jbest] * (ou[jbest] * u.conj()).real)
-        return gap, v_lead
-
-    def _refresh_pairs(self, nxt: int, dt: float) -> None:
-        """Choose the (agent, obstacle) pairs projected at this step and the next
-        ``pair_refresh_steps - 1`` ones: every pair whose obstacle can meet the agent's corridor
-        in that time, and the ego with every agent (its motion is the planner's, not bounded).
-
-        Why the pairs are the same leaders as a full check at every step. A pair can lead only
-        where the exact test above holds: the obstacle centre q lies within half_w + e_lat of a
-        corridor segment, and e_lat <= the obstacle's circumradius rho (Cauchy-Schwarz). Over
-        the next m = pair_refresh_steps - 1 steps, with dt <= dt_b (the log's largest step, or
-        this call's dt) and speeds growing by at most accel_max dt per step (IDM clip):
-
-        * agent a's progress grows by at most D = m dt_b v + m (m - 1) / 2 accel_max dt_b^2, so
-          its corridor windows (the pose, then every corridor_stride-th path point up to
-          stride H ahead) use only path points j .. j + ceil(D / res) + 1 + stride H. Every
-          window segment lies in their convex hull, so in their bounding box B_a (any frame:
-          here the agent's heading frame at this step);
-        * another agent's extended-box centre c + ext/2 u moves by at most its D (the centre
-          follows its path) + (|ext' - ext| + ext_hi |u' - u|) / 2, with ext' = T v' and v' in
-          [v - m decel_max dt_b, v + m accel_max dt_b], ext_hi = max(ext, T vmax), and |u' - u|
-          at most the largest change of the path heading unit over its next D; its
-          circumradius stays below hypot(l/2 + ext_hi / 2, w/2);
-        * an open-loop object stays in the bounding box of its logged positions over the steps
-          used, a disc around the box centre of the box's half diagonal.
-
-        Take a pair that passes the exact test at one of these steps, with centre q' = q + dq,
-        picked segment in B_a, d_c <= half_w + e_lat' and e_lat' = hl' |sin th| + hw |cos th|
-        (th: its heading against that segment). The per-axis distance of a point from B_a is
-        1-Lipschitz in each coordinate and at most the Euclidean distance, so now:
-
-        * along the agent: lon_out(q) <= half_w + rho + |dq| (e_lat' <= rho, Cauchy-Schwarz);
-        * across it: lat_out(q) <= half_w + min(rho, hl_hi S + hw) + |dq_lat|, where
-          S >= |sin th| is |sin| of the obstacle's heading against the agent's now + the turn of
-          the corridor (every window segment's direction lies within the directions of the
-          path segments it spans) + the obstacle's own turn, and |dq_lat| <= D |sin| along its
-          path + the extension term.
-
-        The pairs kept below pass both: they contain every pair that passes the exact test
-        meanwhile, and the other pairs give no leader there, so the leaders and gaps are those
-        of a full check. The pairs are chosen again when a route changes or an agent is deleted
-        (``_route_changed``), or a longer dt comes.
-        """
-        cfg = self.cfg
-        k = self.cols.size
-        m = cfg.pair_refresh_steps - 1
-        dtb = max(dt, self._dt_log)
-        acc = cfg.accel_max
-        v, ext, cz = self.v, self.extension, self._cz
-        travel = m * dtb * v + 0.5 * m * (m - 1) * acc * dtb * dtb  # (K,) m
-        ahead = int(math.ceil(float(travel.max()) / cfg.path_resolution)) + 1 if m else 1
-        idx = np.minimum(self._j[:, None] + np.arange(self._win_offsets[-1] + ahead + 1), self._ilast)
-        cu = self._u.conj()[:, None]
-        box = (self._pzf[idx] - cz[:, None]) * cu  # path points in the agent frame (K, W)
-        bx, by = box.real, box.imag
-
-        # Per obstacle column (J,): circumradius bound ``rad``; the half length and width that
-        # bound its lateral half extent; how far its centre can move: along its path (``trav``,
-        # lateral only as far as the path turns) and otherwise (``extra``); how far its heading
-        # unit can turn (``turn_o``; 2 = unbounded). Open-loop objects: the disc around the box
-        # of their positions over the steps used, no heading bound. The ego is always kept.
-        nol = self._ol_cols.size
-        j = 1 + k + nol
-        hdw = cfg.headway_time
-        fz = self._oz.copy()
-        rad, hl_hi, hw_o = np.zeros(j), np.zeros(j), self._ohw
-        trav, extra, turn_o = np.zeros(j), np.zeros(j), np.full(j, 2.0)
-        colok = np.ones(j, dtype=bool)
-        e_hi = np.maximum(ext, hdw * (v + m * acc * dtb)) if m else ext
-        hl_hi[1:k + 1] = self._half_l + 0.5 * e_hi
-        rad[1:k + 1] = np.hypot(hl_hi[1:k + 1], self._half_w)
-        if m:
-            e_lo = hdw * np.maximum(v - m * cfg.decel_max * dtb, 0.0)
-            turn = np.abs(self._puf[idx[:, :ahead + 1]] - self._u[:, None]).max(1)  # |u' - u|
-            trav[1:k + 1] = travel
-            extra[1:k + 1] = 0.5 * (np.maximum(e_hi - ext, ext - e_lo) + e_hi * turn)
-            turn_o[1:k + 1] = turn
-        else:
-            turn_o[1:k + 1] = 0.0
-        if nol:
-            t0 = min(nxt, self._ol_z.shape[0] - 1)
-            t1 = min(nxt + m, self._ol_z.shape[0] - 1) + 1
-            xlo, ylo = self._ol_lo[0][t0:t1].min(0), self._ol_lo[1][t0:t1].min(0)
-            xhi, yhi = self._ol_hi[0][t0:t1].max(0), self._ol_hi[1][t0:t1].max(0)
-            seen = np.isfinite(xlo)  # valid at one of these steps at least
-            xlo, ylo = np.where(seen, xlo, 0.0), np.where(seen, ylo, 0.0)
-            xhi, yhi = np.where(seen, xhi, 0.0), np.where(seen, yhi, 0.0)
-            fz[k + 1:] = 0.5 * (xlo + xhi) + 0.5j * (ylo + yhi)
-            trav[k + 1:] = 0.5 * np.hypot(xhi - xlo, yhi - ylo)
-            rad[k + 1:] = hl_hi[k + 1:] = self._orad[k + 1:]
-            colok[k + 1:] = seen
-
-        # In the agent frame: per-axis distance of each obstacle centre from B_a (K, J).
-        qz = (fz[None, :] - cz[:, None]) * cu
-        qx, qy = qz.real, qz.imag
-        lon_out = np.maximum(bx.min(1)[:, None] - qx, qx - bx.max(1)[:, None])
-        lat_out = np.maximum(by.min(1)[:, None] - qy, qy - by.max(1)[:, None])
-        # Lateral bounds: sin of the obstacle's heading against any corridor segment is at most
-        # |sin| against the agent's heading + the turn of the corridor + the obstacle's turn.
-        turn_a = np.abs(self._puf[idx] - self._u[:, None]).max(1)  # (K,) corridor turn
-        sin_now = np.abs((self._ou[None, :j] * cu).imag)
-        s_any = np.minimum(sin_now + (turn_a[:, None] + turn_o[None, :]), 1.0)
-        s_path = np.minimum(sin_now + turn_o[None, :], 1.0)
-        lat_ext = np.minimum(rad[None, :], hl_hi[None, :] * s_any + hw_o[None, :])
-        own = (self._half_w + cfg.pair_slack)[:, None]
-        cand = ((lon_out <= own + (rad + trav + extra)[None, :])
-                & (lat_out <= own + lat_ext + trav[None, :] * s_path + extra[None, :])
-                & colok[None, :])
-        cand[:, 0] = True
-        self._set_pairs(cand, nxt + cfg.pair_refresh_steps, dtb)
-
-    def _set_pairs(self, cand: np.ndarray, until: int, dtb: float) -> None:
-        """Store the pairs of the (K, J) table ``cand`` (an agent is never its own leader) for
-        the steps before ``until``, with what the exact test gathers per pair."""
-        cand[self._self_idx] = False
-        a, o = np.nonzero(cand)
-        self._pair_a, self._pair_o = a, o
-        self._pair_base = (a * self._win.shape[1])[:, None]
-        self._pair_two = 2 * np.arange(a.size)
-        self._pair_hw = self._half_w[a]
-        self._pair_ohw = self._ohw[o]
-        self._pairs_until = until
-        self._pairs_dt = dtb
-
-    def _idm(self, gap: np.ndarray, v_lead: np.ndarray, dt: float) -> None:
-        """nuPlan's IDM policy with forward Euler; progress moves with the old speed; v >= 0.
-
-        ``gap`` is already gap - l_rear (m).
-        """
-        cfg = self.cfg
-        v = self.v
-        s_star = (cfg.min_gap_to_lead_agent + v * cfg.headway_time
-                  + v * (v - v_lead) / (2.0 * math.sqrt(cfg.accel_max * cfg.decel_max)))
-        s_gap = np.maximum(gap, cfg.min_gap_to_lead_agent)
-        dv = cfg.accel_max * (1.0 - (v / self.v_target) ** cfg.exponent - (s_star / s_gap) ** 2)
-        dv = np.minimum(np.maximum(dv, -cfg.decel_max), cfg.accel_max)
-        self.progress = self.progress + v * dt
-        self.v = np.maximum(0.0, v + dt * dv)
-        self.extension = self.v * cfg.headway_time
+        kernel.leaders(ecz, eu, e_speed, self._ego_half[0], self._ego_half[1],
+                       self._cz, self._u, self.v, self.extension, self._half_l, self._half_w,
+                       self._togo, self._p, self._j, self._ilast, self._pzf, self._psf,
+                       self._win_offsets, t_ol, self._ol_z, self._ol_u, self._ol_valid,
+                       self._ol_half[0], self._ol_half[1], self.stop_s,
+                       self._status[min(nxt, self._status.shape[0] - 1)], self._route_slot,
+                       self._route_lit, cfg.leader_prefilter, cfg.prefilter_slack, self.gap, self.v_lead)
+        kernel.idm(self.gap, self.v_lead, self.v, self.v_target, self.progress, self.extension, dt,
+                   cfg.min_gap_to_lead_agent, cfg.headway_time, cfg.accel_max, cfg.decel_max, cfg.exponent)
+        self._pose()
 
     def _write(self, step: int) -> None:
         """Record the agents' boxes at ``step``: path pose, velocity v (cos, sin) heading."""
-        cols = self.cols
-        if cols.size == 0:
-            return
-        rec = self._rec[step]
-        vel = self.v * self._u
-        rec[:, cols] = (self._cz.real, self._cz.imag, self.heading, vel.real, vel.imag)
-        self._valid[step, cols] = True
+        if self.cols.size:
+            kernel.record(self._rec, self._valid, step, self.cols, self._cz, self.heading, self._u, self.v)
 
     # ------------------------------------------------------------------------------ output
     def view(self, step: int) -> AgentsView:

@@ -234,33 +234,63 @@ def test_views_list_the_visible_agents_of_each_step_for_both_models():
         v0.length[0] = 1.0  # sizes are shared between views, so they are read-only
 
 
-# ------------------------------------------------------------------ reused candidate pairs
+# ------------------------------------------------------------------ the leader rule (spec C.5 step 3)
+def _leaders_after_one_step(specs):
+    """Lead gap (gap - l_rear, m) and lead speed of every agent at the first step, with the ego
+    parked on lane 0 behind them; and the agents model."""
+    from dualad_cli.scenario.map_index import MapIndex
+    from dualad_cli.sim.agents import ReactiveAgents
+    from dualad_cli.sim.engine import initial_ego_state
+
+    sc = straight_road_scenario(specs, ego_speed=0.0, num_steps=11)
+    m = ReactiveAgents(sc, MapIndex(sc.map), 10)
+    before = m.progress.copy()
+    m.advance(0, initial_ego_state(sc), 0.1)
+    return m, before
+
+
+def test_the_leader_is_the_nearest_box_meeting_the_corridor_with_its_gap_from_the_front():
+    # Follower at x = 10 on lane 1 (y = 3.5), standing; a vehicle ahead at x = 40 doing 5 m/s.
+    # At the first step no footprint is headway-extended yet (v T is stored after the update),
+    # so the gap runs from the follower's front (10 + 2.25) to the leader's rear (40 - 2.25).
+    m, _ = _leaders_after_one_step([AgentSpec("follower", 10.0, 3.5, 0.0), AgentSpec("lead", 40.0, 3.5, 5.0)])
+    f, lead = 0, 1  # spawn order = log order
+    assert m.gap[f] == pytest.approx(40.0 - 2.25 - (10.0 + 2.25), abs=1e-9)
+    assert m.v_lead[f] == pytest.approx(5.0, abs=1e-12)  # its speed along the follower's path
+    assert m.v_lead[lead] == 0.0  # the road ahead of the leader is free
+
+
+@pytest.mark.parametrize("dy, leads", [(1.24, True), (1.26, False), (-1.24, True), (-1.26, False)])
+def test_a_box_leads_only_when_it_overlaps_the_corridor_of_half_the_agents_width(dy, leads):
+    # Cone (0.5 m square) 30 m ahead, offset sideways by dy: the corridor is +-1 m (width 2 m),
+    # the cone's half width 0.25 m, so it leads exactly when |dy| <= 1.25 m.
+    m, before = _leaders_after_one_step([AgentSpec("car", 10.0, 3.5, 0.0),
+                                         AgentSpec("cone", 40.0, 3.5 + dy, kind=AgentKind.TRAFFIC_CONE,
+                                                   length=0.5, width=0.5)])
+    if leads:
+        assert m.gap[0] == pytest.approx(40.0 - 0.25 - (10.0 + 2.25), abs=1e-9)
+    else:  # the free road: the whole path left, minus l_rear
+        assert m.gap[0] == pytest.approx(m.path_length[0] - before[0] - 2.25, abs=1e-9)
+    assert m.v_lead[0] == 0.0
+
+
+# ------------------------------------------------------------------ the corridor prefilter is exact
 class _RecordingAgents:
     """Runs ``ReactiveAgents`` on a fixed ego sequence and records every step's lead gap and
-    lead speed, so two set-ups can be compared leader by leader. ``every_pair``: the exact
-    corridor test on every (agent, obstacle) pair at every step, no candidate filter at all."""
+    lead speed, so two set-ups can be compared leader by leader."""
 
-    def __init__(self, scenario, map_index, cfg=None, every_pair=False):
+    def __init__(self, scenario, map_index, cfg=None):
         from dualad_cli.sim.agents import ReactiveAgents
 
-        self.model = m = ReactiveAgents(scenario, map_index, scenario.num_steps - 1, cfg)
+        self.model = ReactiveAgents(scenario, map_index, scenario.num_steps - 1, cfg)
         self.leads: list[tuple[np.ndarray, np.ndarray]] = []
-        inner = m._leaders
-
-        def leaders(*args):
-            gap, v_lead = inner(*args)
-            self.leads.append((gap.copy(), v_lead.copy()))
-            return gap, v_lead
-
-        m._leaders = leaders
-        if every_pair:
-            m._refresh_pairs = lambda nxt, dt: m._set_pairs(
-                np.ones((m.cols.size, m._oz.size), dtype=bool), nxt + 1, dt)
 
     def run(self, egos, dts):
+        m = self.model
         for i, (ego, dt) in enumerate(zip(egos, dts)):
-            self.model.advance(i, ego, dt)
-        return self.model.tracks()
+            m.advance(i, ego, dt)
+            self.leads.append((m.gap.copy(), m.v_lead.copy()))
+        return m.tracks()
 
 
 def _ego_states(rollout_result):
@@ -272,30 +302,33 @@ def _ego_states(rollout_result):
 
 
 def _assert_same_leaders(scenario, cfg=None, dts=None, egos=None):
-    """Every pair at every step vs the candidate pairs (reused for ``pair_refresh_steps``):
-    identical gaps and lead speeds at every step and identical tracks, driven by the ego of an
-    IDM rollout (it brakes, follows and changes speed). Returns how many agent-steps had a
-    leader, so that a caller can check the comparison is not vacuous."""
+    """Every (agent, obstacle) pair tested at every step vs the prefiltered pairs: identical gaps
+    and lead speeds at every step and identical tracks, driven by the ego of an IDM rollout (it
+    brakes, follows and changes speed). Returns how many agent-steps had a leader, so that a
+    caller can check the comparison is not vacuous."""
+    from dataclasses import replace as dc_replace
+
     from dualad_cli.planners.base import PlannerContext, build_planner
     from dualad_cli.scenario.map_index import MapIndex
 
+    cfg = cfg or IDMAgentsConfig()
     mi = MapIndex(scenario.map)
     if egos is None:
         planner = build_planner("idm", PlannerContext(scenario, mi))
-        egos = _ego_states(rollout(scenario, planner, mode=Mode.REACTIVE, map_index=mi))
+        egos = _ego_states(rollout(scenario, planner, mode=Mode.REACTIVE, map_index=mi, agents_cfg=cfg))
     dts = np.diff(scenario.timestamps)[:len(egos)] if dts is None else dts
-    full = _RecordingAgents(scenario, mi, cfg, every_pair=True)
-    reused = _RecordingAgents(scenario, mi, cfg)
-    ta, tb = full.run(egos, dts), reused.run(egos, dts)
-    assert len(full.leads) == len(reused.leads)
+    full = _RecordingAgents(scenario, mi, dc_replace(cfg, leader_prefilter=False))
+    filtered = _RecordingAgents(scenario, mi, cfg)
+    ta, tb = full.run(egos, dts), filtered.run(egos, dts)
+    assert len(full.leads) == len(filtered.leads)
     led = 0
-    for (ga, va), (gb, vb) in zip(full.leads, reused.leads):
+    for (ga, va), (gb, vb) in zip(full.leads, filtered.leads):
         np.testing.assert_array_equal(ga, gb)
         np.testing.assert_array_equal(va, vb)
         led += int(np.sum(va != 0.0))
     np.testing.assert_array_equal(ta.valid, tb.valid)
     for f in ("x", "y", "heading", "vx", "vy"):
-        np.testing.assert_allclose(getattr(ta, f), getattr(tb, f), rtol=0.0, atol=1e-12)
+        np.testing.assert_array_equal(getattr(ta, f), getattr(tb, f))
     return led
 
 
@@ -331,19 +364,17 @@ def crossing_scenario():
     return dc_replace(base, map=dc_replace(road, lanes=road.lanes + (cross,)))
 
 
-@pytest.mark.parametrize("refresh_steps", [1, 3, IDMAgentsConfig().pair_refresh_steps, 20])
-def test_candidate_pairs_give_the_leaders_of_every_pair_on_dense_traffic(refresh_steps):
-    led = _assert_same_leaders(dense_traffic_scenario(), IDMAgentsConfig(pair_refresh_steps=refresh_steps))
+@pytest.mark.parametrize("stride", [1, IDMAgentsConfig().corridor_stride, 5])
+def test_the_prefilter_gives_the_leaders_of_every_pair_on_dense_traffic(stride):
+    led = _assert_same_leaders(dense_traffic_scenario(), IDMAgentsConfig(corridor_stride=stride))
     assert led > 100  # the comparison is not vacuous: agents do follow leaders
 
 
-@pytest.mark.parametrize("refresh_steps", [1, IDMAgentsConfig().pair_refresh_steps, 20])
-def test_candidate_pairs_give_the_leaders_of_every_pair_with_crossing_traffic(refresh_steps):
-    led = _assert_same_leaders(crossing_scenario(), IDMAgentsConfig(pair_refresh_steps=refresh_steps))
-    assert led > 50
+def test_the_prefilter_gives_the_leaders_of_every_pair_with_crossing_traffic():
+    assert _assert_same_leaders(crossing_scenario()) > 50
 
 
-def test_the_ego_is_a_leader_candidate_at_every_step_whatever_it_does():
+def test_the_ego_is_a_leader_wherever_it_jumps():
     # The ego's motion is the planner's and has no bound: here it jumps onto the road and
     # crosses both lanes sideways at x = 40, in front of agents that must brake for it.
     from dualad_cli.sim.state import EgoState
@@ -351,11 +382,11 @@ def test_the_ego_is_a_leader_candidate_at_every_step_whatever_it_does():
     sc = crossing_scenario()
     egos = [EgoState(t=0.0, x=38.6 if i >= 37 else -200.0, y=-8.0 + 0.4 * max(i - 37, 0),
                      heading=np.pi / 2, vx=4.0) for i in range(sc.num_steps - 2)]
-    cfg = IDMAgentsConfig(pair_refresh_steps=20, radius=1e4)  # nobody is deleted while it is away
+    cfg = IDMAgentsConfig(radius=1e4)  # nobody is deleted while it is away
     assert _assert_same_leaders(sc, cfg, egos=egos) > 50
 
 
-def test_candidate_pairs_give_the_leaders_of_every_pair_on_generated_scenes(tmp_path):
+def test_the_prefilter_gives_the_leaders_of_every_pair_on_generated_scenes(tmp_path):
     from dualad_cli.scenario.io import load_scenario
     from dualad_cli.scenario.synth import generate_suite
 
@@ -367,15 +398,58 @@ def test_candidate_pairs_give_the_leaders_of_every_pair_on_generated_scenes(tmp_
 
 
 def test_a_longer_time_step_than_the_logs_still_gives_the_leaders_of_every_pair():
-    # The bounds assume the log's largest dt; a caller stepping farther makes the agents choose
-    # the pairs again, so the leaders stay exact.
     sc = dense_traffic_scenario()
     dts = np.where(np.arange(sc.num_steps - 2) % 7 == 3, 0.35, 0.1)
     _assert_same_leaders(sc, dts=dts)
 
 
-def test_pair_refresh_steps_must_be_positive():
+def test_bad_path_settings_are_domain_errors():
     from dualad_cli.errors import DualadError
 
-    with pytest.raises(DualadError, match="pair_refresh_steps"):
-        IDMAgentsConfig(pair_refresh_steps=0)
+    with pytest.raises(DualadError, match="corridor_stride"):
+        IDMAgentsConfig(corridor_stride=0)
+    with pytest.raises(DualadError, match="path_resolution"):
+        IDMAgentsConfig(path_resolution=0.0)
+
+
+# ------------------------------------------------------------------ the compiled kernels' cache
+_COLD_RUN = """
+from dualad_cli.sim import agents_kernel
+from dualad_cli.sim.engine import rollout
+from dualad_cli.sim.state import Mode
+from tests.factories import AgentSpec, straight_road_scenario
+from tests.sim.scenes import ConstantVelocity
+
+sc = straight_road_scenario([AgentSpec("a", 20.0, 3.5, 5.0), AgentSpec("b", 40.0, 3.5, 3.0)], num_steps=31)
+r = rollout(sc, ConstantVelocity(), mode=Mode.REACTIVE)
+hits = sum(agents_kernel.leaders.stats.cache_hits.values())
+print(repr(r.agents.x[-1].tolist()), hits)
+"""
+
+
+@pytest.mark.slow
+def test_cold_processes_compile_the_kernels_side_by_side_and_later_ones_load_them(tmp_path):
+    # Parallel test workers start cold on one cache folder: both compile and write it at once;
+    # a process started afterwards loads the machine code instead of compiling.
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "PYTHONPATH": str(root)}
+
+    def start():
+        return subprocess.Popen([sys.executable, "-c", _COLD_RUN], env=env, cwd=root, text=True,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+    first = [start(), start()]
+    outs = [p.communicate(timeout=300) for p in first]
+    assert all(p.returncode == 0 for p in first), [err for _, err in outs]
+    (x1, hits1), (x2, _) = (out.rsplit(maxsplit=1) for out, _ in outs)
+    assert x1 == x2 and int(hits1) == 0  # the same tracks; compiled, not loaded
+    later = start()
+    out, err = later.communicate(timeout=300)
+    assert later.returncode == 0, err
+    x3, hits3 = out.rsplit(maxsplit=1)
+    assert x3 == x1 and int(hits3) > 0
