@@ -101,8 +101,11 @@ def run(
     retry_failed: bool = typer.Option(False, "--retry-failed", help="On resume, run failed jobs again."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar on stderr."),
 ) -> None:
-    """Run every (scenario, planner, llm, encoder, mode) job and write DIR/results.csv,
-    DIR/summary.csv, DIR/summary.md and DIR/run.yaml."""
+    """Run closed-loop jobs (scenario x planner x llm x mode) and write the score tables.
+
+    Writes DIR/results.csv as jobs finish, then DIR/summary.csv, DIR/summary.md and
+    DIR/run.yaml; rerunning with the same --out resumes.
+    """
     base = load_experiment(config) if config is not None else RunConfig()
 
     def decoding(flag: str, text: Optional[str], kind: str):

@@ -56,8 +56,11 @@ def select_hard(
     workers: Optional[int] = typer.Option(None, help="Worker processes for the selecting run."),
     progress: bool = typer.Option(True, "--progress/--no-progress"),
 ) -> None:
-    """Keep the COUNT scenarios with the lowest SCORE of PLANNER (ties by id; failed jobs
-    score 0), or the ids listed in --from-ids; write them as a set file for `dualad run -s`."""
+    """Keep the COUNT worst scenarios of a planner as a set file (the Hard-55 rule).
+
+    Ties break by id and failed jobs score 0; --from-ids builds the set from a list of ids
+    instead. `dualad run -s SET.yaml` runs exactly that set.
+    """
     if from_ids is not None:
         ids = read_id_list(from_ids)
         resolved = resolve_scenarios(scenarios or [])
