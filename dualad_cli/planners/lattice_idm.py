@@ -33,8 +33,13 @@ its baseline.
 Deviations, all for a sane path on our maps: the Bezier starts at the ego's *centre* pose (the
 IDM treats path poses as centre poses; the reference starts at the rear axle and so shifts the
 plan back by 1.46 m); "leaves the road" is tested against the drivable area rather than lane
-boundaries without neighbours; and chains that end with the route are extended along their
-straightest successors to 120 m, so a route cut short by the log does not stop the ego.
+boundaries without neighbours; chains that end with the route are extended along their
+straightest successors to 120 m, so a route cut short by the log does not stop the ego, while a
+chain that turns off a route going on through a neighbour lane ends there (as the reference's
+route-only search does), so it never outlasts the route and wins the target-lane bonus; route
+roadblocks that cannot reach the route's last one (side branches a logged route may list, such
+as every connector of a junction) are dropped before the start roadblock is chosen; and a red
+light on a connector the ego's front has entered no longer stops it (as PDM-Closed here).
 """
 
 from __future__ import annotations
@@ -58,7 +63,7 @@ from dualad_cli.planners.idm import (
     project_ego_and_agents,
     trajectory_on_path,
 )
-from dualad_cli.planners.route import ExactProjector, straightest_successor
+from dualad_cli.planners.route import ExactProjector, routable_roadblocks, straightest_successor
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import STATIC_KINDS, AgentKind, Scenario
 from dualad_cli.sim.state import AgentsView, Observation, Trajectory
@@ -132,23 +137,37 @@ class LatticeIDMPlanner:
         self.cfg = cfg or LatticeIDMConfig()
         self._map = map_index
         self._params = scenario.ego.params
-        route = scenario.route_roadblock_ids
-        self._route_rbs = [rb for rb in route if rb in map_index.roadblock_lanes]
+        # Side branches of the logged route are dropped: the start roadblock is the first route
+        # roadblock under the ego, and overlapping connectors would otherwise start a branch.
+        self._route_rbs = list(routable_roadblocks(map_index, scenario.route_roadblock_ids))
         if not self._route_rbs:  # no usable route: every roadblock is a candidate
             self._route_rbs = list(map_index.roadblock_lanes)
         self._route_lanes = set(map_index.route_lanes(tuple(self._route_rbs)))
         self._route_connectors = {map_index.lanes[i].id: i for i in self._route_lanes
                                   if map_index.lanes[i].is_connector}
+        # Roadblocks from which the route goes on (some lane has a successor on the route): a
+        # lane there without a route successor leaves the route, and its chain ends with it.
+        self._route_continues = {
+            map_index.lanes[i].roadblock_id for i in self._route_lanes
+            if any(map_index.index_of[s] in self._route_lanes
+                   for s in map_index.outgoing[map_index.lanes[i].id])}
         self._rb_polys = np.array([map_index.roadblock_polygons[rb] for rb in self._route_rbs],
                                   dtype=object)
         self._chains: dict[int, list[LaneChain]] = {}
         self._path_poses: np.ndarray | None = None
+        #: Route connectors whose entry the ego's front has passed: a red light there is ignored.
+        self._entered_red: set[int] = set()
         self.last_info: dict[str, float] = {}
 
     # ------------------------------------------------------------------------ lane chains
     def _search(self, lane: int, depth: float, visited: tuple[int, ...]) -> list[tuple[int, ...]]:
-        """Depth-first search along route successors until ``max_path_length``; a chain that
-        runs out of route lanes continues along its straightest successors."""
+        """Depth-first search along route successors until ``max_path_length``.
+
+        A chain that runs out of route lanes where the route itself ends (or breaks off: no lane
+        of the roadblock has a route successor) continues along its straightest successors; one
+        that turns off a route that goes on through a neighbour lane ends there, as in the
+        reference, so it is short and never wins the target-lane bonus over the route.
+        """
         length = depth + self._map.baselines[lane].length
         chain = visited + (lane,)
         if length >= self.cfg.max_path_length:
@@ -156,6 +175,8 @@ class LatticeIDMPlanner:
         nxt = [self._map.index_of[s] for s in self._map.outgoing[self._map.lanes[lane].id]]
         on_route = [n for n in nxt if n in self._route_lanes and n not in chain]
         if not on_route:
+            if self._map.lanes[lane].roadblock_id in self._route_continues:
+                return [chain]
             ext = straightest_successor(self._map, lane, set(chain))
             return [chain] if ext is None else self._search(ext, length, chain)
         out: list[tuple[int, ...]] = []
@@ -343,9 +364,17 @@ class LatticeIDMPlanner:
         if red:
             strip = corridor_strip(path, half_w)
             for i in red:
+                if i in self._entered_red:
+                    continue
                 iv = connector_overlap(strip, self._map.lane_polygons[i], path)
-                if iv is not None:
-                    obstacles.add(iv[0], iv[1])
+                if iv is None:
+                    continue
+                # A connector the ego's front has entered no longer stops it (as PDM-Closed
+                # here): the ego that is in the junction when the light turns clears it.
+                if iv[0] < p0 + half_l:
+                    self._entered_red.add(i)
+                    continue
+                obstacles.add(iv[0], iv[1])
         limit = kept[cand_chain[best]][2]
         if cfg.faithful_target_velocity:
             v_target = cfg.faithful_velocity

@@ -11,7 +11,9 @@ Two additions, both because our scenarios are cut from logs whose route may end 
 the chain is extended along successors (straightest first) until it covers ``min_length`` metres
 beyond the ego, so an 8 s horizon never runs off the path; and when several lanes contain the ego
 centre (overlapping connectors in an intersection) the one whose heading matches the ego's wins
-instead of the first one listed.
+instead of the first one listed. ``routable_roadblocks`` drops the side branches a logged route
+may list (roadblocks from which its last roadblock cannot be reached), for planners that choose
+their start from the route's roadblocks each step.
 """
 
 from __future__ import annotations
@@ -303,3 +305,33 @@ class ExactProjector:
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         return self.project_complex(pts[:, 0] + 1j * pts[:, 1])
+
+
+def routable_roadblocks(map_index: MapIndex, route_roadblock_ids: tuple[str, ...]) -> tuple[str, ...]:
+    """The route roadblocks that lie on a way to the last one, in route order.
+
+    A logged route may list side branches: every connector roadblock out of a junction, say,
+    though the ego took one. A lane planner that starts from "the first route roadblock under
+    the ego" then starts in a branch that leads off the route wherever two connectors overlap.
+    Kept are the roadblocks from which the last route roadblock is reachable over lanes of the
+    route (backward search along incoming edges). When the first known roadblock cannot reach
+    the last one (a broken route: a gap in the map or the log), the route is returned unchanged,
+    since there is no way to tell branches from the pieces of the route.
+    """
+    known = [rb for rb in route_roadblock_ids if rb in map_index.roadblock_lanes]
+    if len(known) < 2:
+        return tuple(known)
+    on_route = set(map_index.route_lanes(tuple(known)))
+    reach = set(map_index.roadblock_lanes[known[-1]])
+    queue = deque(reach)
+    while queue:
+        cur = queue.popleft()
+        for prev_id in map_index.incoming[map_index.lanes[cur].id]:
+            prev = map_index.index_of[prev_id]
+            if prev in on_route and prev not in reach:
+                reach.add(prev)
+                queue.append(prev)
+    reached = {map_index.lanes[i].roadblock_id for i in reach}
+    if known[0] not in reached:
+        return tuple(known)
+    return tuple(rb for rb in known if rb in reached)

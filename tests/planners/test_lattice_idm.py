@@ -139,3 +139,89 @@ def test_discrete_curvature_of_a_circle_is_one_over_its_radius():
     theta = np.linspace(0.0, 1.0, 101)
     circle = np.column_stack([20.0 * np.cos(theta), 20.0 * np.sin(theta)])
     assert np.allclose(discrete_curvature(circle), 1 / 20.0, rtol=1e-3)
+
+
+# ---------------------------------------------------------------------------- route following
+def _line(x0: float, x1: float, y: float = 0.0) -> np.ndarray:
+    xs = np.arange(x0, x1 + 1e-9, 1.0)
+    return np.stack([xs, np.full_like(xs, y)], -1)
+
+
+def _scene(lanes, route, *, num_steps=151, x0=0.0, ego_speed_mps=10.0, lights=None):
+    from dualad_cli.scenario.model import MapData, Scenario, Source
+    from tests.factories import DT, constant_speed_ego, tracks_from_specs
+
+    return Scenario(
+        id="lattice-route", scenario_type="on_intersection",
+        timestamps=np.arange(num_steps) * DT,
+        ego=constant_speed_ego(num_steps, ego_speed_mps, x0=x0),
+        agents=tracks_from_specs([], num_steps),
+        map=MapData(lanes=tuple(lanes), drivable_areas=()),
+        route_roadblock_ids=tuple(route),
+        traffic_lights=lights or TrafficLights.none(num_steps),
+        source=Source(dataset="test-factory", license="CC0-1.0"))
+
+
+def turn_off_scene():
+    """Two lanes of roadblock ``A`` (x 0 .. 60): the right one (y = 0) goes on into the route's
+    last roadblock ``B`` (130 m), the left one (y = 3.5) into ``C`` (300 m), off the route."""
+    from tests.factories import lane_from_centerline as lane
+
+    return _scene([
+        lane("a_r", _line(0, 60), "A", successors=("b",)),
+        lane("a_l", _line(0, 60, LANE_WIDTH), "A", successors=("c",)),
+        lane("b", _line(60, 190), "B", predecessors=("a_r",)),
+        lane("c", _line(60, 360, LANE_WIDTH), "C", predecessors=("a_l",)),
+    ], ["A", "B"], x0=2.0)
+
+
+def test_a_lane_that_turns_off_the_route_is_not_the_target_lane():
+    """A chain that leaves a route which goes on through a neighbour lane ends where it leaves
+    (as in the reference, whose search runs over route lanes only): it is shorter than the
+    route's chain and cannot win the target-lane bonus, so the ego keeps its route lane."""
+    scene = turn_off_scene()
+    r = closed_loop(scene, lattice(scene))
+    assert r.ego.x[-1] > 100.0
+    assert np.abs(r.ego.y).max() < 0.3
+
+
+def branch_scene():
+    """Lane ``in`` (x -50 .. 0) forks into two overlapping connectors: ``c_go`` straight on to
+    ``out`` (the route) and ``c_side`` bending right to ``side``. The logged route lists the
+    side connector's roadblock too, *before* the one taken (as an importer that keeps every
+    connector roadblock of a junction does)."""
+    from tests.factories import lane_from_centerline as lane
+
+    xs = np.arange(0.0, 20.0 + 1e-9, 1.0)
+    bend = np.stack([xs, -0.02 * xs ** 2], -1)  # ends at (20, -8), heading atan(-0.8)
+    u = np.array([1.0, -0.8]) / math.hypot(1.0, -0.8)
+    side = bend[-1] + np.arange(0.0, 200.0 + 1e-9, 1.0)[:, None] * u
+    return _scene([
+        lane("in", _line(-50, 0), "R0", successors=("c_go", "c_side")),
+        lane("c_go", _line(0, 20), "CGO", is_connector=True, predecessors=("in",), successors=("out",)),
+        lane("c_side", bend, "CSIDE", is_connector=True, predecessors=("in",), successors=("side",)),
+        lane("out", _line(20, 300), "R1", predecessors=("c_go",)),
+        lane("side", side, "S", predecessors=("c_side",)),
+    ], ["R0", "CSIDE", "CGO", "R1"], x0=-30.0)
+
+
+def test_a_side_branch_listed_in_the_route_does_not_capture_the_ego():
+    """The start roadblock is the first route roadblock under the ego; where the connectors
+    overlap that would be the side branch. Roadblocks that cannot reach the route's end are
+    not part of the planner's route, so the ego drives straight on into ``out``."""
+    scene = branch_scene()
+    r = closed_loop(scene, lattice(scene))
+    assert r.ego.x[-1] > 60.0
+    assert np.abs(r.ego.y).max() < 0.3
+
+
+def test_a_red_light_on_a_connector_the_ego_is_in_does_not_stop_it():
+    """The light turns red while the ego's front is already past the connector's entry (logs
+    start so): the ego clears the junction instead of stopping inside it. The same light ahead
+    of the ego stops it (``test_stops_at_a_red_connector``)."""
+    scene = connector_road_scenario(LightStatus.RED)
+    inside = dataclasses.replace(scene, ego=dataclasses.replace(
+        scene.ego, x=scene.ego.x + CONNECTOR_START + 1.0 - scene.ego.params.rear_axle_to_center))
+    r = closed_loop(inside, lattice(inside), controller="perfect")
+    assert ego_speed(r).min() > 9.0
+    assert r.ego.x[-1] > CONNECTOR_START + 100.0

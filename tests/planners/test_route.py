@@ -86,3 +86,43 @@ def test_beyond_the_ends_coordinates_continue_along_the_end_segments():
     for proj in (PathProjector(path, 1.0, band=15.0), ExactProjector(path)):
         s, d, _ = proj.project(pts)
         assert np.allclose(s, [-10.0, -10.0, 55.0]) and np.allclose(d, [0.8, -0.8, 2.0])
+
+
+def _fork_map():
+    """``in`` (R0) forks into connectors ``c_go`` (CGO) -> ``out`` (R1) and ``c_side`` (CSIDE)
+    -> ``side`` (S)."""
+    from dualad_cli.scenario.model import MapData
+    from tests.factories import lane_from_centerline as lane
+
+    def line(x0, x1, y0=0.0, y1=0.0):
+        xs = np.linspace(x0, x1, 11)
+        return np.stack([xs, np.linspace(y0, y1, 11)], -1)
+
+    return MapIndex(MapData(lanes=(
+        lane("in", line(-50, 0), "R0", successors=("c_go", "c_side")),
+        lane("c_go", line(0, 20), "CGO", is_connector=True, predecessors=("in",), successors=("out",)),
+        lane("c_side", line(0, 20, 0, -8), "CSIDE", is_connector=True, predecessors=("in",),
+             successors=("side",)),
+        lane("out", line(20, 200), "R1", predecessors=("c_go",)),
+        lane("side", line(20, 100, -8, -72), "S", predecessors=("c_side",)),
+    ), drivable_areas=()))
+
+
+def test_routable_roadblocks_drop_side_branches_that_cannot_reach_the_route_end():
+    from dualad_cli.planners.route import routable_roadblocks
+
+    mi = _fork_map()
+    assert routable_roadblocks(mi, ("R0", "CSIDE", "CGO", "R1")) == ("R0", "CGO", "R1")
+    # Unknown roadblocks are skipped; a route that is already clean is unchanged.
+    assert routable_roadblocks(mi, ("R0", "nowhere", "CGO", "R1")) == ("R0", "CGO", "R1")
+
+
+def test_routable_roadblocks_keep_a_broken_route_whole():
+    """When the start cannot reach the end (a gap in the map), branches cannot be told from
+    pieces of the route: nothing is dropped."""
+    from dualad_cli.planners.route import routable_roadblocks
+
+    mi = _fork_map()
+    assert routable_roadblocks(mi, ("R0", "CSIDE", "R1")) == ("R0", "CSIDE", "R1")
+    assert routable_roadblocks(mi, ("R0",)) == ("R0",)
+    assert routable_roadblocks(mi, ()) == ()
