@@ -43,7 +43,7 @@ from dualad_cli.planners.pdm_scorer import (
     ProposalStates,
     boxes_intersect,
 )
-from dualad_cli.planners.route import PathProjector, straightest_successor, chain_path, starting_lane
+from dualad_cli.planners.route import PathProjector, chain_path, extend_chain, starting_lane
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, Scenario, VehicleParams
 from dualad_cli.sim.controller import ControllerConfig, velocity_curvature_profiles
@@ -313,17 +313,7 @@ class PDMClosedPlanner:
         lanes_lim = lanes_lim[np.isfinite(lanes_lim)]
         v_guess = max(c.fallback_speed_limit, ego.speed, float(lanes_lim.max()) if lanes_lim.size else 0.0)
         need = v_guess * (duration + c.output_steps * c.dt) + p.length
-        s_ego = float(mi.baselines[chain[0]].project(np.array([[ego.x, ego.y]]))[0][0])
-        ahead = sum(mi.baselines[l].length for l in chain) - s_ego
-        used = set(chain)
-        while ahead < need:
-            nxt = straightest_successor(mi, chain[-1], used)
-            if nxt is None:
-                break
-            chain.append(nxt)
-            used.add(nxt)
-            ahead += mi.baselines[nxt].length
-        route = chain_path(mi, chain)
+        route = chain_path(mi, extend_chain(mi, chain, np.array([ego.x, ego.y]), need))
         center = Polyline.from_xy(resample_polyline(route.path.xy, c.path_spacing))
         paths = [center] + [offset_path(center, off) for off in c.lateral_offsets]
         agents = self._scenario.agents

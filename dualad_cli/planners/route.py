@@ -152,8 +152,17 @@ def plan_route(map_index: MapIndex, route_roadblock_ids: tuple[str, ...], center
     """
     start = starting_lane(map_index, route_roadblock_ids, center, heading, footprint)
     chain = search_route(map_index, start, route_roadblock_ids)
-    # Arc length of the ego on the first lane, to know how much of the chain lies ahead.
-    s_ego, _, _ = map_index.baselines[chain[0]].project(center[None])
+    return chain_path(map_index, extend_chain(map_index, chain, center, min_length))
+
+
+def extend_chain(map_index: MapIndex, chain: list[int], center: np.ndarray,
+                 min_length: float) -> list[int]:
+    """``chain`` extended in place along the straightest successors until it reaches at least
+    ``min_length`` (m) beyond the projection of ``center`` (2,) on its first lane, or a dead end.
+
+    Logs are cut short and so are their routes; extending keeps a planner's horizon on the road.
+    """
+    s_ego, _, _ = map_index.baselines[chain[0]].project(np.asarray(center, float)[None])
     ahead = sum(map_index.baselines[l].length for l in chain) - float(s_ego[0])
     used = set(chain)
     while ahead < min_length:
@@ -163,7 +172,7 @@ def plan_route(map_index: MapIndex, route_roadblock_ids: tuple[str, ...], center
         chain.append(nxt)
         used.add(nxt)
         ahead += map_index.baselines[nxt].length
-    return chain_path(map_index, chain)
+    return chain
 
 
 def extend_ends(path: Polyline, z: np.ndarray, s: np.ndarray, d: np.ndarray) -> None:
