@@ -7,7 +7,10 @@ the route path (``frenet_sampling``: quartic s(t) for velocity keeping, quintic 
 * kinematically feasible: longitudinal acceleration within nuPlan's comfort bounds (and the
   CommonRoad vehicle's physical limit above its switching speed), path curvature within the
   bicycle's steering limit, yaw rate within nuPlan's comfort bound;
-* inside the drivable area (the ego's edges stay within the road's lateral extent);
+* inside the drivable area (the ego's box corners, every 0.2 s, on a raster of the drivable area
+  around the path: lateral extents along the path are wrong inside intersections, where the box's
+  heading and the road's shape both matter) and out of oncoming lanes (the ego centre within the
+  lateral run around the path free of lanes of the other direction);
 * free of collisions with constant-velocity predictions of the other agents, with RED route
   connectors and the end of the mapped road as standing walls across the road;
 * preferably also able to stop behind whatever is ahead from its end state (the output drives on
@@ -26,7 +29,11 @@ is valid the emergency mode "stopping" brakes along the current offset at the ph
 The output must cover 8 s: the chosen trajectory is extended along the reference path at its
 end speed and end offset. The DualAD speed cap bounds the sampled end velocities, the desired
 velocity, the extension and every output speed (v <= cap). The desired velocity is the lane's
-limit, lowered near the end of the mapped road so that the ego stops there comfortably.
+limit, lowered near the end of the mapped road so that the ego stops there comfortably, and ahead
+of curves (v <= sqrt(a_lat / kappa), omega_max / kappa, approached at a comfortable deceleration);
+a sample whose end speed exceeds that curve speed counts as not safe (see above). When no sample is
+valid because the ego is already partly off the road or in an oncoming lane, the feasible
+collision-free sample that stays valid longest is taken instead of the emergency stop.
 
 Geometry is Frenet: agents' predicted corners are projected onto the path once per call and each
 agent becomes an (s, d) bounding box per time step; the ego is the rectangle [s - rear, s + front]
@@ -119,6 +126,28 @@ class FrenetixConfig:
     path_spacing: float = 1.0
     extent_step: float = 0.25
     extent_reach: float = 8.0
+    #: Ours: cell (m) of the drivable-area raster the samples' box corners are looked up in. A
+    #: cell counts as drivable when its centre is, so a corner is misjudged by at most half a
+    #: diagonal (0.18 m), inside nuPlan's drivable_area_compliance tolerance of 0.3 m.
+    drivable_cell: float = 0.25
+    #: Ours: the corners are checked every this many time steps (0.2 s: a box moves < 3 m).
+    road_check_stride: int = 2
+    #: Ours: curve speed. The desired speed at the path's curvature kappa is at most
+    #: sqrt(a_lat / kappa) (nuPlan's comfort bound on the lateral acceleration is 4.89 m/s^2;
+    #: 3.5 leaves a margin for the tracker and the samples' own offsets) and max_yaw_rate / kappa,
+    #: approached from afar at curve_decel; kappa is smoothed over curvature_window metres,
+    #: because the chained lane centrelines have kinks at their joints.
+    curve_lat_accel: float = 3.5
+    curve_decel: float = 2.0
+    curvature_window: float = 5.0
+    #: Ours: a lane whose direction differs from the path's by more than this (rad) is oncoming;
+    #: the ego centre must stay out of it (nuPlan's driving_direction_compliance fails a car that
+    #: makes 6 m of backward progress along its lane within 1 s).
+    max_direction_deviation: float = math.pi / 2.0
+    #: Ours: lateral probe step (m) of the oncoming-lane extent and its reach beyond the largest
+    #: sampled offset (m); coarser than the drivable extent's, as lanes are metres wide.
+    direction_step: float = 0.5
+    direction_margin: float = 1.0
 
     @property
     def num_steps(self) -> int:
@@ -147,6 +176,113 @@ def lateral_extent(path: Polyline, drivable: shapely.Geometry, step: float, reac
     n_r = np.where(right.all(1), right.shape[1], np.argmin(right, 1))
     n_l = np.where(left.all(1), left.shape[1], np.argmin(left, 1))
     return np.stack([offs[zero - n_r + 1], offs[zero + n_l - 1]], -1)
+
+
+def _contiguous_run(inside: np.ndarray, offs: np.ndarray) -> np.ndarray:
+    """[d_lo, d_hi] (P, 2) of the run of True probes (P, O) around offset 0 (forced True)."""
+    zero = int(np.argmin(np.abs(offs)))
+    inside = inside.copy()
+    inside[:, zero] = True
+    right = inside[:, :zero + 1][:, ::-1]
+    left = inside[:, zero:]
+    n_r = np.where(right.all(1), right.shape[1], np.argmin(right, 1))
+    n_l = np.where(left.all(1), left.shape[1], np.argmin(left, 1))
+    return np.stack([offs[zero - n_r + 1], offs[zero + n_l - 1]], -1)
+
+
+def direction_extent(path: Polyline, map_index: MapIndex, step: float, reach: float,
+                     max_deviation: float) -> np.ndarray:
+    """Lateral interval [d_right, d_left] (m) at every path vertex, shape (P, 2), in which no
+    oncoming lane lies.
+
+    A probe on a vertex's normal is oncoming when it lies in some lane and every lane containing
+    it runs more than ``max_deviation`` off the path's heading there (on a wide road surface the
+    drivable area alone would let a sample offset into the lanes of the other direction). Probes
+    in no lane are fine here (the drivable-area check judges them). One spatial-index query and
+    one vectorised baseline projection for all probes; built once per job.
+    """
+    offs = np.arange(-reach, reach + 1e-9, step)
+    normal = np.stack([-np.sin(path.heading), np.cos(path.heading)], -1)
+    pts = (path.xy[:, None, :] + offs[None, :, None] * normal[:, None, :]).reshape(-1, 2)
+    hdg = np.repeat(path.heading, offs.size)
+    points = shapely.points(pts)
+    hit_pt, hit_lane = map_index.lane_tree.query(points, predicate="within")
+    in_lane = np.zeros(len(pts), bool)
+    agrees = np.zeros(len(pts), bool)
+    if hit_pt.size:
+        lines = np.array([b.linestring() for b in map_index.baselines], dtype=object)[hit_lane]
+        at = shapely.line_locate_point(lines, points[hit_pt])
+        # The lane's direction at the probe: the chord over half a metre ahead (behind at its end).
+        length = shapely.length(lines)
+        a = np.minimum(at, np.maximum(length - 0.5, 0.0))
+        p0 = shapely.get_coordinates(shapely.line_interpolate_point(lines, a))
+        p1 = shapely.get_coordinates(shapely.line_interpolate_point(lines, a + 0.5))
+        lane_hd = np.arctan2(p1[:, 1] - p0[:, 1], p1[:, 0] - p0[:, 0])
+        dev = np.abs(np.remainder(lane_hd - hdg[hit_pt] + math.pi, 2.0 * math.pi) - math.pi)
+        in_lane[hit_pt] = True
+        agrees[hit_pt[dev <= max_deviation]] = True
+    ok = (~in_lane | agrees).reshape(len(path.xy), offs.size)
+    return _contiguous_run(ok, offs)
+
+
+def curve_speed_profile(path: Polyline, cfg: "FrenetixConfig") -> np.ndarray:
+    """Highest speed (m/s) at every path vertex, shape (P,), from which the ego can slow at
+    ``curve_decel`` to the curve speed of every vertex ahead.
+
+    The samples only look 3 s ahead and the yaw-rate feasibility then leaves only those that
+    drift to the outside of a turn taken too fast; anticipating the curve keeps them on it.
+    v_c(s) = min(sqrt(a_lat / kappa), omega_max / kappa); the profile is
+    v(s)^2 = min over s' >= s of v_c(s')^2 + 2 b (s' - s), a reversed running minimum.
+    """
+    hd = np.unwrap(path.heading)
+    kappa = np.abs(np.gradient(hd, path.s)) if len(hd) > 1 else np.zeros(len(hd))
+    spacing = float(np.mean(np.diff(path.s))) if len(hd) > 1 else 1.0
+    win = max(1, int(round(cfg.curvature_window / max(spacing, 1e-6))))
+    kappa = np.convolve(kappa, np.ones(win) / win, mode="same")
+    kappa = np.maximum(kappa, 1e-9)
+    v_c = np.minimum(np.sqrt(cfg.curve_lat_accel / kappa), cfg.max_yaw_rate / kappa)
+    reach = v_c**2 + 2.0 * cfg.curve_decel * path.s
+    return np.sqrt(np.maximum(np.minimum.accumulate(reach[::-1])[::-1] - 2.0 * cfg.curve_decel * path.s, 0.0))
+
+
+class DrivableRaster:
+    """Occupancy raster of the drivable area in the band around a path, for O(1) look-ups of
+    many points per call (one vectorised ``contains_xy`` at build; cells off the band are
+    not drivable: no sample reaches them).
+
+    Cells are labelled around every path vertex over the band's width (the union of the
+    vertices' squares covers the band of a path resampled at about ``cell`` .. 1 m spacing)."""
+
+    def __init__(self, path: Polyline, drivable: shapely.Geometry, band: float, cell: float):
+        xy = path.xy
+        lo = xy.min(0) - band - cell
+        hi = xy.max(0) + band + cell
+        shape = np.ceil((hi - lo) / cell).astype(np.int64) + 1
+        # Coarsen on huge boxes so that the grid's memory stays bounded (16 M cells).
+        while np.prod(shape) > 16_000_000:
+            cell *= 2.0
+            shape = np.ceil((hi - lo) / cell).astype(np.int64) + 1
+        self._origin, self._cell, self._shape = lo, cell, shape
+        spacing = float(np.max(np.diff(path.s))) if len(xy) > 1 else cell
+        r = int(np.ceil(max(band, spacing) / cell))
+        base = np.floor((xy - lo) / cell).astype(np.int64)
+        off = np.arange(-r, r + 1)
+        ix = (base[:, 0, None, None] + off[None, :, None]).clip(0, shape[0] - 1)
+        iy = (base[:, 1, None, None] + off[None, None, :]).clip(0, shape[1] - 1)
+        ix, iy = np.broadcast_arrays(ix, iy)
+        flat = np.unique(ix.ravel() * shape[1] + iy.ravel())
+        cx, cy = np.divmod(flat, shape[1])
+        centres = lo + (np.column_stack([cx, cy]) + 0.5) * cell
+        grid = np.zeros(tuple(shape), bool)
+        grid[cx, cy] = shapely.contains_xy(drivable, centres[:, 0], centres[:, 1])
+        self._grid = grid
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Whether points lie on drivable cells; shapes broadcast, out-of-box points are not."""
+        ix = np.floor((x - self._origin[0]) / self._cell).astype(np.int64)
+        iy = np.floor((y - self._origin[1]) / self._cell).astype(np.int64)
+        inside = (ix >= 0) & (iy >= 0) & (ix < self._shape[0]) & (iy < self._shape[1])
+        return inside & self._grid[np.clip(ix, 0, self._shape[0] - 1), np.clip(iy, 0, self._shape[1] - 1)]
 
 
 class FrenetixPlanner:
@@ -185,6 +321,15 @@ class FrenetixPlanner:
         self._extent = lateral_extent(self._path, mi.drivable_area, c.extent_step, c.extent_reach)
         # The end vertices lie on the drivable area's boundary; they take their neighbours' extent.
         self._extent[0], self._extent[-1] = self._extent[1], self._extent[-2]
+        self._direction = direction_extent(self._path, mi, c.direction_step,
+                                           max(abs(c.d_min), c.d_max) + c.direction_margin,
+                                           c.max_direction_deviation)
+        self._curve_speed = curve_speed_profile(self._path, c)
+        # The band every sampled box corner can reach: the largest offset plus the box's
+        # farthest corner from the rear axle.
+        corner_reach = math.hypot(max(p.front_length, p.rear_length), p.width / 2.0)
+        self._road = DrivableRaster(self._path, mi.drivable_area,
+                                    max(abs(c.d_min), c.d_max) + corner_reach + 1.0, c.drivable_cell)
         hd_ends = self._unwrapped[[0, -1]]
         self._end_dir = np.stack([np.cos(hd_ends), np.sin(hd_ends)], -1)
         self._red = connector_intervals(route, mi, self._scenario.route_roadblock_ids, self._path,
@@ -223,6 +368,8 @@ class FrenetixPlanner:
         (s_now,), _ = self._project(np.array([[ego.x, ego.y]]))
         left = self._path.length - s_now - p.front_length
         v_des = min(v_des, math.sqrt(2.0 * c.end_of_road_decel * max(left, 0.0)))
+        # Slow ahead of curves (the profile already brakes towards the tighter ones ahead).
+        v_des = min(v_des, float(np.interp(s_now, self._path.s, self._curve_speed)))
         # Frenet start state of the rear axle (the trajectory's reference point).
         (s0,), (d0,) = self._project(np.array([[ego.x, ego.y]]))
         path_hd = float(np.interp(s0, self._path.s, self._unwrapped))
@@ -245,10 +392,15 @@ class FrenetixPlanner:
             d = np.where(sigma[:, -1:] > 1e-3, d, d0)
         else:
             d = quintic(d0, v0 * math.sin(theta), a0 * math.sin(theta), d_end, horizon, t)
-        valid, safe, cost, info = self._evaluate(s, ds, dds, d, t, obs, v_des, separable=not low)
-        # Prefer samples that end able to stop behind what is ahead; else any collision-free one;
-        # else the emergency mode "stopping".
+        valid, safe, cost, info, fallback = self._evaluate(s, ds, dds, d, t, obs, v_des,
+                                                           separable=not low)
+        # Prefer samples that end able to stop behind what is ahead (and slow enough for the
+        # curves ahead); else any valid one; else, when the ego is already partly off the road
+        # or in an oncoming lane, the feasible collision-free samples that leave it soonest
+        # (braking to a halt there would not bring it back); else the emergency mode "stopping".
         pick = valid & safe if (valid & safe).any() else valid
+        if not pick.any() and np.isfinite(fallback).any():
+            pick = fallback == fallback.min()
         if pick.any():
             k = int(np.flatnonzero(pick)[np.argmin(cost[pick])])
             s_k, d_k, v_k, mode = s[k], d[k], ds[k], 0.0
@@ -282,11 +434,27 @@ class FrenetixPlanner:
                     & np.all(np.abs(kappa) <= kappa_max, 1)
                     & np.all(~moving | (np.abs(yaw_rate) <= c.max_yaw_rate), 1)
                     & np.all(ds >= -1e-6, 1))
-        # Drivable area: the ego's lateral edges within the road's extent at every step.
-        lo = np.interp(s, self._path.s, self._extent[:, 0])
-        hi = np.interp(s, self._path.s, self._extent[:, 1])
-        half_w = p.width / 2.0
-        on_road = np.all((d - half_w >= lo - 1e-6) & (d + half_w <= hi + 1e-6), 1)
+        # Drivable area: the ego's box corners in the drivable raster every few steps (from the
+        # first step on: the current box is not the sample's choice). Lateral extents along the
+        # path are not enough: in a turn the box's heading and the road's shape both matter.
+        ks = np.arange(c.road_check_stride, s.shape[1], c.road_check_stride)
+        pts = xy[:, ks]  # rear axles (N, k, 2)
+        # Heading of each checked pose: that of the step leading to it, the path's where standing.
+        ang = np.where(speed[:, ks - 1] > 0.5, heading[:, ks - 1],
+                       np.interp(s[:, ks], self._path.s, self._unwrapped))
+        cos, sin = np.cos(ang)[..., None], np.sin(ang)[..., None]
+        lon = np.array([p.front_length, -p.rear_length, -p.rear_length, p.front_length])
+        lat = np.array([p.width, p.width, -p.width, -p.width]) / 2.0
+        cx = pts[..., 0:1] + lon * cos - lat * sin
+        cy = pts[..., 1:2] + lon * sin + lat * cos
+        off_road = (~self._road.contains(cx, cy)).any(-1)  # (N, k)
+        # Direction: the ego centre out of oncoming lanes at every checked step.
+        sc = s[:, ks] + p.rear_axle_to_center
+        lo = np.interp(sc, self._path.s, self._direction[:, 0])
+        hi = np.interp(sc, self._path.s, self._direction[:, 1])
+        wrong_way = (d[:, ks] < lo - 1e-6) | (d[:, ks] > hi + 1e-6)
+        bad = off_road | wrong_way
+        on_road = ~bad.any(1)
 
         collide, unsafe, risk = self._prediction(s, ds, d, t, obs, separable)
         jerk_d = third_difference(d, dt)
@@ -297,9 +465,16 @@ class FrenetixPlanner:
                 + c.w_distance_to_reference * np.sum(np.abs(d), 1) * dt
                 + c.w_prediction * risk)
         valid = feasible & on_road & ~collide
+        # Terminal curve speed: the end state can still slow to the curves ahead.
+        v_curve = np.interp(s[:, -1], self._path.s, self._curve_speed,
+                            right=float(self._curve_speed[-1]))
+        safe = ~unsafe & (ds[:, -1] <= v_curve + 1e-6)
+        # Recovery order (used only when no sample is valid): the first bad step, later is better.
+        first_bad = np.where(bad.any(1), np.argmax(bad, 1), bad.shape[1]).astype(float)
+        fallback = np.where(feasible & ~collide, -first_bad - bad.sum(1) / (bad.shape[1] + 1.0), np.inf)
         info = {"frenetix_feasible": float(feasible.sum()), "frenetix_on_road": float(on_road.sum()),
                 "frenetix_collision_free": float((~collide).sum())}
-        return valid, ~unsafe, cost, info
+        return valid, safe, cost, info, fallback
 
     def _agent_extents(self, s, d, t, obs: Observation):
         """Predicted agents as Frenet boxes per time step: (s_lo, s_hi, d_lo, d_hi), each (K, M),

@@ -147,3 +147,105 @@ def test_stops_at_a_red_light():
     front = r.ego.x + r.params.front_length
     assert front.max() <= CONNECTOR_START + 0.5
     assert ego_speed(r)[-1] < 0.5
+
+
+# ----------------------------------------------------------------------------- turns and real roads
+def left_turn_scenario(radius: float = 20.0, speed: float = 10.0, num_steps: int = 121):
+    """A lane along +x into a left turn of ``radius`` metres onto a lane north; the drivable area
+    is the lanes and the junction square between them, so a box that swings wide of the turn
+    leaves it."""
+    from dataclasses import replace
+
+    from tests.factories import lane_from_centerline
+
+    xs = np.arange(-80.0, 0.0 + 1e-9, 1.0)
+    th = np.linspace(0.0, np.pi / 2, 40)
+    ys = np.arange(radius, radius + 120.0, 1.0)
+    lanes = (
+        lane_from_centerline("in", np.stack([xs, np.zeros_like(xs)], -1), "rb_in", successors=("turn",)),
+        lane_from_centerline("turn", np.stack([radius * np.sin(th), radius - radius * np.cos(th)], -1),
+                             "rb_turn", is_connector=True, successors=("out",), predecessors=("in",)),
+        lane_from_centerline("out", np.stack([np.full_like(ys, radius), ys], -1), "rb_out",
+                             predecessors=("turn",)),
+    )
+    base = straight_road_scenario(num_steps=num_steps, ego_speed=speed, num_lanes=1)
+    ego = replace(base.ego, x=base.ego.x - 40.0)
+    from dualad_cli.scenario.model import MapData
+
+    square = np.array([[0.0, -1.75], [radius + 1.75, -1.75], [radius + 1.75, radius], [0.0, radius]])
+    return replace(base, ego=ego, map=MapData(lanes=lanes, intersections=(square,)),
+                   route_roadblock_ids=("rb_in", "rb_turn", "rb_out"))
+
+
+def test_takes_a_tight_left_turn_on_the_road_and_within_the_comfort_bounds():
+    """The desired speed anticipates the turn (v <= sqrt(a_lat / kappa), omega_max / kappa), so
+    the samples need not drift outwards to satisfy the yaw-rate bound, and the box corners stay in
+    the drivable area (nuPlan: lateral acceleration <= 4.89 m/s^2, corners within 0.3 m)."""
+    r, score = closed_loop(left_turn_scenario())
+    assert r.ego.y[-1] > 40.0 and abs(r.ego.heading[-1] - np.pi / 2) < 0.15  # through the turn
+    assert score.metrics["drivable_area_compliance"] == 1.0
+    assert score.metrics["ego_is_comfortable"] == 1.0
+
+
+def test_curve_speed_profile_brakes_towards_the_curve():
+    """On an arc of radius R the profile is min(sqrt(a_lat R), omega_max R); before the arc it
+    rises as sqrt(v_c^2 + 2 b x) with the distance x to the arc."""
+    from dualad_cli.geometry import Polyline
+    from dualad_cli.planners.frenetix import curve_speed_profile
+
+    R = 20.0
+    straight = np.stack([np.arange(-60.0, 0.0, 1.0), np.zeros(60)], -1)
+    th = np.arange(0.0, np.pi, 1.0 / R)
+    arc = np.stack([R * np.sin(th), R - R * np.cos(th)], -1)
+    path = Polyline.from_xy(np.concatenate([straight, arc]))
+    v = curve_speed_profile(path, CFG)
+    v_c = min(np.sqrt(CFG.curve_lat_accel * R), CFG.max_yaw_rate * R)
+    mid = 60 + len(th) // 2
+    assert v[mid] == pytest.approx(v_c, rel=0.02)
+    x = 40.0  # 40 m before the arc (its smoothing window starts a few metres earlier)
+    assert v[60 - 40] == pytest.approx(np.sqrt(v_c**2 + 2 * CFG.curve_decel * x), rel=0.05)
+
+
+def oncoming_road_scenario(agents):
+    """A two-lane road whose left lane (y = 3.5) carries the other direction."""
+    from dataclasses import replace
+
+    from tests.factories import lane_from_centerline
+
+    base = straight_road_scenario(agents, num_steps=101, num_lanes=2)
+    own, other = base.map.lanes
+    back = lane_from_centerline("oncoming", other.centerline[::-1].copy(), "rb1")
+    return replace(base, map=replace(base.map, lanes=(replace(own, left_neighbor=None), back)))
+
+
+def test_does_not_swerve_into_an_oncoming_lane():
+    """With the next lane oncoming the ego stops behind the stopped car instead of passing it in
+    that lane (nuPlan's driving_direction_compliance), though the road surface would allow it."""
+    r, score = closed_loop(oncoming_road_scenario([AgentSpec("stopped", 50.0)]))
+    center_y = r.ego.y + r.params.rear_axle_to_center * np.sin(r.ego.heading)
+    assert center_y.max() < 1.75
+    assert front_gap(r).min() > 0.0 and ego_speed(r)[-1] < 0.3
+    assert score.metrics["driving_direction_compliance"] == 1.0
+    assert score.metrics["no_ego_at_fault_collisions"] == 1.0
+
+
+def test_drivable_raster_agrees_with_the_area_away_from_its_edge():
+    """Cells are drivable by their centres: points agree with shapely except within half a
+    cell diagonal of the boundary."""
+    import shapely
+
+    from dualad_cli.planners.frenetix import DrivableRaster
+
+    scene = left_turn_scenario()
+    mi = MapIndex(scene.map)
+    planner = FrenetixPlanner(scene, mi)
+    planner.plan(first_observation(scene))
+    raster = DrivableRaster(planner._path, mi.drivable_area, 6.0, CFG.drivable_cell)
+    rng = np.random.default_rng(0)
+    k = rng.integers(0, len(planner._path.xy), 4000)
+    pts = planner._path.xy[k] + rng.uniform(-5.0, 5.0, (4000, 2))
+    truth = shapely.contains_xy(mi.drivable_area, pts[:, 0], pts[:, 1])
+    edge = shapely.distance(mi.drivable_area.boundary, shapely.points(pts)) < CFG.drivable_cell * 0.71
+    got = raster.contains(pts[:, 0], pts[:, 1])
+    assert np.all(got[~edge] == truth[~edge])
+    assert truth.any() and (~truth).any()
