@@ -437,23 +437,30 @@ class FrenetixPlanner:
         # Drivable area: the ego's box corners in the drivable raster every few steps (from the
         # first step on: the current box is not the sample's choice). Lateral extents along the
         # path are not enough: in a turn the box's heading and the road's shape both matter.
+        # Only feasible samples are checked: an infeasible one is neither chosen nor a fallback,
+        # so its road check cannot change the result (and most samples are infeasible).
         ks = np.arange(c.road_check_stride, s.shape[1], c.road_check_stride)
-        pts = xy[:, ks]  # rear axles (N, k, 2)
-        # Heading of each checked pose: that of the step leading to it, the path's where standing.
-        ang = np.where(speed[:, ks - 1] > 0.5, heading[:, ks - 1],
-                       np.interp(s[:, ks], self._path.s, self._unwrapped))
-        cos, sin = np.cos(ang)[..., None], np.sin(ang)[..., None]
-        lon = np.array([p.front_length, -p.rear_length, -p.rear_length, p.front_length])
-        lat = np.array([p.width, p.width, -p.width, -p.width]) / 2.0
-        cx = pts[..., 0:1] + lon * cos - lat * sin
-        cy = pts[..., 1:2] + lon * sin + lat * cos
-        off_road = (~self._road.contains(cx, cy)).any(-1)  # (N, k)
-        # Direction: the ego centre out of oncoming lanes at every checked step.
-        sc = s[:, ks] + p.rear_axle_to_center
-        lo = np.interp(sc, self._path.s, self._direction[:, 0])
-        hi = np.interp(sc, self._path.s, self._direction[:, 1])
-        wrong_way = (d[:, ks] < lo - 1e-6) | (d[:, ks] > hi + 1e-6)
-        bad = off_road | wrong_way
+        cand = np.flatnonzero(feasible)
+        bad = np.ones((s.shape[0], len(ks)), bool)
+        if cand.size:
+            pts = xy[cand][:, ks]  # rear axles (F, k, 2)
+            # Heading of each checked pose: that of the step leading to it, the path's where
+            # standing.
+            sp, hd, s_c, d_c = speed[cand], heading[cand], s[cand], d[cand]
+            ang = np.where(sp[:, ks - 1] > 0.5, hd[:, ks - 1],
+                           np.interp(s_c[:, ks], self._path.s, self._unwrapped))
+            cos, sin = np.cos(ang)[..., None], np.sin(ang)[..., None]
+            lon = np.array([p.front_length, -p.rear_length, -p.rear_length, p.front_length])
+            lat = np.array([p.width, p.width, -p.width, -p.width]) / 2.0
+            cx = pts[..., 0:1] + lon * cos - lat * sin
+            cy = pts[..., 1:2] + lon * sin + lat * cos
+            off_road = (~self._road.contains(cx, cy)).any(-1)  # (F, k)
+            # Direction: the ego centre out of oncoming lanes at every checked step.
+            sc = s_c[:, ks] + p.rear_axle_to_center
+            lo = np.interp(sc, self._path.s, self._direction[:, 0])
+            hi = np.interp(sc, self._path.s, self._direction[:, 1])
+            wrong_way = (d_c[:, ks] < lo - 1e-6) | (d_c[:, ks] > hi + 1e-6)
+            bad[cand] = off_road | wrong_way
         on_road = ~bad.any(1)
 
         collide, unsafe, risk = self._prediction(s, ds, d, t, obs, separable)
