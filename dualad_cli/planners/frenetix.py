@@ -10,7 +10,9 @@ the route path (``frenet_sampling``: quartic s(t) for velocity keeping, quintic 
 * inside the drivable area (the ego's box corners, every 0.2 s, on a raster of the drivable area
   around the path: lateral extents along the path are wrong inside intersections, where the box's
   heading and the road's shape both matter) and out of oncoming lanes (the ego centre within the
-  lateral run around the path free of lanes of the other direction);
+  lateral run around the path free of lanes more than 90 degrees and connectors more than 135
+  degrees off the path: inside intersections the connectors of crossing directions overlap the
+  ego's own, and walled in by them it would stop mid-turn);
 * free of collisions with constant-velocity predictions of the other agents, with RED route
   connectors and the end of the mapped road as standing walls across the road;
 * preferably also able to stop behind whatever is ahead from its end state (the output drives on
@@ -144,6 +146,10 @@ class FrenetixConfig:
     #: the ego centre must stay out of it (nuPlan's driving_direction_compliance fails a car that
     #: makes 6 m of backward progress along its lane within 1 s).
     max_direction_deviation: float = math.pi / 2.0
+    #: Ours: the same for lane connectors (3 pi / 4). Inside an intersection the connectors of
+    #: crossing directions overlap the ego's own; one at 90 degrees gives no backward progress
+    #: (the metric's measure), and walling the ego in by them would stop it mid-turn.
+    max_connector_deviation: float = 3.0 * math.pi / 4.0
     #: Ours: lateral probe step (m) of the oncoming-lane extent and its reach beyond the largest
     #: sampled offset (m); coarser than the drivable extent's, as lanes are metres wide.
     direction_step: float = 0.5
@@ -191,7 +197,7 @@ def _contiguous_run(inside: np.ndarray, offs: np.ndarray) -> np.ndarray:
 
 
 def direction_extent(path: Polyline, map_index: MapIndex, step: float, reach: float,
-                     max_deviation: float) -> np.ndarray:
+                     max_deviation: float, max_connector_deviation: float | None = None) -> np.ndarray:
     """Lateral interval [d_right, d_left] (m) at every path vertex, shape (P, 2), in which no
     oncoming lane lies.
 
@@ -201,6 +207,8 @@ def direction_extent(path: Polyline, map_index: MapIndex, step: float, reach: fl
     in no lane are fine here (the drivable-area check judges them). One spatial-index query and
     one vectorised baseline projection for all probes; built once per job.
     """
+    if max_connector_deviation is None:
+        max_connector_deviation = max_deviation
     offs = np.arange(-reach, reach + 1e-9, step)
     normal = np.stack([-np.sin(path.heading), np.cos(path.heading)], -1)
     pts = (path.xy[:, None, :] + offs[None, :, None] * normal[:, None, :]).reshape(-1, 2)
@@ -219,7 +227,12 @@ def direction_extent(path: Polyline, map_index: MapIndex, step: float, reach: fl
         p1 = shapely.get_coordinates(shapely.line_interpolate_point(lines, a + 0.5))
         lane_hd = np.arctan2(p1[:, 1] - p0[:, 1], p1[:, 0] - p0[:, 0])
         dev = np.abs(np.remainder(lane_hd - hdg[hit_pt] + math.pi, 2.0 * math.pi) - math.pi)
-        in_lane[hit_pt] = True
+        # Connectors cross each other inside intersections: a connector makes a probe oncoming
+        # only when it runs against the path (beyond max_connector_deviation), a lane proper
+        # already beyond max_deviation; any agreeing lane or connector containing it clears it.
+        conn = map_index.is_connector[hit_lane]
+        against = np.where(conn, dev > max_connector_deviation, dev > max_deviation)
+        in_lane[hit_pt[against]] = True
         agrees[hit_pt[dev <= max_deviation]] = True
     ok = (~in_lane | agrees).reshape(len(path.xy), offs.size)
     return _contiguous_run(ok, offs)
@@ -323,7 +336,7 @@ class FrenetixPlanner:
         self._extent[0], self._extent[-1] = self._extent[1], self._extent[-2]
         self._direction = direction_extent(self._path, mi, c.direction_step,
                                            max(abs(c.d_min), c.d_max) + c.direction_margin,
-                                           c.max_direction_deviation)
+                                           c.max_direction_deviation, c.max_connector_deviation)
         self._curve_speed = curve_speed_profile(self._path, c)
         # The band every sampled box corner can reach: the largest offset plus the box's
         # farthest corner from the rear axle.
@@ -442,6 +455,7 @@ class FrenetixPlanner:
         ks = np.arange(c.road_check_stride, s.shape[1], c.road_check_stride)
         cand = np.flatnonzero(feasible)
         bad = np.ones((s.shape[0], len(ks)), bool)
+        n_off = n_wrong = 0.0
         if cand.size:
             pts = xy[cand][:, ks]  # rear axles (F, k, 2)
             # Heading of each checked pose: that of the step leading to it, the path's where
@@ -461,6 +475,8 @@ class FrenetixPlanner:
             hi = np.interp(sc, self._path.s, self._direction[:, 1])
             wrong_way = (d_c[:, ks] < lo - 1e-6) | (d_c[:, ks] > hi + 1e-6)
             bad[cand] = off_road | wrong_way
+            # Which check rejects the feasible samples (diagnostics in rollout.planner_info).
+            n_off, n_wrong = float(off_road.any(1).sum()), float(wrong_way.any(1).sum())
         on_road = ~bad.any(1)
 
         collide, unsafe, risk = self._prediction(s, ds, d, t, obs, separable)
@@ -480,7 +496,8 @@ class FrenetixPlanner:
         first_bad = np.where(bad.any(1), np.argmax(bad, 1), bad.shape[1]).astype(float)
         fallback = np.where(feasible & ~collide, -first_bad - bad.sum(1) / (bad.shape[1] + 1.0), np.inf)
         info = {"frenetix_feasible": float(feasible.sum()), "frenetix_on_road": float(on_road.sum()),
-                "frenetix_collision_free": float((~collide).sum())}
+                "frenetix_collision_free": float((~collide).sum()),
+                "frenetix_off_road": n_off, "frenetix_wrong_way": n_wrong}
         return valid, safe, cost, info, fallback
 
     def _agent_extents(self, s, d, t, obs: Observation):

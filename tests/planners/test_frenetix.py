@@ -249,3 +249,54 @@ def test_drivable_raster_agrees_with_the_area_away_from_its_edge():
     got = raster.contains(pts[:, 0], pts[:, 1])
     assert np.all(got[~edge] == truth[~edge])
     assert truth.any() and (~truth).any()
+
+
+
+def beside_lane_scenario(heading: float, is_connector: bool, full_length: bool):
+    """The one-lane road (lane centre y = 0, drivable up to y = 5.25) with one more lane or
+    connector left of it running at ``heading`` (rad): along the whole road (y = 3.5) or as a
+    4 m strip centred at (30, 4) (a connector of a crossing direction inside an intersection)."""
+    from dataclasses import replace
+
+    from tests.factories import lane_from_centerline
+
+    base = straight_road_scenario([], num_steps=101, num_lanes=2)
+    own = replace(base.map.lanes[0], left_neighbor=None)
+    u = np.array([np.cos(heading), np.sin(heading)])
+    if full_length:
+        xs = np.arange(-50.0, 350.0 + 1e-9, 1.0)
+        line = np.column_stack([xs, np.full_like(xs, 3.5)])
+        line = line if u[0] > 0 else line[::-1].copy()
+    else:
+        line = np.array([30.0, 4.0]) + np.linspace(-2.0, 2.0, 9)[:, None] * u
+    other = lane_from_centerline("other", line, "rb9", is_connector=is_connector)
+    return replace(base, map=replace(base.map, lanes=(own, other)))
+
+
+@pytest.mark.parametrize("heading, is_connector, full_length, closed", [
+    (np.deg2rad(-110.0), False, False, True),   # a lane proper 110 deg off: oncoming
+    (np.deg2rad(-110.0), True, False, False),   # a crossing connector 110 deg off: not oncoming
+    (np.pi, True, True, True),                  # a connector running against the path: oncoming
+])
+def test_oncoming_run_is_closed_by_lanes_beyond_90_and_connectors_beyond_135_degrees(
+        heading, is_connector, full_length, closed):
+    """The lateral run free of oncoming lanes ends at the edge of a lane more than 90 deg off the
+    path; connectors close it only beyond 135 deg, because inside an intersection connectors of
+    crossing directions overlap the ego's own, and walled in by them the ego stops mid-turn."""
+    from dualad_cli.planners.frenetix import direction_extent
+
+    scene = beside_lane_scenario(heading, is_connector, full_length)
+    mi = MapIndex(scene.map)
+    planner = FrenetixPlanner(scene, mi)
+    planner.plan(first_observation(scene))
+    path = planner._path
+    reach = max(abs(CFG.d_min), CFG.d_max) + CFG.direction_margin
+    ext = direction_extent(path, mi, CFG.direction_step, reach, CFG.max_direction_deviation,
+                           CFG.max_connector_deviation)
+    at = np.flatnonzero(np.abs(path.xy[:, 0] - 30.0) < 1.0)
+    assert np.all(ext[:, 0] == -reach)
+    if closed:
+        # The other lane's near edge is at y ~ 1.75 .. 2.3: the run ends within a probe of it.
+        assert np.all(ext[at, 1] < 2.5) and np.all(ext[at, 1] >= 1.0)
+    else:
+        assert np.all(ext[:, 1] == reach)
