@@ -50,11 +50,6 @@ def box_polygons(x, y, heading, length, width) -> np.ndarray:
     return shapely.polygons(box_corners(x, y, heading, length, width))
 
 
-def rear_axle_to_center(x, y, heading, offset: float) -> tuple[np.ndarray, np.ndarray]:
-    """Shift rear-axle poses forward by ``offset`` metres along the heading."""
-    return np.asarray(x) + offset * np.cos(heading), np.asarray(y) + offset * np.sin(heading)
-
-
 def ring_polygon(ring: np.ndarray) -> shapely.Polygon:
     """A valid shapely polygon from an exterior ring (K, 2); self-intersections are repaired."""
     poly = shapely.Polygon(ring)

@@ -341,17 +341,23 @@ def config_from_mapping(data: Mapping[str, Any], where: str, base_dir: Path | No
         raise DualadError(f"{where}: {exc}") from None
 
 
-def load_experiment(path: str | Path) -> RunConfig:
-    """Read an experiment YAML file into a RunConfig (unknown keys are errors)."""
-    p = Path(path)
+def read_yaml(path: Path, what: str) -> Any:
+    """The parsed YAML document at ``path``; a missing file or a syntax error is a DualadError
+    naming the file (and the line), ``what`` says which kind of file was expected."""
     try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise DualadError(f"{p}: no such experiment file") from None
+        raise DualadError(f"{path}: no such {what}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         place = f"line {mark.line + 1}" if mark is not None else "?"
-        raise DualadError(f"{p}: {place}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+        raise DualadError(f"{path}: {place}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+
+
+def load_experiment(path: str | Path) -> RunConfig:
+    """Read an experiment YAML file into a RunConfig (unknown keys are errors)."""
+    p = Path(path)
+    data = read_yaml(p, "experiment file")
     if data is None:
         data = {}
     if not isinstance(data, dict):

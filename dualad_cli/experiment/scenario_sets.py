@@ -17,6 +17,7 @@ from typing import Any, Sequence
 import yaml
 
 from dualad_cli.errors import DualadError
+from dualad_cli.experiment.config import read_yaml
 
 #: Format tag and version written at the top of every set file.
 SET_FORMAT_KEY = "dualad_scenario_set"
@@ -143,14 +144,7 @@ def is_set_file(path: Path) -> bool:
 def load_set_file(path: str | Path) -> ScenarioSet:
     """Parse and check a set file; every problem names the file and the key."""
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DualadError(f"{p}: no such scenario set file") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        place = f"line {mark.line + 1}" if mark is not None else "?"
-        raise DualadError(f"{p}: {place}: not valid YAML") from None
+    data = read_yaml(p, "scenario set file")
     if not isinstance(data, dict) or SET_FORMAT_KEY not in data:
         raise DualadError(f"{p}: not a scenario set file (the key {SET_FORMAT_KEY!r} is missing)")
     if data[SET_FORMAT_KEY] != SET_FORMAT_VERSION:

@@ -80,17 +80,22 @@ class _Reader:
         self.problems.append(Problem(self.file, path or "$", message))
 
     # ---------------------------------------------------------------- structure
-    def obj(self, parent: dict, key: str, path: str, *, required: bool = True) -> dict | None:
+    def _typed(self, parent: dict, key: str, path: str, kind: type, name: str,
+               required: bool) -> Any:
+        """``parent[key]`` if present and of ``kind``; otherwise report it and return None."""
         p = _join(path, key)
         if key not in parent:
             if required:
                 self.fail(p, "missing required key")
             return None
         v = parent[key]
-        if not isinstance(v, dict):
-            self.fail(p, f"must be an object, got {_type_name(v)}")
+        if not isinstance(v, kind):
+            self.fail(p, f"must be {name}, got {_type_name(v)}")
             return None
         return v
+
+    def obj(self, parent: dict, key: str, path: str, *, required: bool = True) -> dict | None:
+        return self._typed(parent, key, path, dict, "an object", required)
 
     def keys(self, d: dict, allowed: tuple[str, ...], required: tuple[str, ...], path: str) -> None:
         """Unknown keys are errors (they are usually typos); missing and repeated keys too."""
@@ -104,16 +109,7 @@ class _Reader:
                 self.fail(_join(path, k), "missing required key")
 
     def array(self, parent: dict, key: str, path: str, *, required: bool = True) -> list | None:
-        p = _join(path, key)
-        if key not in parent:
-            if required:
-                self.fail(p, "missing required key")
-            return None
-        v = parent[key]
-        if not isinstance(v, list):
-            self.fail(p, f"must be an array, got {_type_name(v)}")
-            return None
-        return v
+        return self._typed(parent, key, path, list, "an array", required)
 
     def objects(self, parent: dict, key: str, path: str, allowed: tuple[str, ...],
                 required: tuple[str, ...]) -> list[tuple[str, dict]]:
