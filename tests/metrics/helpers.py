@@ -12,7 +12,8 @@ from dualad_cli.scenario.model import (AgentKind, EgoTrack, MapData, Scenario, S
 from dualad_cli.sim.state import EgoHistory, Mode, Rollout
 from tests.factories import DT, AgentSpec, straight_road_scenario
 
-FIXTURES = Path("/work/shared/reference/nuplan-metric-fixtures")
+#: nuPlan's own metric test scenes, vendored with their Apache-2.0 licence (origin: README.md there).
+FIXTURES = Path(__file__).resolve().parent / "nuplan_fixtures"
 
 
 def ego_history(x, y=0.0, heading=0.0, v=None, *, ax=0.0, ay=0.0, yaw_rate=0.0, yaw_accel=0.0,
