@@ -7,6 +7,7 @@ from typing import Callable, TypeVar
 
 import typer
 from rich.console import Console
+from rich.table import Table
 
 from dualad_cli.errors import DualadError
 
@@ -14,7 +15,17 @@ from dualad_cli.errors import DualadError
 out = Console()
 err = Console(stderr=True)
 
+#: Width given to tables written to a pipe or a file: no terminal limits them, so they are
+#: never cut (a reader or a CI log scrolls sideways instead).
+PIPE_WIDTH = 10_000
+
 F = TypeVar("F", bound=Callable)
+
+
+def print_table(table: Table, console: Console | None = None) -> None:
+    """Print a rich table on stdout: fitted to a terminal, at full width into a pipe or file."""
+    console = console or out
+    console.print(table, width=None if console.is_terminal else PIPE_WIDTH)
 
 
 def cli_errors(fn: F) -> F:

@@ -354,12 +354,48 @@ def read_yaml(path: Path, what: str) -> Any:
         raise DualadError(f"{path}: {place}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
 
 
+#: Keys only a run record (``DIR/run.yaml``) holds: what the run saw, not what it was asked.
+RUN_RECORD_KEYS = frozenset({"fingerprint", "scenario_files", "suite_version", "package_version",
+                             "python_version"})
+#: How a run record names the built-in suite among its scenario sources.
+DEFAULT_SUITE_SOURCE = "<default suite"
+
+
+def config_from_run_record(data: Mapping[str, Any], path: Path) -> RunConfig:
+    """The RunConfig that replays the run recorded in ``path`` (a results folder's run.yaml).
+
+    Paths in a run record are as the run was given them (relative ones to the directory it was
+    started in), so they are used as they are; the results folder defaults to the one holding
+    the record, so a replay resumes it. The rebuilt settings must give the recorded
+    fingerprint: a record edited into another experiment is refused.
+    """
+    where = str(path)
+    body = {k: v for k, v in data.items() if k not in RUN_RECORD_KEYS}
+    sources = body.get("scenarios") or []
+    if isinstance(sources, list):
+        body["scenarios"] = [s for s in sources if not str(s).startswith(DEFAULT_SUITE_SOURCE)]
+    body["out"] = str(path.parent)
+    cfg = config_from_mapping(body, where, base_dir=None)
+    stored = data.get("fingerprint")
+    if isinstance(stored, dict):
+        now = cfg.fingerprint()
+        diffs = [f"{k}: recorded {stored[k]!r}, rebuilt {v!r}" for k, v in now.items()
+                 if k in stored and stored[k] != v]
+        if diffs:
+            raise DualadError(f"{where}: fingerprint: the settings of this run record do not "
+                              f"give its fingerprint ({'; '.join(diffs)})")
+    return cfg
+
+
 def load_experiment(path: str | Path) -> RunConfig:
-    """Read an experiment YAML file into a RunConfig (unknown keys are errors)."""
+    """Read an experiment YAML file into a RunConfig (unknown keys are errors). A run record
+    (``DIR/run.yaml``, recognised by its ``fingerprint``) replays that run."""
     p = Path(path)
     data = read_yaml(p, "experiment file")
     if data is None:
         data = {}
     if not isinstance(data, dict):
         raise DualadError(f"{p}: top level: expected a mapping of settings")
+    if "fingerprint" in data:
+        return config_from_run_record(data, p)
     return config_from_mapping(data, str(p), base_dir=p.resolve().parent)

@@ -33,6 +33,8 @@ import dualad_cli
 from dualad_cli.errors import DualadError
 from dualad_cli.experiment import tables
 from dualad_cli.experiment.config import NO_LLM, RunConfig
+from dualad_cli.experiment.failures import is_failed
+from dualad_cli.experiment.preflight import check_settings
 from dualad_cli.experiment.scenario_sets import ResolvedScenarios, resolve_scenarios, suite_version
 from dualad_cli.sim.state import Mode
 
@@ -169,6 +171,17 @@ def _fmt(value: object) -> str:
     return str(value)
 
 
+def _check_model_answered(planner: object) -> None:
+    """Raise LLMNoAnswer when the job's model never gave a usable answer: the rollout is then
+    the bare planner's, and a model row must not claim it (docs/llm.md)."""
+    reason_fn = getattr(planner, "no_answer_reason", None)
+    reason = reason_fn() if callable(reason_fn) else None
+    if reason:
+        from dualad_cli.reasoning.advisor import LLMNoAnswer
+
+        raise LLMNoAnswer(reason)
+
+
 def run_job(job: Job, cfg: RunConfig) -> dict[str, str]:
     """Run one job and return its results row (CSV-ready strings). Never raises an Exception."""
     t0 = time.perf_counter()
@@ -195,6 +208,7 @@ def run_job(job: Job, cfg: RunConfig) -> dict[str, str]:
             planner = wrap_planner(planner, _reasoning_config(cfg, job), ctx)
         ro = rollout(scenario, planner, mode=job.mode, controller=cfg.controller, map_index=map_index)
         result = score_rollout(ro, map_index)
+        _check_model_answered(planner)
         row["score"] = float(result.score)
         row.update({k: (None if v is None else float(v)) for k, v in result.metrics.items()})
         protected = set(BASE_COLUMNS) | set(LLM_COLUMNS) | set(TAIL_COLUMNS) | set(result.metrics)
@@ -462,6 +476,8 @@ class RunResult:
     invalid: list[str] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
     interrupted: bool = False
+    #: The rows of this run's grid whose status is not ok (resumed rows included).
+    failed_rows: list[dict[str, str]] = field(default_factory=list)
 
 
 ProgressFn = Callable[[int, int, Mapping[str, str]], None]
@@ -491,6 +507,7 @@ def run_experiment(cfg: RunConfig, *, progress: ProgressFn | None = None,
         raise DualadError(f"--planners: unknown planner(s) {', '.join(unknown)}; "
                           f"registered: {', '.join(registered)}")
     old = _check_resume(out, cfg)
+    check_settings(cfg)
     resolved = resolve_scenarios(cfg.scenarios)
     scenarios, invalid = scan_scenarios(resolved)
     if not scenarios:
@@ -533,5 +550,7 @@ def run_experiment(cfg: RunConfig, *, progress: ProgressFn | None = None,
         rows = store.all_rows()
         store.close()
         summary = tables.write_summaries(rows, out)
+    grid = {j.key for j in jobs}
+    failed_rows = [r for r in rows if row_key(r) in grid and is_failed(r)]
     return RunResult(out, rows, summary, len(jobs), count, len(jobs) - len(todo), invalid,
-                     list(resolved.missing), interrupted)
+                     list(resolved.missing), interrupted, failed_rows)

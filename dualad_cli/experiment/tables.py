@@ -18,7 +18,7 @@ import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import pandas as pd
 from rich.table import Table
@@ -37,7 +37,11 @@ STATUS_OK = "ok"
 STATUS_FAILED = "failed"
 VARIANT_KEYS = ("planner", "llm", "encoder")
 GROUP_KEYS = VARIANT_KEYS + ("mode", "scenario_type")
-SUMMARY_COLUMNS = GROUP_KEYS + ("scenarios", "completed", "failed", "score", "score_failed_as_0")
+#: ``llm_failures``: consultations without a usable model answer in the cell's ok jobs (under
+#: ``--parse robust`` a job keeps its previous cap then); a job with no usable answer at all is
+#: failed instead (docs/llm.md).
+SUMMARY_COLUMNS = GROUP_KEYS + ("scenarios", "completed", "failed", "score", "score_failed_as_0",
+                                "llm_failures")
 MODE_LABEL = {Mode.NON_REACTIVE.value: "NR-CLS", Mode.REACTIVE.value: "R-CLS"}
 
 
@@ -51,12 +55,14 @@ class Summary:
 
 
 def _frame(rows: Sequence[Mapping[str, object]]) -> pd.DataFrame:
-    cols = ["scenario_id", "scenario_type", *VARIANT_KEYS, "mode", "status", "score"]
+    cols = ["scenario_id", "scenario_type", *VARIANT_KEYS, "mode", "status", "score",
+            "llm_failures"]
     df = pd.DataFrame([{c: r.get(c, "") for c in cols} for r in rows], columns=cols)
     for c in cols:
-        if c != "score":
+        if c not in ("score", "llm_failures"):
             df[c] = df[c].fillna("").astype(str)
     df["score"] = pd.to_numeric(df["score"], errors="coerce")
+    df["llm_failures"] = pd.to_numeric(df["llm_failures"], errors="coerce").fillna(0).astype(int)
     df["ok"] = df["status"] == STATUS_OK
     return df
 
@@ -64,13 +70,15 @@ def _frame(rows: Sequence[Mapping[str, object]]) -> pd.DataFrame:
 def _aggregate(df: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
     """Per group: job count, completed, failed, mean over completed, mean with failures = 0."""
     ok_score = df["score"].where(df["ok"])
-    work = df.assign(ok_score=ok_score, zero_score=ok_score.fillna(0.0))
+    work = df.assign(ok_score=ok_score, zero_score=ok_score.fillna(0.0),
+                     ok_llm_failures=df["llm_failures"].where(df["ok"], 0))
     g = work.groupby(keys, sort=False, dropna=False)
     out = pd.DataFrame({
         "scenarios": g.size(),
         "completed": g["ok"].sum().astype(int),
         "score": g["ok_score"].mean() * PERCENT,
         "score_failed_as_0": g["zero_score"].mean() * PERCENT,
+        "llm_failures": g["ok_llm_failures"].sum().astype(int),
     }).reset_index()
     out["failed"] = out["scenarios"] - out["completed"]
     return out
@@ -113,9 +121,9 @@ def _widen(agg: pd.DataFrame, index: list[str]) -> pd.DataFrame:
     order = _variant_order(list(dict.fromkeys(
         map(tuple, agg[index].itertuples(index=False, name=None)))), index)
     modes = [m for m in MODE_LABEL if m in set(agg["mode"])]
-    lookup = {(*k, m): (float(s), float(z), int(n), int(f)) for k, m, s, z, n, f in zip(
+    lookup = {(*k, m): (float(s), float(z), int(n), int(f), int(lf)) for k, m, s, z, n, f, lf in zip(
         agg[index].itertuples(index=False, name=None), agg["mode"], agg["score"],
-        agg["score_failed_as_0"], agg["scenarios"], agg["failed"])}
+        agg["score_failed_as_0"], agg["scenarios"], agg["failed"], agg["llm_failures"])}
     li = index.index("llm")
     records = []
     for key in order:
@@ -124,13 +132,14 @@ def _widen(agg: pd.DataFrame, index: list[str]) -> pd.DataFrame:
         bare = tuple(NO_LLM if k in ("llm", "encoder") else v for k, v in zip(index, key))
         for m in modes:
             label = MODE_LABEL[m]
-            score, zero, n, failed = lookup.get((*key, m), (math.nan, math.nan, 0, 0))
+            score, zero, n, failed, llm_failed = lookup.get((*key, m), (math.nan, math.nan, 0, 0, 0))
             base = lookup.get((*bare, m), (math.nan,))[0]
             rec[label] = score
             rec[f"{label} delta"] = math.nan if _is_bare(key[li]) else score - base
             rec[f"{label} (fail=0)"] = zero
             rec[f"{label} n"] = n
             rec[f"{label} failed"] = failed
+            rec[f"{label} llm failures"] = llm_failed
         records.append(rec)
     return pd.DataFrame.from_records(records)
 
@@ -157,13 +166,26 @@ def markdown_table(df: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _without_zero_llm_failures(df: pd.DataFrame) -> pd.DataFrame:
+    """The wide table without its ``llm failures`` columns when no consultation failed (a
+    run of bare planners, or models that always answered): they would only hold zeros."""
+    cols = [c for c in df.columns if c.endswith(" llm failures")]
+    if cols and not df[cols].fillna(0).to_numpy().any():
+        return df.drop(columns=cols)
+    return df
+
+
 def summary_markdown(summary: Summary, title: str = "Closed-loop scores") -> str:
+    summary = Summary(summary.long, _without_zero_llm_failures(summary.wide),
+                      _without_zero_llm_failures(summary.by_type))
     return (
         f"# {title}\n\n"
         "Scores on the 0-100 scale (nuPlan CLS x 100), mean over completed jobs as nuPlan "
         "aggregates; `delta` is the change against the same planner without a language model "
         "(`llm` none); `(fail=0)` counts every failed job as 0; `n` is the number of jobs "
-        "(scenarios), `failed` how many of them failed.\n\n"
+        "(scenarios), `failed` how many of them failed (a model job without any usable model answer "
+        "is failed); `llm failures` counts the consultations of completed jobs that got no "
+        "usable answer (the previous speed cap was kept).\n\n"
         f"{markdown_table(summary.wide)}\n"
         "## Per scenario type\n\n"
         f"{markdown_table(summary.by_type)}"
@@ -204,6 +226,8 @@ def rich_table(summary: Summary, title: str = "Closed-loop scores (0-100)") -> T
     labels = [m for m in MODE_LABEL.values() if m in df.columns]
     with_llm = bool((df["llm"].astype(str) != "none").any()) if len(df) else False
     any_failed = any(int(v) > 0 for lb in labels for v in df[f"{lb} failed"].fillna(0))
+    any_llm_failed = any(int(v) > 0 for lb in labels
+                         for v in df.get(f"{lb} llm failures", pd.Series(dtype=int)).fillna(0))
     for label in labels:
         table.add_column(label, justify="right", no_wrap=True)
         if with_llm:
@@ -211,6 +235,8 @@ def rich_table(summary: Summary, title: str = "Closed-loop scores (0-100)") -> T
         if any_failed:
             table.add_column("fail=0", justify="right", no_wrap=True)
         table.add_column("n/failed", justify="right", no_wrap=True)
+        if any_llm_failed:
+            table.add_column("llm fail", justify="right", no_wrap=True)
     for rec in df.to_dict("records"):
         cells = [variant_label(str(rec["planner"]), str(rec["llm"]), str(rec["encoder"]))]
         for label in labels:
@@ -220,11 +246,7 @@ def rich_table(summary: Summary, title: str = "Closed-loop scores (0-100)") -> T
             if any_failed:
                 cells.append(_cell(rec[f"{label} (fail=0)"]))
             cells.append(f"{rec[f'{label} n']}/{rec[f'{label} failed']}")
+            if any_llm_failed:
+                cells.append(str(rec[f"{label} llm failures"]))
         table.add_row(*cells)
     return table
-
-
-def failure_reasons(rows: Iterable[Mapping[str, object]]) -> list[str]:
-    """``scenario / planner / llm / mode: reason`` for each failed row."""
-    return [f"{r.get('scenario_id')} / {r.get('planner')} / {r.get('llm')} / {r.get('mode')}: "
-            f"{r.get('failure_reason')}" for r in rows if r.get("status") == STATUS_FAILED]

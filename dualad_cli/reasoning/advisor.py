@@ -13,7 +13,9 @@ the cap is released to its initial value, since no danger means no reason to int
 Failures: under ``parse="faithful"`` an unreadable reply raises LLMFormatError and a failed
 request raises LLMError, so the job fails as in the reference; under ``"robust"`` the reply is
 extracted tolerantly and clamped, retried once, and the previous cap is kept otherwise.
-``--cache-mode only`` with a missing answer always raises LLMCacheMiss.
+``--cache-mode only`` with a missing answer always raises LLMCacheMiss. A job in which no
+consultation gave a usable speed is never a model row: the runner fails it with LLMNoAnswer
+(``ReasoningPlanner.no_answer_reason``), since it drove as the bare planner.
 """
 
 from __future__ import annotations
@@ -55,12 +57,18 @@ from dualad_cli.scenario.model import VehicleParams
 from dualad_cli.sim.state import Observation, Trajectory
 
 __all__ = ["ReasoningConfig", "wrap_planner", "ReasoningPlanner", "LLMFormatError", "LLMError",
-           "LLMCacheMiss", "reasoning_configs", "STATS_KEYS"]
+           "LLMCacheMiss", "LLMNoAnswer", "reasoning_configs", "STATS_KEYS"]
 
 #: DualAD: DESIRED_SPEED's class default, the cap before the first answer (m/s).
 INITIAL_CAP = 30.0
 #: DualAD: the model is asked every 10th planning iteration (1 Hz at 0.1 s steps).
 EVERY_N_STEPS = 10
+
+
+
+class LLMNoAnswer(DualadError):
+    """A job with a language model in which no consultation gave a usable speed."""
+
 
 STATS_KEYS = ("llm_calls", "llm_cache_hits", "llm_failures", "llm_format_failures",
               "llm_latency_s", "llm_prompt_tokens", "llm_completion_tokens", "llm_tokens",
@@ -194,11 +202,12 @@ class LLMAdvisor:
             t0 = time.perf_counter()
             try:
                 reply, hit, key = self._ask(req)
-            except LLMError:
+            except LLMError as exc:
                 if self.cfg.parse == "faithful":
                     raise
                 acc["latency_s"] += time.perf_counter() - t0
-                return Advice(None, raw, failure="transport", **acc)
+                return Advice(None, raw, failure="transport", error=f"{type(exc).__name__}: {exc}",
+                              **acc)
             acc["latency_s"] += time.perf_counter() - t0
             acc["requests"] += 0 if hit else 1 + reply.retries
             acc["retries"] += reply.retries
@@ -217,7 +226,8 @@ class LLMAdvisor:
             if parsed.speed is not None:
                 return Advice(parsed.speed, raw, **acc)
             messages = retry_messages(messages, raw, self.cfg.prompt)
-        return Advice(None, raw, failure="format", **acc)
+        return Advice(None, raw, failure="format",
+                      error=f"LLMFormatError: no speed in the reply {raw[:80]!r}", **acc)
 
 
 # ------------------------------------------------------------------------------------ wrapper
@@ -235,8 +245,12 @@ class LLMStats:
     requests: int = 0
     retries: int = 0
     calls_saved: int = 0
+    #: The message of the first consultation without a usable answer (not a results column).
+    first_error: str = ""
 
     def add(self, a: Advice) -> None:
+        if a.speed is None and not self.first_error:
+            self.first_error = " ".join((a.error or f"{a.failure or 'no'} failure").split())
         self.calls += 1
         self.cache_hits += a.cache_hits
         self.failures += int(a.speed is None)
@@ -286,6 +300,21 @@ class ReasoningPlanner:
 
     def llm_stats(self) -> dict[str, float | int]:
         return self._stats.as_dict()
+
+    def no_answer_reason(self) -> str | None:
+        """Why this job must not count as a model row, or None when it may.
+
+        The rule (docs/llm.md, "Jobs without a model answer"): a job whose advisor was
+        consulted and never gave a usable speed drove as the bare planner under the initial
+        cap, so it is ``failed`` with this reason. Single failed consultations under
+        ``parse="robust"`` keep the job ok; they are counted in ``llm_failures``. A job that
+        never consulted (``trigger="danger"`` saw no conflict) asked for nothing and is ok.
+        """
+        s = self._stats
+        if self.advisor is None or s.calls == 0 or s.failures < s.calls:
+            return None
+        return (f"no model answer: {s.failures} of {s.calls} consultations failed; "
+                f"first: {s.first_error}")
 
     @property
     def cap(self) -> float:

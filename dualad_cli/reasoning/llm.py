@@ -70,6 +70,8 @@ class Advice:
     retries: int = 0
     #: Why there is no speed: "format" (no number), "transport" (request failed), or "".
     failure: str = ""
+    #: The failure's message (one line), for the job's failure_reason when no answer was usable.
+    error: str = ""
 
 
 class ChatModel(Protocol):

@@ -82,7 +82,7 @@ def test_cache_only_replay_needs_no_server_and_other_settings_miss_the_cache(sce
     # The temperature is part of the cache key: another value has no cached answer.
     other = invoke(*run_args(scene, tmp_path / "other", cache, url, "--temperature", "0.5",
                              "--cache-mode", "only"))
-    assert other.exit_code == 0, other.output
+    assert other.exit_code == 3, other.output  # a failed job: a strict run says so
     (missed,) = load_results(tmp_path / "other")
     assert missed["status"] == "failed" and "LLMCacheMiss" in missed["failure_reason"]
 

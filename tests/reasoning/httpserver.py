@@ -17,8 +17,8 @@ def ok(content: str = "8", prompt_tokens: int = 50, completion_tokens: int = 2) 
 
 
 class ChatServer:
-    """``script`` is a list of responses {"status", "body", "headers", "delay"}; the last one
-    repeats. Every request is recorded as (path, headers, json body)."""
+    """``script`` is a list of responses {"status", "body", "headers", "delay", "drop"}; the
+    last one repeats (``drop``: the connection is closed without an answer). Every request is recorded as (path, headers, json body)."""
 
     def __init__(self, script: list[dict]):
         self.script = list(script)
@@ -37,6 +37,9 @@ class ChatServer:
                     step = server.script.pop(0) if len(server.script) > 1 else server.script[0]
                 if step.get("delay"):
                     time.sleep(step["delay"])
+                if step.get("drop"):  # close the connection without an answer
+                    self.close_connection = True
+                    return
                 body = step.get("body", "").encode()
                 try:
                     self.send_response(step.get("status", 200))
