@@ -25,7 +25,11 @@ F = TypeVar("F", bound=Callable)
 def print_table(table: Table, console: Console | None = None) -> None:
     """Print a rich table on stdout: fitted to a terminal, at full width into a pipe or file."""
     console = console or out
-    console.print(table, width=None if console.is_terminal else PIPE_WIDTH)
+    if console.is_terminal:
+        console.print(table)
+        return
+    # Console.print never renders wider than its console, so a wide one writes to the pipe.
+    Console(file=console.file, width=PIPE_WIDTH, color_system=None).print(table)
 
 
 def cli_errors(fn: F) -> F:

@@ -114,7 +114,7 @@ def report_run(result: RunResult) -> None:
         err.print(f"warning: {len(result.missing)} scenario ids of the set have no file: "
                   + ", ".join(result.missing), markup=False, highlight=False, soft_wrap=True)
     err.print(f"{result.jobs_run} jobs run, {result.jobs_skipped} already done; "
-              f"results in {result.out_dir}", markup=False, highlight=False)
+              f"results in {result.out_dir}", markup=False, highlight=False, soft_wrap=True)
     for line in failure_lines(result.failed_rows, total=result.jobs_total):
         err.print(line, markup=False, highlight=False, soft_wrap=True)
 
@@ -198,11 +198,12 @@ def run(
     report_run(result)
     if result.interrupted:
         err.print(f"interrupted: finished rows kept; rerun with --out {result.out_dir} to resume",
-                  markup=False, highlight=False)
+                  markup=False, highlight=False, soft_wrap=True)
         raise typer.Exit(EXIT_INTERRUPTED)
     if result.failed_rows and not allow_failures:
         err.print(f"exit {EXIT_JOBS_FAILED}: {len(result.failed_rows)} of {result.jobs_total} "
-                  "jobs failed (--allow-failures exits 0)", markup=False, highlight=False)
+                  "jobs failed (--allow-failures exits 0)", markup=False, highlight=False,
+                  soft_wrap=True)
         raise typer.Exit(EXIT_JOBS_FAILED)
 
 
