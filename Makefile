@@ -8,7 +8,7 @@ WHEEL_CACHE ?= $(HOME)/.cache/dualad/wheels
 LLAMA_VERSION ?= 0.3.36
 LLAMA_CMAKE_ARGS := -DGGML_NATIVE=OFF -DGGML_AVX2=ON -DGGML_AVX512=OFF -DGGML_AMX_INT8=OFF -DGGML_LLAMAFILE=OFF
 
-.PHONY: install test test-fast bench run clean
+.PHONY: install test test-fast bench run baseline regression clean
 
 install: $(BIN)/dualad
 
@@ -38,6 +38,15 @@ bench: install
 
 run: install
 	$(BIN)/dualad run
+
+# The committed regression job (benchmarks/regression/): `regression` replays it offline and
+# compares it with the baseline (CI runs it); `baseline` re-records it on purpose, model
+# answers included, from an empty cache with the embedded local model.
+regression: install
+	$(BIN)/python -m benchmarks.regression.replay
+
+baseline: install
+	$(BIN)/python -m benchmarks.regression.record
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

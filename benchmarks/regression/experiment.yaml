@@ -1,0 +1,12 @@
+# The regression job: every registered planner, bare and with the rule-based advisor and the
+# embedded local model, in both modes, on the committed scenes of ./scenarios. `.ci/run` replays
+# it offline from ./cache.jsonl (`make regression`) and compares it with ./baseline, so a change
+# that moves any score fails CI; `make baseline` re-records both on purpose (README.md).
+description: "Regression job: all planners x (none, rules, local) x (nr, r) on the committed scenes"
+scenarios: [scenarios]
+llms: [none, rules, local]
+encoders: [paper]
+modes: [nr, r]
+controller: lqr
+parse: robust
+workers: 2
