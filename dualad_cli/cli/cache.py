@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from dualad_cli.cli.common import cli_errors, out
+from dualad_cli.cli.common import cli_errors, out, print_table
 from dualad_cli.errors import DualadError
 from dualad_cli.reasoning.cache import ReplyCache, default_cache_dir
 
@@ -36,7 +36,7 @@ def stats(cache_dir: Optional[Path] = CacheDir) -> None:
     for m in s["models"]:
         table.add_row(m["provider"], m["model"], str(m["entries"]), str(m["unparsed"]),
                       f"{m['latency_s']:.1f}", str(m["prompt_tokens"]), str(m["completion_tokens"]))
-    out.print(table)
+    print_table(table)
 
 
 @cache_app.command("export")

@@ -9,7 +9,7 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from dualad_cli.cli.common import cli_errors, err, out
+from dualad_cli.cli.common import cli_errors, err, print_table
 
 
 class Format(str, Enum):
@@ -52,7 +52,7 @@ def import_cmd(
         sc = d.scenario
         table.add_row(sc.id, str(sc.num_steps), str(sc.agents.num_agents),
                       str(len(sc.map.lanes)), str(len(sc.route_roadblock_ids)), str(d.output))
-    out.print(table)
+    print_table(table)
     for path, msg in report.failed:
         err.print(f"[bold red]failed:[/] {msg}", highlight=False, soft_wrap=True)
     if report.failed:
