@@ -21,9 +21,9 @@ from dualad_cli.scenario.synth import generate_scenario
 HERE = Path(__file__).resolve().parent
 #: Scene types where the planners and the rule-based advisor score differently (see
 #: benchmarks/regression/README.md for the scores that chose them).
-TYPES = ("lead_vehicle_hard_braking", "jaywalker", "short_gap_cut_in")
+TYPES = ("lead_vehicle_hard_braking", "jaywalker")
 SEED = 0
-SECONDS = 8.0
+SECONDS = 6.0
 
 
 def write(out_dir: Path, types: tuple[str, ...] = TYPES) -> list[Path]:

@@ -18,8 +18,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks.regression.common import (BASELINE, CACHE_EXPORT, TIMING_COLUMNS, dualad,
-                                          run_args)
+from benchmarks.regression.common import (BASELINE, CACHE_EXPORT, ROOT, TIMING_COLUMNS, dualad,
+                                          rel, run_args)
 from dualad_cli.experiment.runner import KEY_COLUMNS, RESULTS_FILE, load_results
 
 
@@ -33,19 +33,33 @@ def _normalised_export(raw: Path, dest: Path) -> int:
     return len(entries)
 
 
-def _store_baseline(run_dir: Path, dest: Path) -> int:
+def _portable(row: dict[str, str]) -> dict[str, str]:
+    """A baseline row: timing columns blank, the scenario file relative to the repository."""
+    out = {**row, **{c: "" for c in TIMING_COLUMNS if c in row}}
+    f = Path(out.get("scenario_file", ""))
+    if f.is_absolute() and f.is_relative_to(ROOT):
+        out["scenario_file"] = str(f.relative_to(ROOT))
+    return out
+
+
+def store_baseline(run_dir: Path, dest: Path) -> int:
+    """Write ``dest/results.csv`` (rows sorted by job, ``_portable``) and its summaries."""
     rows = load_results(run_dir)
-    header = next(csv.reader(open(run_dir / RESULTS_FILE, encoding="utf-8")))
+    with open(run_dir / RESULTS_FILE, encoding="utf-8") as fh:
+        header = next(csv.reader(fh))
     rows.sort(key=lambda r: tuple(r[k] for k in KEY_COLUMNS))
-    if dest.exists():
-        shutil.rmtree(dest)
-    dest.mkdir(parents=True)
-    with open(dest / RESULTS_FILE, "w", newline="", encoding="utf-8") as fh:
+    tmp = dest.with_name(dest.name + ".new")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    with open(tmp / RESULTS_FILE, "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=header, restval="")
         w.writeheader()
-        for r in rows:
-            w.writerow({**r, **{c: "" for c in TIMING_COLUMNS if c in r}})
-    dualad("report", dest)  # summary.csv and summary.md from the stored rows
+        w.writerows(_portable(r) for r in rows)
+    if dest.exists():
+        shutil.rmtree(dest)
+    tmp.rename(dest)
+    dualad("report", rel(dest))  # summary.csv and summary.md from the stored rows
     return len(rows)
 
 
@@ -57,7 +71,7 @@ def main() -> None:
         dualad(*run_args(tmp_path / "run", cache, "use"))
         dualad("cache", "export", tmp_path / "cache.jsonl", "--cache-dir", cache)
         n_answers = _normalised_export(tmp_path / "cache.jsonl", CACHE_EXPORT)
-        n_rows = _store_baseline(tmp_path / "run", BASELINE)
+        n_rows = store_baseline(tmp_path / "run", BASELINE)
     print(f"recorded {n_rows} jobs and {n_answers} model answers in "
           f"{time.perf_counter() - t0:.0f} s: {BASELINE}, {CACHE_EXPORT}")
 

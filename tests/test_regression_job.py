@@ -1,0 +1,116 @@
+"""The committed regression job (benchmarks/regression): its answers replay offline to exactly
+the committed baseline, and a metric constant or a planner parameter changed by hand makes
+`dualad compare` fail. A slice of the grid (one scene, IDM bare and with an advisor, NR-CLS)
+keeps this fast; `make regression` replays all of it in CI."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from dualad_cli.cli.main import app
+from dualad_cli.experiment.runner import KEY_COLUMNS, load_results
+
+REGRESSION = Path(__file__).resolve().parents[1] / "benchmarks" / "regression"
+SCENE = REGRESSION / "scenarios" / "reg-lead_vehicle_hard_braking.json.gz"
+#: The experiment's llms; the slice takes the bare planner and the last one (a model once
+#: `local` is in the grid, the rules advisor before).
+LLMS = yaml.safe_load((REGRESSION / "experiment.yaml").read_text())["llms"]
+SLICE_LLMS = ("none", LLMS[-1])
+
+pytestmark = pytest.mark.skipif(not (REGRESSION / "baseline" / "results.csv").is_file(),
+                                reason="the regression baseline is not recorded")
+runner = CliRunner()
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def in_slice(row) -> bool:
+    return (row["scenario_id"] == "reg-lead_vehicle_hard_braking" and row["planner"] == "idm"
+            and row["llm"] in SLICE_LLMS and row["mode"] == "nr")
+
+
+@pytest.fixture(scope="module")
+def base_slice(tmp_path_factory):
+    """The baseline's rows of the slice, as a results folder."""
+    d = tmp_path_factory.mktemp("base")
+    rows = [r for r in load_results(REGRESSION / "baseline") if in_slice(r)]
+    assert len(rows) == 2
+    with open(d / "results.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return d
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cache")
+    res = invoke("cache", "import", REGRESSION / "cache.jsonl", "--cache-dir", d)
+    assert res.exit_code == 0, res.output
+    return d
+
+
+def replay(out: Path, cache: Path) -> int:
+    res = invoke("run", "-s", SCENE, "--planners", "idm", "--llm", ",".join(SLICE_LLMS), "--modes", "nr",
+                 "--cache-mode", "only", "--cache-dir", cache, "--workers", 1, "--out", out,
+                 "--no-progress")
+    assert res.exit_code == 0, res.output  # every answer is in the committed cache
+    return invoke("compare", out.parent / "base", out, "--tol", 0, "--tol-scenario", 0).exit_code
+
+
+@pytest.fixture
+def work(tmp_path, base_slice):
+    (tmp_path / "base").symlink_to(base_slice, target_is_directory=True)
+    return tmp_path
+
+
+def test_the_committed_answers_replay_to_the_committed_baseline(work, cache):
+    assert replay(work / "new", cache) == 0
+    rows = load_results(work / "new")
+    assert {r["llm"] for r in rows} == set(SLICE_LLMS)
+    advised = next(r for r in rows if r["llm"] != "none")
+    assert int(advised["llm_calls"]) > 0 and advised["llm_requests"] == "0"
+    if advised["llm"] == "local":  # answered from the committed cache only
+        assert advised["llm_calls"] == advised["llm_cache_hits"]
+
+
+def test_a_changed_metric_constant_fails_the_compare(work, cache, monkeypatch):
+    from dualad_cli.metrics import score
+
+    cfg = score.score_rollout.__defaults__[-1]
+    # the progress weight of nuPlan's weighted average: 5 -> 1
+    monkeypatch.setattr(score.score_rollout, "__defaults__",
+                        (*score.score_rollout.__defaults__[:-1], replace(cfg, weight_progress=1.0)))
+    assert replay(work / "new", cache) == 1
+
+
+def test_a_changed_planner_parameter_fails_the_compare(work, cache, monkeypatch):
+    from dualad_cli.planners import idm
+
+    original = idm.IDMPlannerConfig
+    monkeypatch.setattr(idm, "IDMPlannerConfig", lambda: replace(original(), headway=3.0))
+    assert replay(work / "new", cache) == 1
+
+
+def test_the_baseline_covers_every_planner_model_and_mode_of_the_experiment():
+    rows = load_results(REGRESSION / "baseline")
+    from dualad_cli.planners.base import planner_names
+
+    assert {r["planner"] for r in rows} == set(planner_names())
+    assert {r["llm"] for r in rows} == set(LLMS)
+    assert {r["mode"] for r in rows} == {"nr", "r"}
+    assert all(r["status"] == "ok" for r in rows)
+    assert len({tuple(r[k] for k in KEY_COLUMNS) for r in rows}) == len(rows)
+    # the scenes were chosen so that the planners and the advisors do not all score alike
+    by_variant: dict[tuple[str, str], list[str]] = {}
+    for r in sorted(rows, key=lambda r: (r["scenario_id"], r["mode"])):
+        by_variant.setdefault((r["planner"], r["llm"]), []).append(r["score"])
+    assert len({tuple(v) for v in by_variant.values()}) > len(planner_names())
