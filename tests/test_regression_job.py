@@ -1,6 +1,7 @@
 """The committed regression job (benchmarks/regression): its answers replay offline to exactly
 the committed baseline, and a metric constant or a planner parameter changed by hand makes
-`dualad compare` fail. A slice of the grid (one scene, IDM bare and with an advisor, NR-CLS)
+`dualad compare` fail. A slice of the grid (one scene, Lattice-IDM bare and with an advisor,
+NR-CLS; bare, it fails the TTC metric there and scores 68.75, so weights and parameters show)
 keeps this fast; `make regression` replays all of it in CI."""
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ SCENE = REGRESSION / "scenarios" / "reg-lead_vehicle_hard_braking.json.gz"
 #: `local` is in the grid, the rules advisor before).
 LLMS = yaml.safe_load((REGRESSION / "experiment.yaml").read_text())["llms"]
 SLICE_LLMS = ("none", LLMS[-1])
+PLANNER = "lattice-idm"
 
 pytestmark = pytest.mark.skipif(not (REGRESSION / "baseline" / "results.csv").is_file(),
                                 reason="the regression baseline is not recorded")
@@ -33,7 +35,7 @@ def invoke(*args):
 
 
 def in_slice(row) -> bool:
-    return (row["scenario_id"] == "reg-lead_vehicle_hard_braking" and row["planner"] == "idm"
+    return (row["scenario_id"] == "reg-lead_vehicle_hard_braking" and row["planner"] == PLANNER
             and row["llm"] in SLICE_LLMS and row["mode"] == "nr")
 
 
@@ -59,11 +61,12 @@ def cache(tmp_path_factory):
 
 
 def replay(out: Path, cache: Path) -> int:
-    res = invoke("run", "-s", SCENE, "--planners", "idm", "--llm", ",".join(SLICE_LLMS), "--modes", "nr",
+    res = invoke("run", "-s", SCENE, "--planners", PLANNER, "--llm", ",".join(SLICE_LLMS), "--modes", "nr",
                  "--cache-mode", "only", "--cache-dir", cache, "--workers", 1, "--out", out,
                  "--no-progress")
     assert res.exit_code == 0, res.output  # every answer is in the committed cache
-    return invoke("compare", out.parent / "base", out, "--tol", 0, "--tol-scenario", 0).exit_code
+    return invoke("compare", out.parent / "base", out, "--tol", 0, "--tol-scenario", 0,
+                  "--any-change").exit_code
 
 
 @pytest.fixture
@@ -86,17 +89,19 @@ def test_a_changed_metric_constant_fails_the_compare(work, cache, monkeypatch):
     from dualad_cli.metrics import score
 
     cfg = score.score_rollout.__defaults__[-1]
-    # the progress weight of nuPlan's weighted average: 5 -> 1
+    # the TTC weight of nuPlan's weighted average: 5 -> 4
     monkeypatch.setattr(score.score_rollout, "__defaults__",
-                        (*score.score_rollout.__defaults__[:-1], replace(cfg, weight_progress=1.0)))
+                        (*score.score_rollout.__defaults__[:-1], replace(cfg, weight_ttc=4.0)))
     assert replay(work / "new", cache) == 1
 
 
 def test_a_changed_planner_parameter_fails_the_compare(work, cache, monkeypatch):
-    from dualad_cli.planners import idm
+    from dualad_cli.planners import lattice_idm
 
-    original = idm.IDMPlannerConfig
-    monkeypatch.setattr(idm, "IDMPlannerConfig", lambda: replace(original(), headway=3.0))
+    original = lattice_idm.LatticeIDMConfig()
+    # the IDM headway inside Lattice-IDM: 1.5 s -> 3 s
+    monkeypatch.setattr(lattice_idm, "LatticeIDMConfig",
+                        lambda: replace(original, idm=replace(original.idm, headway=3.0)))
     assert replay(work / "new", cache) == 1
 
 

@@ -3,8 +3,8 @@ the committed baseline. Exit 0 only when every job ran and every score is unchan
 
 The committed answers are imported into a fresh cache and the job runs with
 ``--cache-mode only`` (no model is loaded, no request sent), then
-``dualad compare baseline NEW --tol 0 --tol-scenario 0`` judges it: any moved score, new
-failure, cache miss or change of the grid fails.
+``dualad compare baseline NEW --tol 0 --tol-scenario 0 --any-change`` judges it: any moved
+score (up or down), new failure, cache miss or change of the grid fails.
 
     python -m benchmarks.regression.replay [--keep DIR]
 """
@@ -26,7 +26,7 @@ def replay(work: Path) -> int:
     dualad("cache", "import", rel(CACHE_EXPORT), "--cache-dir", cache)
     run_rc = dualad(*run_args(work / "run", cache, "only"), check=False)
     cmp_rc = dualad("compare", rel(BASELINE), work / "run", "--tol", 0, "--tol-scenario", 0,
-                    check=False)
+                    "--any-change", check=False)
     print(f"regression replay: run exit {run_rc}, compare exit {cmp_rc}, "
           f"{time.perf_counter() - t0:.0f} s", flush=True)
     if run_rc == 0 and cmp_rc == 0:

@@ -27,6 +27,9 @@ def compare(
     tol_scenario: Optional[float] = typer.Option(
         None, "--tol-scenario",
         help="Allowed fall of one job's score, in points; not given = jobs are judged by their status only."),
+    any_change: bool = typer.Option(
+        False, "--any-change",
+        help="A rise or a fixed job beyond tolerance also exits 1 (a baseline re-recorded only on purpose)."),
     fmt: Format = typer.Option(Format.text, "--format", help="text, markdown (for a pull-request comment) or json."),
 ) -> None:
     """Compare two runs and exit 0 (same), 1 (regression) or 2 (other grids).
@@ -35,11 +38,13 @@ def compare(
     scenario. Lists regressions, new failures (with their reason), cells and jobs on one
     side only, cache misses, improvements.
 
-    Exit codes: 0 within tolerance; 1 a regression or a new failure; 2 the grids differ (a
+    Exit codes: 0 within tolerance; 1 a regression or a new failure (with --any-change, any
+    move); 2 the grids differ (a
     cell or job on one side only; never a silent pass); a bad file is also 1 (an error
     line on stderr), a usage error is also 2 (Click's own).
     """
-    c = compare_sides(load_side(base), load_side(new), tol=tol, tol_scenario=tol_scenario)
+    c = compare_sides(load_side(base), load_side(new), tol=tol, tol_scenario=tol_scenario,
+                      any_change=any_change)
     if fmt is Format.json:
         text = json.dumps(to_json(c), indent=2) + "\n"
     else:

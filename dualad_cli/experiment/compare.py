@@ -7,7 +7,9 @@ scores on the 0-100 scale; jobs by (scenario, planner, llm, encoder, mode). The 
 - ``grid``: a cell or a job is on one side only (another planner, model, mode, set or scenario
   list): the runs are not comparable, and that is never a pass;
 - ``regression``: a cell's score fell by more than ``tol`` points, a job's by more than
-  ``tol_scenario`` points, or a job (or a cell's failed count) newly failed;
+  ``tol_scenario`` points, or a job (or a cell's failed count) newly failed; with
+  ``any_change`` a rise or a fixed job counts too (a baseline that must be re-recorded on
+  purpose, like the repository's regression job);
 - ``ok``: everything within tolerance.
 
 Sets follow the results contract: a ``sets`` column holds the ``;``-separated names of the
@@ -175,6 +177,7 @@ class Comparison:
     new: str
     tol: float
     tol_scenario: float | None
+    any_change: bool = False
     cells_compared: int = 0
     jobs_compared: int = 0
     jobs_judged: bool = False
@@ -196,10 +199,14 @@ class Comparison:
             return EXIT_GRID
         if self.regressions or self.new_failures:
             return EXIT_REGRESSION
+        if self.any_change and (self.improvements or self.fixed):
+            return EXIT_REGRESSION
         return EXIT_OK
 
     @property
     def verdict(self) -> str:
+        if self.exit_code == EXIT_REGRESSION and not (self.regressions or self.new_failures):
+            return "changed"
         return {EXIT_OK: "ok", EXIT_REGRESSION: "regression", EXIT_GRID: "grids differ"}[
             self.exit_code]
 
@@ -221,13 +228,14 @@ def _moved(base: float, new: float, tol: float) -> int:
     return 0
 
 
-def compare(base: Side, new: Side, tol: float = 0.0, tol_scenario: float | None = None) -> Comparison:
+def compare(base: Side, new: Side, tol: float = 0.0, tol_scenario: float | None = None,
+            any_change: bool = False) -> Comparison:
     """Match cells and jobs of two sides and sort every difference into the lists of a
     Comparison. ``tol`` and ``tol_scenario`` are score points (0-100); None for
     ``tol_scenario`` means job scores are not judged one by one (cells are)."""
     if tol < 0 or (tol_scenario is not None and tol_scenario < 0):
         raise DualadError("--tol and --tol-scenario: must be >= 0 score points")
-    c = Comparison(base.source, new.source, tol, tol_scenario)
+    c = Comparison(base.source, new.source, tol, tol_scenario, any_change)
     for key in base.cells.keys() - new.cells.keys():
         c.only_base.append(Change("cell", key, base.cells[key].score, math.nan, "only in base"))
     for key in new.cells.keys() - base.cells.keys():
@@ -313,7 +321,8 @@ def _counts(c: Comparison) -> str:
 
 def _tolerances(c: Comparison) -> str:
     per_job = "not judged per job" if c.tol_scenario is None else f"{c.tol_scenario:g} per job"
-    return f"tolerance {c.tol:g} points per cell, {per_job}"
+    either = ", rises count" if c.any_change else ""
+    return f"tolerance {c.tol:g} points per cell, {per_job}{either}"
 
 
 def render_text(c: Comparison, limit: int | None = None) -> str:
@@ -359,6 +368,7 @@ def _json_change(ch: Change) -> dict[str, Any]:
 def to_json(c: Comparison) -> dict[str, Any]:
     out: dict[str, Any] = {
         "base": c.base, "new": c.new, "tol": c.tol, "tol_scenario": c.tol_scenario,
+        "any_change": c.any_change,
         "verdict": c.verdict, "exit_code": c.exit_code, "cells_compared": c.cells_compared,
         "jobs_compared": c.jobs_compared if c.jobs_judged else None,
     }

@@ -154,3 +154,13 @@ def test_help_lists_the_exit_codes():
         res.stdout.split())
     run_help = " ".join(invoke("run", "--help").stdout.split())
     assert "3 some jobs failed" in run_help and "130 interrupted" in run_help
+
+
+def test_any_change_makes_a_rise_fail_too(tmp_path):
+    base, up = folder(tmp_path / "a", BASE), folder(tmp_path / "b", changed(BASE, "b", score="0.6"))
+    assert invoke("compare", base, up).exit_code == 0
+    res = invoke("compare", base, up, "--any-change")
+    assert res.exit_code == 1 and "verdict: changed (exit 1)" in res.stdout
+    fixed = folder(tmp_path / "c", changed(BASE, "a", status="failed", score="", failure_reason="x"))
+    assert invoke("compare", fixed, base, "--any-change").exit_code == 1
+    assert invoke("compare", fixed, base).exit_code == 0
