@@ -300,7 +300,9 @@ def _pts(v: float) -> str:
 
 def _line(ch: Change) -> str:
     if ch.note in ("score fell", "score rose"):
-        return f"{ch.what} {ch.label()}: {_pts(ch.base)} -> {_pts(ch.new)} ({ch.delta:+.4g})"
+        delta = ("no score left" if math.isnan(ch.new) else "no score before") \
+            if math.isnan(ch.delta) else f"{ch.delta:+.4g}"
+        return f"{ch.what} {ch.label()}: {_pts(ch.base)} -> {_pts(ch.new)} ({delta})"
     return f"{ch.what} {ch.label()}: {ch.note}"
 
 
