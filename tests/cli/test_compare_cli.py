@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 
 from typer.testing import CliRunner
 
@@ -148,11 +149,16 @@ def test_a_missing_side_is_a_clean_error(tmp_path):
     assert "Traceback" not in res.output
 
 
+def help_text(*command) -> str:
+    """The help of a command as one line of words (rich draws it in a box)."""
+    return " ".join(re.sub(r"[│╭╮╰╯─]", " ", invoke(*command, "--help").stdout).split())
+
+
 def test_help_lists_the_exit_codes():
-    res = invoke("compare", "--help")
-    assert "0 within tolerance; 1 a regression or a new failure; 2 the grids differ" in " ".join(
-        res.stdout.split())
-    run_help = " ".join(invoke("run", "--help").stdout.split())
+    assert ("Exit codes: 0 within tolerance; 1 a regression or a new failure (with --any-change, "
+            "any move); 2 the grids differ") in help_text("compare")
+    run_help = help_text("run")
+    assert "1 bad input or settings" in run_help and "2 usage error" in run_help
     assert "3 some jobs failed" in run_help and "130 interrupted" in run_help
 
 
