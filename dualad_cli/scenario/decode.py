@@ -17,7 +17,8 @@ from dualad_cli.scenario.format import (
     AGENT_KEYS,
     EGO_FIELDS,
     EGO_KEYS,
-    FORMAT_VERSION,
+    FUTURE_AGENT_KEYS,
+    FUTURE_KEYS,
     KIND_FROM_LABEL,
     LANE_KEYS,
     LIGHT_FROM_CODE,
@@ -29,6 +30,7 @@ from dualad_cli.scenario.format import (
     NonFinite,
     PARAM_FIELDS,
     POLYGON_GROUPS,
+    READABLE_VERSIONS,
     SOURCE_KEYS,
     STOP_LINE_KEYS,
     TOP_KEYS,
@@ -37,6 +39,7 @@ from dualad_cli.scenario.format import (
 from dualad_cli.scenario.model import (
     EgoTrack,
     Lane,
+    LoggedFuture,
     MapData,
     Scenario,
     Source,
@@ -292,11 +295,12 @@ def decode(doc: Any, file: str) -> tuple[Scenario | None, list[Problem]]:
     if "format_version" not in doc:
         r.fail("format_version", "missing required key")
         return None, r.problems
-    if type(version) is not int or version != FORMAT_VERSION:
-        r.fail("format_version", f"unsupported format version {version!r}: this dualad reads version "
-                                 f"{FORMAT_VERSION}")
+    if type(version) is not int or version not in READABLE_VERSIONS:
+        r.fail("format_version", f"unsupported format version {version!r}: this dualad reads versions "
+                                 f"{', '.join(map(str, READABLE_VERSIONS))}")
         return None, r.problems
-    r.keys(doc, TOP_KEYS, (), "")
+    # Migration: v1 is v2 without the logged future, so a v1 file must not carry one.
+    r.keys(doc, TOP_KEYS if version >= 2 else tuple(k for k in TOP_KEYS if k != "future"), (), "")
 
     sid = r.string(doc, "id", "")
     scenario_type = r.string(doc, "scenario_type", "")
@@ -334,6 +338,8 @@ def decode(doc: Any, file: str) -> tuple[Scenario | None, list[Problem]]:
             if all(c is not None for c in vals):
                 goal = (vals[0], vals[1], vals[2])
 
+    future = _decode_future(r, doc, timestamps, agents, ego) if version >= 2 else None
+
     if r.problems:
         return None, r.problems
     return Scenario(
@@ -348,6 +354,7 @@ def decode(doc: Any, file: str) -> tuple[Scenario | None, list[Problem]]:
         source=source,
         tags=tags,
         mission_goal=goal,
+        future=future,
     ), []
 
 
@@ -574,3 +581,58 @@ def _decode_lights(r: _Reader, doc: dict, num_steps: int | None,
     if not items:
         return TrafficLights.none(num_steps)
     return TrafficLights(tuple(i for _, i in ids), np.stack(rows, axis=1))
+
+
+def _decode_future(r: _Reader, doc: dict, timestamps: np.ndarray | None, agents: Tracks | None,
+                   ego: EgoTrack | None) -> LoggedFuture | None:
+    """The optional logged future (format v2): F steps after the window, agents by id."""
+    fut = r.obj(doc, "future", "", required=False)
+    if fut is None:
+        return None
+    r.keys(fut, FUTURE_KEYS, FUTURE_KEYS, "future")
+    ts = r.series(fut, "timestamps", "future", None)
+    if ts is None:
+        return None
+    f = len(ts)
+    if f == 0:
+        r.fail("future.timestamps", "must hold at least one time step")
+        return None
+    r.report_each("future.timestamps", np.flatnonzero(np.diff(ts) <= 0) + 1,
+                  "not increasing: must be later than the previous timestamp")
+    if timestamps is not None and len(timestamps) and not ts[0] > timestamps[-1]:
+        r.fail("future.timestamps[0]", f"must be later than the last timestamp {timestamps[-1]}: "
+                                       "the future starts after the simulated window")
+    ego_doc = r.obj(fut, "ego", "future")
+    ego_arrays = {}
+    if ego_doc is not None:
+        r.keys(ego_doc, EGO_FIELDS, EGO_FIELDS, "future.ego")
+        ego_arrays = {k: r.series(ego_doc, k, "future.ego", f) for k in EGO_FIELDS if k in ego_doc}
+    items = r.objects(fut, "agents", "future", FUTURE_AGENT_KEYS, FUTURE_AGENT_KEYS)
+    known = {aid: j for j, aid in enumerate(agents.ids)} if agents is not None else None
+    cols, masks = [], []
+    for p, a in items:
+        aid = r.string(a, "id", p, required=False, default=None)
+        if aid is not None and known is not None and aid not in known:
+            r.fail(_join(p, "id"), f"agent {aid!r} is not in the agents list (the future only "
+                                   "continues agents of the simulated window)")
+        cols.append(known.get(aid, -1) if known is not None else -1)
+        masks.append(_decode_valid(r, a, p, f))
+    r.unique([(_join(p, "id"), a["id"]) for p, a in items if isinstance(a.get("id"), str)], "future agent")
+    fields = {k: _agent_field(r, items, k, f, masks) for k in AGENT_FIELDS} if items else {}
+    if (r.problems or agents is None or ego is None or ego_doc is None
+            or any(v is None for v in ego_arrays.values())):
+        return None
+    n = agents.num_agents
+    full = {k: np.zeros((f, n)) for k in AGENT_FIELDS}
+    valid = np.zeros((f, n), bool)
+    if items:
+        idx = np.array(cols, int)
+        for k in AGENT_FIELDS:
+            full[k][:, idx] = fields[k]
+        valid[:, idx] = np.stack(masks, axis=1)
+    return LoggedFuture(
+        timestamps=ts,
+        ego=EgoTrack(**ego_arrays, params=ego.params),
+        agents=Tracks(ids=agents.ids, kind=agents.kind, length=agents.length, width=agents.width,
+                      valid=valid, **full),
+    )

@@ -1,4 +1,4 @@
-"""Scenario log format v1: its constants and the problem report shared by reader and writer.
+"""Scenario log format v2 (v1 loads): its constants and the problem report of reader and writer.
 
 ``io`` writes and reads files with these; ``decode`` turns a parsed document into a
 ``Scenario`` while collecting every ``Problem``. docs/scenario-format.md describes the format.
@@ -11,9 +11,12 @@ from dataclasses import dataclass
 from dualad_cli.errors import DualadError
 from dualad_cli.scenario.model import AgentKind, LightStatus
 
-#: The version this code reads and writes. A file of another version is rejected outright, since
-#: its structure may differ in ways the checks cannot describe.
-FORMAT_VERSION = 1
+#: The version this code writes. A file of a version outside ``READABLE_VERSIONS`` is rejected
+#: outright, since its structure may differ in ways the checks cannot describe.
+FORMAT_VERSION = 2
+#: Versions this code reads, each with its migration rule: v1 is v2 without ``future`` (a v1
+#: file loads with ``Scenario.future = None``; a ``future`` key in a v1 file is an error).
+READABLE_VERSIONS = (1, 2)
 
 #: File name endings that ``iter_scenario_files`` picks up in a directory.
 SCENARIO_SUFFIXES = (".json", ".json.gz")
@@ -21,7 +24,7 @@ SCENARIO_SUFFIXES = (".json", ".json.gz")
 
 @dataclass(frozen=True, slots=True)
 class Precision:
-    """Decimals kept per quantity when writing (format v1).
+    """Decimals kept per quantity when writing (formats v1 and v2).
 
     Chosen so rounding is far below anything a planner or metric resolves, while keeping numbers
     short: positions to 1 mm, headings to 1 urad (0.05 mm of lateral error 50 m ahead), speeds to
@@ -35,6 +38,9 @@ class Precision:
     acceleration: int = 3
     time: int = 6
     size: int = 3
+    #: Ego geometry: 0.1 mm, so that rear_axle_to_center = (front - rear) / 2 of a box given to
+    #: the millimetre (a multiple of 0.5 mm) is stored exactly.
+    params: int = 4
     speed_limit: int = 4
 
 
@@ -69,7 +75,10 @@ PARAM_FIELDS = ("width", "front_length", "rear_length", "rear_axle_to_center", "
 POLYGON_GROUPS = ("drivable_areas", "crosswalks", "intersections", "carpark_areas")
 
 TOP_KEYS = ("format_version", "id", "scenario_type", "tags", "source", "timestamps", "ego",
-             "agents", "map", "route_roadblock_ids", "traffic_lights", "mission_goal")
+             "agents", "map", "route_roadblock_ids", "traffic_lights", "mission_goal", "future")
+#: Keys of the logged future (format v2) and of its agents (no kind or size: the agent list has).
+FUTURE_KEYS = ("timestamps", "ego", "agents")
+FUTURE_AGENT_KEYS = ("id", "valid", *AGENT_FIELDS)
 SOURCE_KEYS = ("dataset", "original_id", "license", "defaults", "notes")
 EGO_KEYS = (*EGO_FIELDS, "params")
 AGENT_KEYS = ("id", "kind", "length", "width", "valid", *AGENT_FIELDS)
@@ -98,7 +107,7 @@ class Problem:
 
 
 class ScenarioFormatError(DualadError):
-    """A scenario file (or dict) that does not follow format v1. ``problems`` lists them all."""
+    """A scenario file (or dict) that does not follow the format. ``problems`` lists them all."""
 
     def __init__(self, problems: list[Problem], limit: int = LIMITS.message):
         self.problems = list(problems)

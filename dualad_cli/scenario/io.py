@@ -1,4 +1,4 @@
-"""The JSON scenario log, format v1: read, write and validate.
+"""The JSON scenario log, format v2 (v1 files still load): read, write and validate.
 
 One file holds one ``Scenario`` (docs/scenario-format.md describes every field; the structure is
 also published as the JSON Schema ``scenario/schema.json``). Data are stored as one array per
@@ -147,7 +147,7 @@ def scenario_to_dict(scenario: Scenario) -> dict:
         },
         "timestamps": _floats(s.timestamps, p.time),
         "ego": {
-            "params": {f: round(float(getattr(ego.params, f)), p.size) + 0.0 for f in PARAM_FIELDS},
+            "params": {f: round(float(getattr(ego.params, f)), p.params) + 0.0 for f in PARAM_FIELDS},
             "x": _floats(ego.x, p.position),
             "y": _floats(ego.y, p.position),
             "heading": _floats(ego.heading, p.heading),
@@ -161,6 +161,30 @@ def scenario_to_dict(scenario: Scenario) -> dict:
         "route_roadblock_ids": list(s.route_roadblock_ids),
         "traffic_lights": lights,
         "mission_goal": goal,
+        **({} if s.future is None else {"future": _future_to_dict(s)}),
+    }
+
+
+def _future_to_dict(s: Scenario) -> dict:
+    """The ``future`` section: its time stamps, the ego, the agents seen in it (by id)."""
+    p, f = PRECISION, s.future
+    e, ag = f.ego, f.agents
+    valid = np.asarray(ag.valid, dtype=bool)
+    decimals = {"x": p.position, "y": p.position, "heading": p.heading, "vx": p.velocity, "vy": p.velocity}
+    agents = []
+    for j in np.flatnonzero(valid.any(axis=0)):
+        a = {"id": ag.ids[j], "valid": _intervals(valid[:, j])}
+        for k in AGENT_FIELDS:
+            col = (np.round(np.asarray(getattr(ag, k)[:, j], dtype=float), decimals[k]) + 0.0).astype(object)
+            col[~valid[:, j]] = None
+            a[k] = col.tolist()
+        agents.append(a)
+    return {
+        "timestamps": _floats(f.timestamps, p.time),
+        "ego": {k: _floats(getattr(e, k), p.acceleration if k in ("ax", "ay") else
+                           p.heading if k == "heading" else p.velocity if k in ("vx", "vy") else p.position)
+                for k in ("x", "y", "heading", "vx", "vy", "ax", "ay")},
+        "agents": agents,
     }
 
 

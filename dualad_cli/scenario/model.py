@@ -227,6 +227,27 @@ class Source:
 
 
 @dataclass(frozen=True, slots=True)
+class LoggedFuture:
+    """The log beyond the simulated window: never simulated, never scored.
+
+    nuPlan's scenarios are cut from longer logs, so its expert trajectory and its agents go on
+    past the scenario's end; this is that continuation. F steps follow the scenario's last
+    time stamp. ``ego`` has shapes (F,) and the scenario's vehicle parameters; ``agents`` has
+    the scenario's agent columns (same ids, kinds and sizes), shapes (F, N), invalid where an
+    agent is not seen. Agents first seen in the future are not kept: nothing in the simulated
+    window could have seen them.
+    """
+
+    timestamps: np.ndarray  # (F,) s, strictly increasing, after the scenario's last step
+    ego: EgoTrack
+    agents: Tracks
+
+    @property
+    def num_steps(self) -> int:
+        return int(self.timestamps.shape[0])
+
+
+@dataclass(frozen=True, slots=True)
 class Scenario:
     """One recorded (or generated) driving scenario, the unit of a closed-loop job."""
 
@@ -242,10 +263,33 @@ class Scenario:
     tags: tuple[str, ...] = ()
     #: Goal pose of the mission (x, y, heading) or None.
     mission_goal: tuple[float, float, float] | None = None
+    #: The logged continuation past the last step (format v2), or None.
+    future: LoggedFuture | None = None
 
     @property
     def num_steps(self) -> int:
         return int(self.timestamps.shape[0])
+
+    def ego_with_future(self) -> tuple[np.ndarray, EgoTrack]:
+        """Time stamps (T + F,) and the logged ego over the window and its future."""
+        f = self.future
+        if f is None:
+            return self.timestamps, self.ego
+        e, g = self.ego, f.ego
+        cat = {k: np.concatenate([getattr(e, k), getattr(g, k)])
+               for k in ("x", "y", "heading", "vx", "vy", "ax", "ay")}
+        return np.concatenate([self.timestamps, f.timestamps]), EgoTrack(**cat, params=e.params)
+
+    def agents_with_future(self) -> tuple[np.ndarray, Tracks]:
+        """Time stamps (T + F,) and the logged agents over the window and its future."""
+        f = self.future
+        if f is None:
+            return self.timestamps, self.agents
+        a, b = self.agents, f.agents
+        cat = {k: np.concatenate([getattr(a, k), getattr(b, k)])
+               for k in ("x", "y", "heading", "vx", "vy", "valid")}
+        return (np.concatenate([self.timestamps, f.timestamps]),
+                Tracks(ids=a.ids, kind=a.kind, length=a.length, width=a.width, **cat))
 
     @property
     def dt(self) -> float:

@@ -128,7 +128,7 @@ def test_positions_are_written_to_the_millimetre(tmp_path):
 def test_format_version_and_top_level_keys_are_written_in_a_fixed_order(tmp_path):
     text = save_scenario(straight_road_scenario(num_steps=3), tmp_path / "s.json").read_text()
     doc = json.loads(text)
-    assert doc["format_version"] == FORMAT_VERSION == 1
+    assert doc["format_version"] == FORMAT_VERSION == 2
     assert list(doc)[:4] == ["format_version", "id", "scenario_type", "tags"]
 
 
@@ -260,7 +260,7 @@ BAD_INPUTS = {
                              "map.lanes[1].left_boundary[3]", "not a finite point"),
     "malformed point": (_set("map.drivable_areas[0][2]", [1.0]), "map.drivable_areas[0][2]",
                         "must be a point [x, y]"),
-    "wrong format version": (_set("format_version", 2), "format_version", "unsupported format version 2"),
+    "wrong format version": (_set("format_version", 3), "format_version", "unsupported format version 3"),
     "missing ego array": (_delete("ego.vx"), "ego.vx", "missing required key"),
     "missing map": (_delete("map"), "map", "missing required key"),
     "missing agent key": (lambda d: d["agents"][0].pop("width"), "agents[0].width", "missing required key"),
@@ -443,7 +443,17 @@ SCHEMA_OBJECTS = [
     (("properties", "map", "properties", "lanes", "items"), "map.lanes[1]"),
     (("properties", "map", "properties", "stop_lines", "items"), "map.stop_lines[0]"),
     (("properties", "traffic_lights", "items"), "traffic_lights[0]"),
+    (("properties", "future"), "future"),
+    (("properties", "future", "properties", "ego"), "future.ego"),
+    (("properties", "future", "properties", "agents", "items"), "future.agents[0]"),
 ]
+
+
+def _scene_with_future():
+    """The intersection scene cut at step 120, the rest kept as its logged future (format v2)."""
+    from dualad_cli.scenario.future import split_future
+
+    return split_future(intersection_scenario(), 120, None)
 
 
 def _schema_node(schema: dict, where: tuple[str, ...]) -> dict:
@@ -466,7 +476,7 @@ def test_the_loader_and_the_schema_agree_on_which_keys_are_required(where, json_
     node = _schema_node(schema, where)
     required = set(node.get("required", ()))
     for key in node["properties"]:
-        doc = scenario_to_dict(intersection_scenario())
+        doc = scenario_to_dict(_scene_with_future())
         del _doc_node(doc, json_path)[key]
         full = f"{json_path}.{key}" if json_path else key
         try:
