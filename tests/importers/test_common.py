@@ -59,9 +59,28 @@ def test_ego_geometry_takes_the_source_size_with_scaled_axles():
     assert key == "ego.params" and "4.08 x 1.73" in note
     assert params.length == pytest.approx(4.08) and params.width == 1.73
     ref = VehicleParams()
-    assert params.rear_axle_to_center / params.length == pytest.approx(
-        ref.rear_axle_to_center / ref.length)
+    # Scaled from the Pacifica to within the file's millimetre.
+    assert params.rear_axle_to_center == pytest.approx(
+        ref.rear_axle_to_center * params.length / ref.length, abs=1e-3)
     assert ego_params()[0] == ref
+
+
+@pytest.mark.parametrize("length", [4.08, 4.877, 4.5, 3.999, 5.1234, 12.0])
+def test_the_rear_axle_offset_is_derived_from_the_stored_lengths(tmp_path, length):
+    """The box centre is half a length ahead of the rear bumper, exactly, as written to a file."""
+    from dataclasses import replace
+
+    from dualad_cli.scenario.io import load_scenario, save_scenario
+    from tests.factories import straight_road_scenario
+
+    params, _ = ego_params(length, 1.9)
+    sc = straight_road_scenario(num_steps=3)
+    back = load_scenario(save_scenario(replace(sc, ego=replace(sc.ego, params=params)),
+                                       tmp_path / "s.json")).ego.params
+    assert back == params
+    assert back.rear_axle_to_center == pytest.approx((back.front_length - back.rear_length) / 2,
+                                                     abs=1e-12)
+    assert back.length == pytest.approx(round(length, 3), abs=1e-12)
 
 
 def test_finite_difference_velocity_uses_only_valid_neighbours():

@@ -162,7 +162,7 @@ def _finish(scenario_id: str, original_id: str, t: np.ndarray, ego, agents, map_
                       defaults=tuple(defaults), notes=notes),
         mission_goal=(float(ego.x[-1]), float(ego.y[-1]), float(ego.heading[-1])),
     )
-    return truncate(scenario, cfg.max_seconds)
+    return truncate(scenario, cfg.max_seconds, cfg.future_seconds)
 
 
 # ------------------------------------------------------------------------ motion forecasting

@@ -23,6 +23,8 @@ import shapely
 from scipy.signal import savgol_filter
 
 from dualad_cli.geometry import Polyline, unwrap_angle, wrap_angle
+from dualad_cli.scenario.format import PRECISION
+from dualad_cli.scenario.future import split_future
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import (
     AgentKind,
@@ -40,8 +42,6 @@ from dualad_cli.scenario.model import (
 class ImportConfig:
     """Constants of the importers, with their source."""
 
-    #: nuPlan's Pacifica: rear axle -> box centre (nuplan_vehicle_parameters.yaml), m.
-    rear_axle_to_center: float = 1.461
     #: nuPlan's simulation step, s (scenarios are 10 Hz).
     dt: float = 0.1
     #: Savitzky-Golay window (samples, 2.1 s) and order for ego speed and acceleration
@@ -71,6 +71,10 @@ class ImportConfig:
     lane_point_spacing: float = 1.0
     #: nuPlan scenarios last 15 s; ``--max-seconds`` cuts longer logs (None keeps all).
     max_seconds: float | None = None
+    #: What ``--max-seconds`` cuts is kept as the logged future, up to this many seconds: the
+    #: 8 s a trajectory must cover (nuPlan's challenge rule), all a planner at the last step can
+    #: read (log replay; the route already follows the whole log). None keeps all of it.
+    future_seconds: float | None = 8.0
 
 
 #: Per-kind box (length, width) in m for sources without sizes: medians of the Argoverse 2
@@ -98,8 +102,9 @@ def ego_params(length: float | None = None, width: float | None = None
     """The ego's geometry and the ``Source.defaults`` entry saying where it came from.
 
     With the source's box size, the box is that size and the axle positions (rear overhang,
-    wheelbase, rear axle -> centre) are nuPlan's Pacifica proportions scaled to its length;
-    the box matters for collisions, TTC and drivable-area checks, so a 5.2 x 2.3 m Pacifica in
+    wheelbase) are nuPlan's Pacifica proportions scaled to its length, and the rear axle ->
+    centre offset follows from them (``consistent_params``). The box matters for collisions,
+    TTC and drivable-area checks, so a 5.2 x 2.3 m Pacifica in
     place of a 4.1 x 1.7 m nuScenes Zoe would touch things the real car passed. Without a
     size, nuPlan's Pacifica is used.
     """
@@ -107,12 +112,29 @@ def ego_params(length: float | None = None, width: float | None = None
     if length is None or width is None or not (length > 0 and width > 0):
         return ref, ("ego.params", "nuPlan Chrysler Pacifica box (the source gives no ego size)")
     k = float(length) / ref.length
-    params = VehicleParams(width=float(width), front_length=ref.front_length * k,
-                           rear_length=ref.rear_length * k,
-                           rear_axle_to_center=ref.rear_axle_to_center * k,
-                           wheelbase=ref.wheelbase * k, height=ref.height)
+    params = consistent_params(width=float(width), length=float(length),
+                               rear_length=ref.rear_length * k, wheelbase=ref.wheelbase * k,
+                               height=ref.height)
     return params, ("ego.params", f"source box {length:.2f} x {width:.2f} m; axle positions "
                                   "scaled from nuPlan's Pacifica")
+
+def consistent_params(*, width: float, length: float, rear_length: float, wheelbase: float,
+                      height: float) -> VehicleParams:
+    """Ego geometry whose rear-axle offset follows from its box: the one place importers build it.
+
+    The box centre lies half a length ahead of the rear bumper, so rear_axle_to_center =
+    (front_length - rear_length) / 2, derived here rather than scaled beside the lengths.
+    Rounding the three one by one to the file's 1 mm broke that by up to 0.5 mm on scaled
+    boxes; here the lengths are kept to the millimetre and the offset is their exact half
+    difference (a multiple of 0.5 mm, which the file keeps: ``Precision.params``).
+    """
+    mm = PRECISION.size
+    rear = round(float(rear_length), mm)
+    front = round(round(float(length), mm) - rear, mm)
+    return VehicleParams(width=round(float(width), mm), front_length=front, rear_length=rear,
+                         rear_axle_to_center=round((front - rear) / 2.0, PRECISION.params),
+                         wheelbase=round(float(wheelbase), mm), height=round(float(height), mm))
+
 
 # ------------------------------------------------------------------------------ kinematics
 def savgol_derivative(values: np.ndarray, t: np.ndarray, cfg: ImportConfig, order: int = 1
@@ -238,30 +260,18 @@ def fill_box_defaults(kind: np.ndarray, length: np.ndarray, width: np.ndarray
     return length, width, missing
 
 
-def truncate(scenario: Scenario, max_seconds: float | None) -> Scenario:
-    """The first ``max_seconds`` of a scenario (all of it when None or shorter)."""
+def truncate(scenario: Scenario, max_seconds: float | None,
+             future_seconds: float | None = 8.0) -> Scenario:
+    """The first ``max_seconds`` of a scenario (all of it when None or shorter).
+
+    The steps cut off become the scenario's logged future, up to ``future_seconds`` after the
+    last kept step (``future.split_future``): never simulated or scored.
+    """
     if max_seconds is None:
         return scenario
-    n = int(np.searchsorted(scenario.timestamps, max_seconds + 1e-6, side="right"))
-    if n >= scenario.num_steps:
-        return scenario
-    sl = slice(0, n)
-    e = scenario.ego
-    ego = EgoTrack(e.x[sl], e.y[sl], e.heading[sl], e.vx[sl], e.vy[sl], e.ax[sl], e.ay[sl],
-                   e.params)
-    tl = scenario.traffic_lights
-    agents = scenario.agents.sliced(sl)
-    keep = agents.valid.any(axis=0)
-    agents = _select_agents(agents, keep)
-    return replace(scenario, timestamps=scenario.timestamps[sl], ego=ego, agents=agents,
-                   traffic_lights=TrafficLights(tl.lane_connector_ids, tl.status[sl]))
-
-
-def _select_agents(tr: Tracks, keep: np.ndarray) -> Tracks:
-    idx = np.flatnonzero(keep)
-    return Tracks(tuple(tr.ids[i] for i in idx), tr.kind[idx], tr.x[:, idx], tr.y[:, idx],
-                  tr.heading[:, idx], tr.vx[:, idx], tr.vy[:, idx], tr.length[idx],
-                  tr.width[idx], tr.valid[:, idx])
+    t = scenario.timestamps
+    n = int(np.searchsorted(t, t[0] + max_seconds + 1e-6, side="right"))
+    return split_future(scenario, n, future_seconds)
 
 
 # ------------------------------------------------------------------------------ lanes
@@ -569,7 +579,7 @@ def resample_ring(ring: np.ndarray) -> np.ndarray:
 
 __all__ = [
     "BOX_DEFAULTS", "EGO_DEFAULTS", "ImportConfig", "complete_map", "derive_neighbours",
-    "derive_roadblocks", "derive_successors", "ego_params", "ego_track_from_center",
+    "consistent_params", "derive_roadblocks", "derive_successors", "ego_params", "ego_track_from_center",
     "ego_track_from_rear_axle", "fill_box_defaults", "fill_predecessors", "fill_speed_limits",
     "finite_difference_velocity", "fit_connectors", "half_widths_in_polygon", "interp_angle",
     "lane_from_boundaries", "lane_from_centerline", "make_tracks", "resample_ring",

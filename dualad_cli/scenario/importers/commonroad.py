@@ -288,7 +288,7 @@ def import_file(path: Path, cfg: ImportConfig = ImportConfig(), ego_id: str | No
         tags=tuple(sorted(c.tag for c in root.find("scenarioTags") or [])),
         mission_goal=(float(ego.x[-1]), float(ego.y[-1]), float(ego.heading[-1])),
     )
-    return truncate(scenario, cfg.max_seconds)
+    return truncate(scenario, cfg.max_seconds, cfg.future_seconds)
 
 
 def discover(src: Path) -> list[Path]:

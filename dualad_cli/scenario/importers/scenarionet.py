@@ -275,7 +275,7 @@ def import_file(path: Path, cfg: ImportConfig = ImportConfig()) -> Scenario:
                       notes=f"ScenarioNet {data.get('version', '')}; map {meta.get('map', '')}"),
         mission_goal=(float(ego.x[-1]), float(ego.y[-1]), float(ego.heading[-1])),
     )
-    return truncate(scenario, cfg.max_seconds)
+    return truncate(scenario, cfg.max_seconds, cfg.future_seconds)
 
 
 def discover(src: Path) -> list[Path]:
