@@ -1,9 +1,11 @@
 """The expert: replays the ego's logged trajectory from the current step (nuPlan's log planner).
 
 The plan is the logged rear-axle poses and speeds of ``scenario.ego`` from the current log step
-on. Logs end; when fewer than ``min_horizon`` seconds remain, the last pose is carried forward at
-its logged speed along its heading (constant velocity), so the plan still covers the 8 s a
-trajectory must (nuPlan's challenge rule). Under a speed cap below the logged speed the same path
+on, continued by the scenario's logged future (``Scenario.future``, never simulated or scored)
+where it has one, as nuPlan's expert trajectory continues past the scenario's end. Logs end;
+when fewer than ``min_horizon`` seconds of log and future remain, the last pose is carried
+forward at its logged speed along its heading (constant velocity), so the plan still covers the
+8 s a trajectory must (nuPlan's challenge rule). Under a speed cap below the logged speed the same path
 is driven at min(v_log, cap): the logged poses are re-timed along their arc length.
 """
 
@@ -35,8 +37,10 @@ class LogReplayPlanner:
 
     def __init__(self, scenario: Scenario, cfg: LogReplayConfig | None = None):
         self.cfg = cfg or LogReplayConfig()
-        ego = scenario.ego
-        self._t = np.asarray(scenario.timestamps, dtype=float)
+        # The window's steps come first, so log step i is still sample i; the future follows.
+        t, ego = scenario.ego_with_future()
+        self._num_log_steps = scenario.num_steps
+        self._t = np.asarray(t, dtype=float)
         self._x, self._y = np.asarray(ego.x, float), np.asarray(ego.y, float)
         self._h = np.unwrap(np.asarray(ego.heading, float))
         self._v = np.hypot(ego.vx, ego.vy)
@@ -78,8 +82,9 @@ class LogReplayPlanner:
                 np.interp(s_out, sk, h[keep]), v_out)
 
     def plan(self, obs: Observation, speed_cap: float = math.inf) -> Trajectory:
-        if not 0 <= obs.step < len(self._t):
-            raise DualadError(f"log-replay: step {obs.step} is outside the log of {len(self._t)} steps")
+        if not 0 <= obs.step < self._num_log_steps:
+            raise DualadError(f"log-replay: step {obs.step} is outside the log of "
+                              f"{self._num_log_steps} steps")
         t, x, y, h, v = self._future(obs.step, obs.t)
         cap = max(float(speed_cap), 0.0)
         if np.any(v > cap):
@@ -88,7 +93,7 @@ class LogReplayPlanner:
         return Trajectory(t=t, x=x, y=y, heading=h, v=v)
 
     def reference_path(self) -> np.ndarray | None:
-        """The whole logged rear-axle path (T, 3): x, y, heading."""
+        """The whole logged rear-axle path (T + F, 3): x, y, heading, future included."""
         return self._path
 
 
