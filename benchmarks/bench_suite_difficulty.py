@@ -91,12 +91,18 @@ def main() -> None:
     ap.add_argument("--types", default=None)
     ap.add_argument("--limit", type=int, default=None, help="score only the first N scenarios")
     ap.add_argument("--csv", default=None, help="also write the rows to this CSV file")
+    ap.add_argument("--suite", default=None,
+                    help="keep the generated suite in this folder (reused when it holds the files)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="dualad-suite-") as tmp:
+        folder = Path(args.suite or tmp)
         t0 = time.perf_counter()
-        files = generate_suite(tmp, args.count, args.seed, args.types, workers=1)
-        print(f"suite {SUITE_VERSION}, seed {args.seed}: {len(files)} scenarios generated in "
+        files = sorted(folder.glob("synth-*.json")) if args.suite else []
+        if len(files) != args.count:
+            files = generate_suite(folder, args.count, args.seed, args.types, workers=1)
+        print(f"suite {SUITE_VERSION}, seed {args.seed}: {len(files)} scenarios ready in "
               f"{time.perf_counter() - t0:.0f} s")
+        files = sorted(files, key=lambda f: f.stem.rsplit("-", 1)[1])  # index order
         rows = score_all(files[: args.limit], [p for p in args.planners.split(",") if p])
     if args.csv:
         with open(args.csv, "w", newline="") as fh:

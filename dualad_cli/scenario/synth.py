@@ -59,6 +59,7 @@ CRITICAL_TYPES = (
 REACTIVE_TYPES = (
     "unprotected_left_turn_oncoming_stream", "crossing_traffic_with_priority",
     "left_turn_from_minor_road", "merging_into_priority_stream", "pedestrian_behind_parked_truck",
+    "pedestrian_group_crossing",
 )
 SCENARIO_TYPES = CHALLENGE_TYPES + CRITICAL_TYPES + REACTIVE_TYPES
 
@@ -719,7 +720,7 @@ def t_crossing_traffic_with_priority(rng):
     road meeting a major one, a car-park or driveway exit): cross traffic does not stop."""
     net = _junction(rng)
     k = int(rng.integers(0, net.num_lanes))
-    sc, path, st = _junction_scene(rng, net, k, 1, s_before=_u(rng, 15, 30), v0=_u(rng, 5.0, 9.0),
+    sc, path, st = _junction_scene(rng, net, k, 1, s_before=_u(rng, 12, 25), v0=_u(rng, 6.0, 10.0),
                                    ns_green=(-10.0, 60.0))
     sc.lights = TrafficLights.none(T_ALL)
     sc.lines = None
@@ -741,7 +742,7 @@ def _minor_road_scene(rng, to_arm: int, v0: tuple[float, float]) -> tuple[Inters
     """The ego on the minor arm of a junction without signals, about to turn or cross."""
     net = _junction(rng)
     k = {2: net.num_lanes - 1, 0: 0}.get(to_arm, int(rng.integers(0, net.num_lanes)))
-    sc, _, _ = _junction_scene(rng, net, k, to_arm, s_before=_u(rng, 15, 30), v0=_u(rng, *v0),
+    sc, _, _ = _junction_scene(rng, net, k, to_arm, s_before=_u(rng, 12, 25), v0=_u(rng, *v0),
                                ns_green=(-10.0, 60.0))
     sc.lights = TrafficLights.none(T_ALL)
     sc.lines = None
@@ -750,7 +751,7 @@ def _minor_road_scene(rng, to_arm: int, v0: tuple[float, float]) -> tuple[Inters
 
 def t_left_turn_from_minor_road(rng):
     """Left turn out of a minor road across both directions of a priority road, no signals."""
-    net, sc, k = _minor_road_scene(rng, 2, (5.0, 8.0))
+    net, sc, k = _minor_road_scene(rng, 2, (6.0, 8.5))
     s_line = float(chain_path(net.map, net.route(EGO_ARM, k, 2)[0][:1]).length)
     t_arr = _arrival(sc.s0, s_line + net.half, sc.v0)
     v_x = net.speed_limit * _u(rng, 0.9, 1.0)
@@ -803,6 +804,30 @@ def t_pedestrian_behind_parked_truck(rng):
     t_start = max(0.5, t_arr - _u(rng, 0.6, 1.8) - (w / 2 + 1.6) / v_p)
     sc.agents.walkers.append(WalkPlan("ped", _walk_across(path, s_ped, -(w / 2 + 1.8), w * 1.6), v_p, t_start))
     sc.check = lambda s, i: _crosses_lane(s, "ped", path)
+    return sc
+
+
+def t_pedestrian_group_crossing(rng):
+    """Two to four pedestrians cross mid-block one after another, the first reaching the ego's
+    lane 0.5-2 s before the ego would; pedestrians are replayed in the reactive simulation."""
+    net, sc, path = _basic_corridor(rng, v_frac=(0.6, 0.9), lanes=(2, 2))
+    w = net.lane_width
+    s_ped = sc.s0 + _u(rng, 35, 70)
+    lane = _ego_lane(sc)
+    t_c = _arrival(sc.s0, s_ped, sc.v0) - _u(rng, 0.5, 2.0)
+    d0 = -(w / 2 + 1.5) - lane * w
+    far = (len(net.lanes) - lane + len(net.oncoming)) * w
+    for i in range(int(rng.integers(2, 5))):
+        v_p = _u(rng, *SUITE_CFG.ped_speed)
+        t_i = t_c + _u(rng, 0.8, 1.6) * i  # when pedestrian i reaches the ego lane centre
+        start = t_i - abs(d0) / v_p
+        if start < 0.0:
+            raise Redraw("no time for the crossing before the ego arrives")
+        sc.agents.walkers.append(WalkPlan(f"ped{i}", _walk_across(path, s_ped + _u(rng, -1.5, 1.5) + 1.2 * i,
+                                                                  d0, far), v_p, start))
+    _side_traffic(rng, net, sc, lane, density=(60, 120))
+    sc.agents.vehicles = [p for p in sc.agents.vehicles if not p.id.startswith("o")]
+    sc.check = lambda s, i: _crosses_lane(s, "ped0", path)
     return sc
 
 

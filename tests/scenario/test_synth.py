@@ -15,8 +15,8 @@ from dualad_cli.scenario.io import load_scenario, save_scenario, validate_file
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import AgentKind, LightStatus, Scenario
 from dualad_cli.scenario.synth import (
-    CHALLENGE_TYPES, CRITICAL_TYPES, SCENARIO_TYPES, SUITE_VERSION, ensure_default_suite,
-    generate_scenario, generate_suite, scenario_id,
+    CHALLENGE_TYPES, CRITICAL_TYPES, REACTIVE_TYPES, SCENARIO_TYPES, SUITE_VERSION,
+    ensure_default_suite, generate_scenario, generate_suite, scenario_id,
 )
 
 # ------------------------------------------------- nuPlan's definitions applied to the log
@@ -149,7 +149,11 @@ def test_the_suite_has_nuplans_14_challenge_types_and_the_critical_ones():
         "pedestrian_behind_parked_vehicle", "jaywalker", "short_gap_cut_in",
         "lead_vehicle_hard_braking", "unprotected_left_turn_oncoming", "cyclist_merging",
         "red_light_runner", "blocked_lane"}
-    assert SCENARIO_TYPES == CHALLENGE_TYPES + CRITICAL_TYPES
+    assert set(REACTIVE_TYPES) == {
+        "unprotected_left_turn_oncoming_stream", "crossing_traffic_with_priority",
+        "left_turn_from_minor_road", "merging_into_priority_stream", "pedestrian_behind_parked_truck",
+        "pedestrian_group_crossing"}
+    assert SCENARIO_TYPES == CHALLENGE_TYPES + CRITICAL_TYPES + REACTIVE_TYPES
 
 
 # ------------------------------------------------------------------------------ determinism

@@ -25,8 +25,9 @@ CASES = [
     ("unprotected_left_turn_oncoming_stream", 0, "oncoming"),
     ("crossing_traffic_with_priority", 0, "cross"),
     ("left_turn_from_minor_road", 0, "cross"),
-    ("merging_into_priority_stream", 1, "stream"),
+    ("merging_into_priority_stream", 2, "stream"),
     ("pedestrian_behind_parked_truck", 2, "ped"),
+    ("pedestrian_group_crossing", 0, "ped"),
 ]
 
 
