@@ -1,4 +1,4 @@
-"""`dualad validate PATH...`: check scenario files (format v1) and list every problem."""
+"""`dualad validate PATH...`: check scenario files (formats v1 and v2) and list every problem."""
 
 from __future__ import annotations
 

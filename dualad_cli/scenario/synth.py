@@ -76,7 +76,7 @@ class SuiteConfig:
     max_attempts: int = 30  # redraws before a type is declared impossible (a bug)
     dataset: str = "dualad-synth"
     license: str = "CC0-1.0"
-    #: Default suite of ``dualad run``: scenarios per type. One of each type (22) keeps every
+    #: Default suite of ``dualad run``: scenarios per type. One of each type (28) keeps every
     #: type in the default table; docs/scenarios.md gives the measured run times.
     default_per_type: int = 1
     default_seed: int = 0
