@@ -1,0 +1,43 @@
+"""Cubic Bezier connectors between poses, the lattice planner's lane-change primitive.
+
+GameFormer's state-lattice planner (used by DualAD's Lattice-IDM) joins the ego pose to a target
+pose on a lane with a 4-point cubic Bezier whose inner control points lie one third of the chord
+along each pose's heading, so the connector leaves and arrives tangentially.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def cubic_bezier(start: np.ndarray, end: np.ndarray, num: int) -> np.ndarray:
+    """Points (num, 2) of the cubic Bezier from pose ``start`` to pose ``end`` (x, y, heading).
+
+    Control distance = chord / 3 (GameFormer ``bezier_path.py``). ``start`` and ``end`` may carry
+    leading batch dimensions (..., 3); the result is then (..., num, 2).
+    """
+    start, end = np.asarray(start, float), np.asarray(end, float)
+    chord = np.hypot(end[..., 0] - start[..., 0], end[..., 1] - start[..., 1])[..., None]
+    c = chord / 3.0
+    p0 = start[..., :2]
+    p3 = end[..., :2]
+    p1 = p0 + c * np.stack([np.cos(start[..., 2]), np.sin(start[..., 2])], -1)
+    p2 = p3 - c * np.stack([np.cos(end[..., 2]), np.sin(end[..., 2])], -1)
+    t = np.linspace(0.0, 1.0, num)[:, None]
+    u = 1.0 - t
+    b = [u ** 3, 3 * u * u * t, 3 * u * t * t, t ** 3]
+    return (b[0] * p0[..., None, :] + b[1] * p1[..., None, :] + b[2] * p2[..., None, :]
+            + b[3] * p3[..., None, :])
+
+
+def discrete_curvature(xy: np.ndarray) -> np.ndarray:
+    """|curvature| (1/m) at the inner points of polylines (..., P, 2): heading change per metre.
+
+    Shape (..., P - 2). Zero-length steps give 0 rather than a division by zero.
+    """
+    d = np.diff(xy, axis=-2)
+    heading = np.arctan2(d[..., 1], d[..., 0])
+    dh = np.abs((np.diff(heading, axis=-1) + np.pi) % (2 * np.pi) - np.pi)
+    step = np.hypot(d[..., 0], d[..., 1])
+    ds = 0.5 * (step[..., 1:] + step[..., :-1])
+    return np.where(ds > 1e-9, dh / np.where(ds > 1e-9, ds, 1.0), 0.0)

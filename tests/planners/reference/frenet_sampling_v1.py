@@ -1,0 +1,69 @@
+"""Polynomial trajectory sampling in the Frenet frame, vectorised over all samples.
+
+The Frenetix scheme (Werling et al., "Optimal trajectory generation for dynamic street scenarios
+in a Frenet frame"): a longitudinal quartic s(t) for velocity keeping (start state s, s', s'';
+end velocity and zero end acceleration at horizon T) and a lateral quintic d(t) (start d, d', d'';
+end offset with zero end speed and acceleration). Past its horizon a sample continues at its end
+velocity and end offset, so every sample covers the same time grid.
+
+Everything here is array arithmetic: N samples x K time steps in a handful of numpy calls.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def quartic_velocity_keeping(s0: float, v0: float, a0: float, v_end: np.ndarray, horizon: np.ndarray,
+                             t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """s(t), s'(t), s''(t) of quartics, shapes (N, K).
+
+    ``v_end`` (N,) m/s end velocities and ``horizon`` (N,) s; ``t`` (K,) s from now. Coefficients
+    solve s'(T) = v_end, s''(T) = 0 given s(0) = s0, s'(0) = v0, s''(0) = a0; for t > T the
+    sample moves on at v_end.
+    """
+    T = horizon[:, None]
+    a2 = 0.5 * a0
+    # Two linear conditions on (a3, a4): 3 a3 T^2 + 4 a4 T^3 = v_end - v0 - a0 T and
+    # 6 a3 T + 12 a4 T^2 = -a0.
+    dv = v_end[:, None] - v0 - a0 * T
+    a3 = (3.0 * dv + a0 * T) / (3.0 * T * T)
+    a4 = (-a0 - 6.0 * a3 * T) / (12.0 * T * T)
+    tt = np.minimum(t[None, :], T)
+    rest = t[None, :] - tt  # time driven at v_end after the horizon
+    s = s0 + tt * (v0 + tt * (a2 + tt * (a3 + tt * a4))) + v_end[:, None] * rest
+    ds = v0 + tt * (2.0 * a2 + tt * (3.0 * a3 + tt * 4.0 * a4))
+    dds = 2.0 * a2 + tt * (6.0 * a3 + tt * 12.0 * a4)
+    # Past T the polynomial's own end state holds (s'(T) = v_end, s''(T) = 0) up to rounding.
+    return s, ds, dds
+
+
+def quintic(x0: float, dx0: float, ddx0: float, x_end: np.ndarray, length: np.ndarray,
+            u: np.ndarray) -> np.ndarray:
+    """x(u) of quintics with zero end slope and curvature, shape (N, K).
+
+    x(0) = x0, x'(0) = dx0, x''(0) = ddx0, x(U) = x_end, x'(U) = x''(U) = 0 with U = ``length``
+    (N,); ``u`` (N, K) or (K,) is clamped to [0, U] (the sample holds x_end beyond U).
+    """
+    U = np.maximum(length, 1e-9)[:, None]
+    uu = np.minimum(np.broadcast_to(u, np.broadcast_shapes(np.shape(u), U.shape)), U)
+    c0, c1, c2 = x0, dx0, 0.5 * ddx0
+    # Remaining conditions in the normalised variable: residuals of the cubic part at U.
+    r0 = x_end[:, None] - (c0 + c1 * U + c2 * U**2)
+    r1 = -(c1 + 2.0 * c2 * U)
+    r2 = -2.0 * c2
+    c3 = (10.0 * r0 - 4.0 * r1 * U + 0.5 * r2 * U**2) / U**3
+    c4 = (-15.0 * r0 + 7.0 * r1 * U - r2 * U**2) / U**4
+    c5 = (6.0 * r0 - 3.0 * r1 * U + 0.5 * r2 * U**2) / U**5
+    return c0 + c1 * uu + c2 * uu**2 + c3 * uu**3 + c4 * uu**4 + c5 * uu**5
+
+
+def sample_grid(d_end: np.ndarray, v_end: np.ndarray, horizons: np.ndarray) -> tuple[np.ndarray, ...]:
+    """All combinations (N = Nd x Nv x Nt) of end offsets, end velocities and horizons, flat."""
+    d, v, h = np.meshgrid(d_end, v_end, horizons, indexing="ij")
+    return d.ravel(), v.ravel(), h.ravel()
+
+
+def third_difference(x: np.ndarray, dt: float) -> np.ndarray:
+    """Third derivative (jerk) by finite differences along the last axis, shape (..., K-3)."""
+    return np.diff(x, 3, axis=-1) / dt**3

@@ -1,0 +1,404 @@
+"""Reference copy of the planner as it chose before the speed-up (issue 16); tests compare
+the shipped planner against it step by step. Not registered, never imported by the package.
+
+Original module docstring follows.
+
+Lattice-IDM: DualAD's bottom layer. A state-lattice path over the route's lanes, replanned at
+every step, driven at an IDM speed (DualAD ``lattice_idm_planner.py`` with GameFormer's
+``state_lattice_path_planner.py``; reference section 6).
+
+Each step:
+
+1. **Lane paths.** The starting roadblock is the route roadblock nearest the ego; its lanes
+   within 4 m of the ego (else the nearest) start a depth-first search along outgoing edges of
+   the route to 120 m. Each lane chain becomes a polyline (cached per chain), cut at the ego;
+   chains shorter than min(24 m, the longest) are dropped.
+2. **Lattice.** For every chain, target points 20/40/60/80 samples ahead (at the reference's
+   0.25 m per sample: 5, 10, 15, 20 m) are joined from the ego pose by a cubic Bezier, then the
+   lane is followed.
+3. **Cost** (lowest wins): 10 x [hits a static obstacle] + 2 x [leaves the drivable area]
+   + lateral offset of the lane from the ego (x5 when "stay in lane" applies) + 0.1 x max
+   curvature over the first 25 m - 5 x [target-lane bonus: the chain reaches within 5 m of the
+   longest one and no moving vehicle is within 5 m of it]. Obstacles (within 30 m) are stopped
+   vehicles (< 0.01 m/s) and static objects; pedestrians and cyclists do not steer the path.
+   "Stay in lane" applies when the scene has traffic-light data, or when the roadblock has at
+   least 4 lanes and the ego drives at most 3 m/s.
+4. **Smoothing.** Every 10th point, a cubic spline sampled every 0.1 m, at most 1200 points.
+5. **Speed.** nuPlan's IDM (``idm.idm_profile``) along the new path, with the DualAD speed cap.
+
+Target velocity: the reference sets 100 m/s at every step, so lane speed limits are ignored and
+the speed is bounded by DualAD's 30 m/s constant, the language model's cap, and (in practice
+first) the end of the 120 m path, which IDM's free road treats as a standing lead: on an open
+road the speed settles where s0 + v T + v^2 / (2 sqrt(a b)) = 120 m - length/2, about 17.6 m/s.
+That behaviour is ``faithful_target_velocity=True``. The default is the speed limit of the lane the ego is on
+(nuPlan's 10 m/s when the map has none): without an LLM cap the faithful mode drives ~17.6 m/s
+on any open road, 50 km/h zones included, which no benchmark of rule compliance should take as
+its baseline.
+
+Deviations, all for a sane path on our maps: the Bezier starts at the ego's *centre* pose (the
+IDM treats path poses as centre poses; the reference starts at the rear axle and so shifts the
+plan back by 1.46 m); "leaves the road" is tested against the drivable area rather than lane
+boundaries without neighbours; chains that end with the route are extended along their
+straightest successors to 120 m, so a route cut short by the log does not stop the ego, while a
+chain that turns off a route going on through a neighbour lane ends there (as the reference's
+route-only search does), so it never outlasts the route and wins the target-lane bonus; route
+roadblocks that cannot reach the route's last one (side branches a logged route may list, such
+as every connector of a junction) are dropped before the start roadblock is chosen; and a red
+light on a connector the ego's front has entered no longer stops it (as PDM-Closed here).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from scipy.interpolate import CubicSpline
+
+from dualad_cli.geometry import Polyline, resample_polyline
+from tests.planners.reference.bezier_v1 import cubic_bezier, discrete_curvature
+from dualad_cli.planners.idm import (
+    CorridorObstacles,
+    IDMPlannerConfig,
+    connector_overlap,
+    corridor_strip,
+    idm_profile,
+    project_ego_and_agents,
+    trajectory_on_path,
+)
+from dualad_cli.planners.route import ExactProjector, routable_roadblocks, straightest_successor
+from dualad_cli.scenario.map_index import MapIndex
+from dualad_cli.scenario.model import STATIC_KINDS, AgentKind, Scenario
+from dualad_cli.sim.state import AgentsView, Observation, Trajectory
+
+
+@dataclass(frozen=True, slots=True)
+class LatticeIDMConfig:
+    """Constants of Lattice-IDM with their sources (GameFormer = MCZhi/GameFormer-Planner's
+    ``state_lattice_path_planner.py`` / ``common_utils.py`` as used by DualAD)."""
+
+    #: IDM constants (DualAD lattice_idm_planner.yaml: identical to idm_planner.yaml).
+    idm: IDMPlannerConfig = field(default_factory=IDMPlannerConfig)
+    #: GameFormer common_utils MAX_LEN (m): depth of the lane search and path length.
+    max_path_length: float = 120.0
+    #: GameFormer: an edge's length is estimated as its points x 0.25 m; our lane polylines are
+    #: resampled at this spacing (m) so that sample counts mean the same distance on any map.
+    sample_spacing: float = 0.25
+    #: GameFormer: lattice target points at these path indices.
+    target_samples: tuple[int, ...] = (20, 40, 60, 80)
+    #: GameFormer: start lanes within this distance (m) of the ego.
+    start_lane_radius: float = 4.0
+    #: GameFormer: chains shorter than min(this, the longest) are dropped (m).
+    min_path_length: float = 24.0
+    #: GameFormer: obstacles within this distance (m) of the ego steer the path.
+    obstacle_range: float = 30.0
+    #: GameFormer: a vehicle slower than this (m/s) is a static obstacle.
+    stopped_speed: float = 0.01
+    #: GameFormer cost weights.
+    w_obstacle: float = 10.0
+    w_off_road: float = 2.0
+    w_lane_offset: float = 1.0
+    stay_in_lane_factor: float = 5.0
+    w_curvature: float = 0.1
+    w_target_lane: float = 5.0
+    #: GameFormer: max curvature over the first 100 points (x 0.25 m = 25 m).
+    curvature_points: int = 100
+    #: GameFormer: the target-lane bonus needs a chain within 5 m of the longest and no moving
+    #: vehicle within 5 m.
+    target_lane_length_tolerance: float = 5.0
+    target_lane_clearance: float = 5.0
+    #: GameFormer: "stay in lane" for roadblocks with at least 4 lanes at <= 3 m/s.
+    stay_in_lane_min_lanes: int = 4
+    stay_in_lane_max_speed: float = 3.0
+    #: GameFormer post-processing: every 10th point, cubic spline every 0.1 m, 1200 points.
+    spline_every: int = 10
+    spline_spacing: float = 0.1
+    max_points: int = 1200
+    #: Ours: spacing (m) of the points where the costs are checked.
+    check_spacing: float = 1.0
+    #: Ours: spacing (m) of the IDM's copy of the path (projection cost grows with its points).
+    idm_path_spacing: float = 1.0
+    #: DualAD lattice_idm_planner.py: target_velocity = 100 m/s at every step.
+    faithful_target_velocity: bool = False
+    faithful_velocity: float = 100.0
+
+
+@dataclass(frozen=True, slots=True)
+class LaneChain:
+    """A lane chain from a start lane, as a polyline resampled at ``sample_spacing``."""
+
+    lanes: tuple[int, ...]
+    line: Polyline
+
+
+class LatticeIDMPlanner:
+    """DualAD's Lattice-IDM planner. Built per job; the lane chains are cached per start lane."""
+
+    name = "lattice-idm"
+
+    def __init__(self, scenario: Scenario, map_index: MapIndex, cfg: LatticeIDMConfig | None = None):
+        self.cfg = cfg or LatticeIDMConfig()
+        self._map = map_index
+        self._params = scenario.ego.params
+        # Side branches of the logged route are dropped: the start roadblock is the first route
+        # roadblock under the ego, and overlapping connectors would otherwise start a branch.
+        self._route_rbs = list(routable_roadblocks(map_index, scenario.route_roadblock_ids))
+        if not self._route_rbs:  # no usable route: every roadblock is a candidate
+            self._route_rbs = list(map_index.roadblock_lanes)
+        self._route_lanes = set(map_index.route_lanes(tuple(self._route_rbs)))
+        self._route_connectors = {map_index.lanes[i].id: i for i in self._route_lanes
+                                  if map_index.lanes[i].is_connector}
+        # Roadblocks from which the route goes on (some lane has a successor on the route): a
+        # lane there without a route successor leaves the route, and its chain ends with it.
+        self._route_continues = {
+            map_index.lanes[i].roadblock_id for i in self._route_lanes
+            if any(map_index.index_of[s] in self._route_lanes
+                   for s in map_index.outgoing[map_index.lanes[i].id])}
+        self._rb_polys = np.array([map_index.roadblock_polygons[rb] for rb in self._route_rbs],
+                                  dtype=object)
+        self._chains: dict[int, list[LaneChain]] = {}
+        self._path_poses: np.ndarray | None = None
+        #: Route connectors whose entry the ego's front has passed: a red light there is ignored.
+        self._entered_red: set[int] = set()
+        self.last_info: dict[str, float] = {}
+
+    # ------------------------------------------------------------------------ lane chains
+    def _search(self, lane: int, depth: float, visited: tuple[int, ...]) -> list[tuple[int, ...]]:
+        """Depth-first search along route successors until ``max_path_length``.
+
+        A chain that runs out of route lanes where the route itself ends (or breaks off: no lane
+        of the roadblock has a route successor) continues along its straightest successors; one
+        that turns off a route that goes on through a neighbour lane ends there, as in the
+        reference, so it is short and never wins the target-lane bonus over the route.
+        """
+        length = depth + self._map.baselines[lane].length
+        chain = visited + (lane,)
+        if length >= self.cfg.max_path_length:
+            return [chain]
+        nxt = [self._map.index_of[s] for s in self._map.outgoing[self._map.lanes[lane].id]]
+        on_route = [n for n in nxt if n in self._route_lanes and n not in chain]
+        if not on_route:
+            if self._map.lanes[lane].roadblock_id in self._route_continues:
+                return [chain]
+            ext = straightest_successor(self._map, lane, set(chain))
+            return [chain] if ext is None else self._search(ext, length, chain)
+        out: list[tuple[int, ...]] = []
+        for n in on_route:
+            out.extend(self._search(n, length, chain))
+        return out
+
+    def _chains_from(self, start: int) -> list[LaneChain]:
+        if start not in self._chains:
+            out = []
+            for lanes in self._search(start, -self._map.baselines[start].length, ()):
+                # The start lane's own length is not counted (depth starts below 0 by it), so a
+                # chain reaches 120 m beyond the start lane wherever the ego is on it.
+                xy = np.vstack([self._map.lanes[l].centerline for l in lanes])
+                line = Polyline.from_xy(resample_polyline(xy, self.cfg.sample_spacing))
+                out.append(LaneChain(lanes, line))
+            self._chains[start] = out
+        return self._chains[start]
+
+    def _start_lanes(self, rear: np.ndarray) -> tuple[list[int], int]:
+        """The start lanes and the number of lanes of the starting roadblock."""
+        pt = shapely.Point(rear)
+        rb = self._route_rbs[int(np.argmin(shapely.distance(self._rb_polys, pt)))]
+        lanes = list(self._map.roadblock_lanes[rb])
+        dist = shapely.distance(self._map.lane_polygons[lanes], pt)
+        near = [l for l, d in zip(lanes, dist) if d <= self.cfg.start_lane_radius]
+        return (near or [lanes[int(np.argmin(dist))]]), len(lanes)
+
+    # ------------------------------------------------------------------------ lattice
+    def _candidates(self, ego_pose: np.ndarray, chains: list[LaneChain]):
+        """Cut chains at the ego, drop short ones, and build the lattice candidates.
+
+        Returns the kept chains' (remaining length, lateral offset, speed limit) and, per
+        candidate, its chain index and polyline (Q, 2) at ``sample_spacing``.
+        """
+        cfg = self.cfg
+        cuts = []
+        for ch in chains:
+            s, d, k = ch.line.project(ego_pose[None, :2])
+            cuts.append((float(s[0]), abs(float(d[0]))))
+        remaining = np.array([ch.line.length - s for ch, (s, _) in zip(chains, cuts)])
+        keep_len = min(cfg.min_path_length, float(remaining.max()))
+        order = sorted((i for i in range(len(chains)) if remaining[i] >= keep_len - 1e-9),
+                       key=lambda i: cuts[i][1])
+        kept, cand_chain, cand_xy = [], [], []
+        for i in order:
+            ch, (s_cut, offset) = chains[i], cuts[i]
+            c = len(kept)
+            kept.append((float(remaining[i]), offset, self._chain_limit(ch, s_cut)))
+            i_cut = int(np.searchsorted(ch.line.s, s_cut))
+            for j in cfg.target_samples:
+                it = i_cut + j
+                if it >= len(ch.line.s) - 1:
+                    break
+                target = np.array([*ch.line.xy[it], ch.line.heading[it]])
+                bez = cubic_bezier(ego_pose, target, j + 1)
+                cand_chain.append(c)
+                cand_xy.append(np.vstack([bez, ch.line.xy[it + 1:]]))
+            if not cand_xy or cand_chain[-1] != c:  # too short for any target: follow the lane
+                ahead = ch.line.xy[i_cut:]
+                if len(ahead) == 0 or s_cut >= ch.line.length - 1e-6:
+                    # At a dead end: a 1 m stub along the ego heading, so IDM stops at once
+                    # (its free-road lead is the path end) with sane headings.
+                    ahead = ego_pose[None, :2] + [[math.cos(ego_pose[2]), math.sin(ego_pose[2])]]
+                cand_chain.append(c)
+                cand_xy.append(np.vstack([ego_pose[None, :2], ahead]))
+        return kept, cand_chain, cand_xy
+
+    def _chain_limit(self, ch: LaneChain, s_cut: float) -> float | None:
+        """Speed limit (m/s) of the chain's lane at the cut, or None."""
+        acc = 0.0
+        for l in ch.lanes:
+            acc += self._map.baselines[l].length
+            if acc >= s_cut:
+                return self._map.lanes[l].speed_limit
+        return self._map.lanes[ch.lanes[-1]].speed_limit
+
+    def _costs(self, kept, cand_chain, cand_xy, agents: AgentsView, center: np.ndarray,
+               stay_in_lane: bool) -> np.ndarray:
+        """The GameFormer cost (module docstring, step 3) of every candidate, shape (C,)."""
+        cfg, p = self.cfg, self._params
+        half_w = p.width / 2.0
+        step = max(1, int(round(cfg.check_spacing / cfg.sample_spacing)))
+        n_check = int(math.ceil((cfg.obstacle_range + p.length) / cfg.check_spacing)) + 1
+        checks = [xy[::step][:n_check] for xy in cand_xy]
+        sizes = [len(c) for c in checks]
+        pts = np.vstack(checks)
+        owner = np.repeat(np.arange(len(checks)), sizes)
+        n = len(checks)
+
+        # Obstacles in range: stopped vehicles and static objects (not pedestrians, cyclists).
+        dist = np.hypot(agents.x - center[0], agents.y - center[1])
+        kind = agents.kind
+        speed = np.hypot(agents.vx, agents.vy)
+        static = np.isin(kind, [int(k) for k in STATIC_KINDS])
+        vehicle = kind == int(AgentKind.VEHICLE)
+        in_range = dist < cfg.obstacle_range
+        obst = np.flatnonzero(in_range & (static | (vehicle & (speed < cfg.stopped_speed))))
+        hit = np.zeros(n, bool)
+        if obst.size:
+            rel_x = pts[:, None, 0] - agents.x[obst]
+            rel_y = pts[:, None, 1] - agents.y[obst]
+            c, s = np.cos(agents.heading[obst]), np.sin(agents.heading[obst])
+            lon, lat = rel_x * c + rel_y * s, -rel_x * s + rel_y * c
+            inside = ((np.abs(lon) <= agents.length[obst] / 2 + half_w)
+                      & (np.abs(lat) <= agents.width[obst] / 2 + half_w)).any(1)
+            np.logical_or.at(hit, owner, inside)
+
+        off_road = np.zeros(n, bool)
+        np.logical_or.at(off_road, owner, ~self._map.in_drivable_area(pts))
+
+        curvature = np.array([
+            discrete_curvature(xy[::step][: max(3, cfg.curvature_points // step)]).max(initial=0.0)
+            for xy in cand_xy])
+
+        # Target-lane bonus per kept chain: long enough, and no moving vehicle within 5 m.
+        longest = max(k[0] for k in kept)
+        moving = np.flatnonzero(in_range & vehicle & (speed >= cfg.stopped_speed))
+        bonus = np.zeros(len(kept))
+        for c, (remaining, _, _) in enumerate(kept):
+            if abs(remaining - longest) > cfg.target_lane_length_tolerance:
+                continue
+            if moving.size:
+                # The chain's own line: the candidate that follows it from the furthest target.
+                lane_pts = checks[max(i for i, cc in enumerate(cand_chain) if cc == c)]
+                gap = (np.hypot(lane_pts[:, None, 0] - agents.x[moving],
+                                lane_pts[:, None, 1] - agents.y[moving]).min(0)
+                       - agents.width[moving] / 2 - half_w)
+                if gap.min() < cfg.target_lane_clearance:
+                    continue
+            bonus[c] = 1.0
+
+        offset = np.array([kept[c][1] for c in cand_chain])
+        offset_w = cfg.w_lane_offset * (cfg.stay_in_lane_factor if stay_in_lane else 1.0)
+        return (cfg.w_obstacle * hit + cfg.w_off_road * off_road + offset_w * offset
+                + cfg.w_curvature * curvature - cfg.w_target_lane * bonus[np.array(cand_chain)])
+
+    def _smooth(self, xy: np.ndarray) -> np.ndarray:
+        """Every 10th point, cubic spline in arc length sampled every 0.1 m, <= 1200 poses."""
+        cfg = self.cfg
+        pts = xy[:: cfg.spline_every]
+        if len(pts) < 2 or not np.allclose(pts[-1], xy[-1]):
+            pts = np.vstack([pts, xy[-1:]])
+        seg = np.hypot(*np.diff(pts, axis=0).T)
+        keep = np.concatenate([[True], seg > 1e-6])
+        pts = pts[keep]
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        if len(pts) < 3:
+            line = Polyline.from_xy(pts)
+            q = np.arange(0.0, line.length, cfg.spline_spacing)[: cfg.max_points]
+            return line.interpolate(q)
+        spline = CubicSpline(s, pts, axis=0)
+        q = np.arange(0.0, s[-1], cfg.spline_spacing)[: cfg.max_points]
+        p, dp = spline(q), spline(q, 1)
+        return np.column_stack([p, np.arctan2(dp[:, 1], dp[:, 0])])
+
+    # ------------------------------------------------------------------------ planning
+    def plan(self, obs: Observation, speed_cap: float = math.inf) -> Trajectory:
+        cfg, p, ego = self.cfg, self._params, obs.ego
+        cx, cy = ego.center(p)
+        center = np.array([cx, cy])
+        ego_pose = np.array([cx, cy, ego.heading])
+        starts, num_lanes = self._start_lanes(np.array([ego.x, ego.y]))
+        chains = [ch for st in starts for ch in self._chains_from(st)]
+        kept, cand_chain, cand_xy = self._candidates(ego_pose, chains)
+        stay = bool(obs.traffic_lights) or (num_lanes >= cfg.stay_in_lane_min_lanes
+                                            and ego.speed <= cfg.stay_in_lane_max_speed)
+        costs = self._costs(kept, cand_chain, cand_xy, obs.agents, center, stay)
+        best = int(np.argmin(costs))
+        poses = self._smooth(cand_xy[best])
+        self._path_poses = poses
+
+        # IDM along the chosen path (a 1 m copy keeps the projections cheap).
+        step = max(1, int(round(cfg.idm_path_spacing / cfg.spline_spacing)))
+        idm_xy = poses[::step, :2]
+        if not np.allclose(idm_xy[-1], poses[-1, :2]):
+            idm_xy = np.vstack([idm_xy, poses[-1:, :2]])
+        path = Polyline.from_xy(idm_xy)
+        projector = ExactProjector(path)
+        half_w, half_l = p.width / 2.0, p.length / 2.0
+        obstacles = CorridorObstacles()
+        p0 = project_ego_and_agents(projector, obs.agents, (cx, cy), cfg.idm.occupancy_radius,
+                                    half_w, obstacles)
+        red = [self._route_connectors[c] for c in obs.red_connectors if c in self._route_connectors]
+        if red:
+            strip = corridor_strip(path, half_w)
+            for i in red:
+                if i in self._entered_red:
+                    continue
+                iv = connector_overlap(strip, self._map.lane_polygons[i], path)
+                if iv is None:
+                    continue
+                # A connector the ego's front has entered no longer stops it (as PDM-Closed
+                # here): the ego that is in the junction when the light turns clears it.
+                if iv[0] < p0 + half_l:
+                    self._entered_red.add(i)
+                    continue
+                obstacles.add(iv[0], iv[1])
+        limit = kept[cand_chain[best]][2]
+        if cfg.faithful_target_velocity:
+            v_target = cfg.faithful_velocity
+        else:
+            v_target = limit if limit is not None and limit > 0 else cfg.idm.target_velocity
+        prof = idm_profile(p0, ego.center_velocity(p)[0], obstacles, path.s.tolist(),
+                           path.heading.tolist(), path.length, v_target, speed_cap, half_l, cfg.idm)
+        self.last_info = {
+            "lattice_cost": float(costs[best]),
+            "lattice_candidates": float(len(costs)),
+            "lattice_lane_offset": float(kept[cand_chain[best]][1]),
+            "idm_progress": p0,
+            "idm_lead_gap": prof.lead_gap,
+            "idm_lead_speed": prof.lead_speed,
+            "idm_target_velocity": float(v_target),
+        }
+        return trajectory_on_path(path, obs.t, cfg.idm.sample_interval, prof.progress,
+                                  prof.speed, speed_cap, p)
+
+    def reference_path(self) -> np.ndarray | None:
+        """The lattice path chosen at the last step (P, 3) x, y, heading; None before."""
+        return self._path_poses
+

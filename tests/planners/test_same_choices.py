@@ -1,0 +1,104 @@
+"""The sped-up Frenetix-style and Lattice-IDM planners choose exactly what they chose before.
+
+``tests/planners/reference/`` keeps the implementations as they were before the speed-up. In a
+closed-loop rollout of the shipped planner, every observation is also handed to a fresh reference
+planner, and the two trajectories (time, x, y, heading, speed at every state) and diagnostics must
+agree. A different chosen sample or lattice candidate moves the trajectory by centimetres at
+least; the tolerance of 1e-9 m (rad, m/s) only absorbs floating-point reassociation (sums and
+products regrouped by the vectorised code, ~1e-13 relative), so it cannot hide a different choice.
+
+Scenes: a handful of built-in suite types (seed 0) in the fast suite; every suite type in both
+modes and every shared real log (``../shared/data``, skipped when absent) under ``-m slow``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dualad_cli.planners.frenetix import FrenetixPlanner
+from dualad_cli.planners.lattice_idm import LatticeIDMPlanner
+from dualad_cli.scenario.map_index import MapIndex
+from dualad_cli.scenario.synth import SCENARIO_TYPES, generate_scenario
+from dualad_cli.sim.engine import rollout
+from dualad_cli.sim.state import Mode, Observation, Trajectory
+from tests.importers.conftest import real_inputs
+from tests.planners.reference.frenetix_v1 import FrenetixPlanner as ReferenceFrenetix
+from tests.planners.reference.lattice_idm_v1 import LatticeIDMPlanner as ReferenceLatticeIDM
+
+PLANNERS = {"frenetix": (FrenetixPlanner, ReferenceFrenetix),
+            "lattice-idm": (LatticeIDMPlanner, ReferenceLatticeIDM)}
+#: m, rad, m/s: far below any change of choice (see the module docstring).
+TOL = 1e-9
+FAST_TYPES = ("starting_left_turn", "starting_straight_traffic_light_intersection_traversal",
+              "near_multiple_vehicles", "changing_lane", "pedestrian_behind_parked_vehicle",
+              "blocked_lane", "high_lateral_acceleration")
+
+
+class Lockstep:
+    """Plans with the shipped planner and checks the reference's plan of the same observation."""
+
+    def __init__(self, new, ref):
+        self.new, self.ref, self.name, self.steps = new, ref, new.name, 0
+
+    @property
+    def last_info(self):
+        return self.new.last_info
+
+    def reference_path(self):
+        return self.new.reference_path()
+
+    def plan(self, obs: Observation, speed_cap: float = math.inf) -> Trajectory:
+        got = self.new.plan(obs, speed_cap)
+        want = self.ref.plan(obs, speed_cap)
+        where = f"step {obs.step}"
+        assert got.t.shape == want.t.shape, where
+        for field in ("t", "x", "y", "heading", "v"):
+            np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=0, atol=TOL,
+                                       err_msg=f"{where}: {field}")
+        assert self.new.last_info.keys() == self.ref.last_info.keys(), where
+        for key, value in self.ref.last_info.items():
+            assert self.new.last_info[key] == pytest.approx(value, rel=1e-9, abs=TOL), f"{where}: {key}"
+        self.steps += 1
+        return got
+
+
+def run_lockstep(scenario, planner: str, mode: Mode) -> int:
+    mi = MapIndex(scenario.map)
+    new_cls, ref_cls = PLANNERS[planner]
+    lock = Lockstep(new_cls(scenario, mi), ref_cls(scenario, mi))
+    rollout(scenario, lock, mode=mode, map_index=mi)
+    return lock.steps
+
+
+@pytest.mark.parametrize("planner", PLANNERS)
+@pytest.mark.parametrize("scenario_type", FAST_TYPES)
+def test_same_choices_as_the_reference_on_suite_scenes(planner, scenario_type):
+    sc = generate_scenario(scenario_type, seed=0, index=0)
+    assert run_lockstep(sc, planner, Mode.NON_REACTIVE) == sc.num_steps - 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", [Mode.NON_REACTIVE, Mode.REACTIVE])
+@pytest.mark.parametrize("planner", PLANNERS)
+@pytest.mark.parametrize("scenario_type", SCENARIO_TYPES)
+def test_same_choices_as_the_reference_on_every_suite_type(planner, scenario_type, mode):
+    sc = generate_scenario(scenario_type, seed=0, index=0)
+    assert run_lockstep(sc, planner, mode) == sc.num_steps - 1
+
+
+REAL = real_inputs()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not REAL, reason="shared real data (../shared/data) not found")
+@pytest.mark.parametrize("planner", PLANNERS)
+@pytest.mark.parametrize("fmt,path", REAL, ids=[p.name for _, p in REAL])
+def test_same_choices_as_the_reference_on_real_logs(planner, fmt, path):
+    from dualad_cli.scenario.importers.batch import FORMATS
+    from dualad_cli.scenario.importers.common import ImportConfig
+
+    sc = FORMATS[fmt][1](path, ImportConfig(), None)
+    assert run_lockstep(sc, planner, Mode.NON_REACTIVE) == sc.num_steps - 1
