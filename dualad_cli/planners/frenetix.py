@@ -314,6 +314,12 @@ class FrenetixPlanner:
         self._t = c.dt * np.arange(c.num_steps + 1)
         self._d_samples = np.linspace(c.d_min, c.d_max, c.num_d)
         self._horizons = np.linspace(c.t_min, c.horizon, c.num_t)
+        # Sample n = (i_d * num_v + i_v) * num_t + i_t (offset, end velocity, horizon): its
+        # longitudinal profile row (i_v, i_t), its time-parametrised lateral row (i_d, i_t).
+        n = np.arange(c.num_d * c.num_v * c.num_t)
+        self._lon = n % (c.num_v * c.num_t)
+        self._lat = (n // (c.num_v * c.num_t)) * c.num_t + n % c.num_t
+        self._d_end = self._d_samples[n // (c.num_v * c.num_t)]
 
     # ------------------------------------------------------------------ initialisation
     def _initialise(self, ego: EgoState) -> None:
@@ -377,14 +383,13 @@ class FrenetixPlanner:
         cap = max(float(speed_cap), 0.0)
         v_des = min(self._speed_limit(ego), cap)
         self._obs_red = obs.red_connectors
-        # Stop comfortably at the end of the mapped road: v^2 = 2 b (distance left).
-        (s_now,), _ = self._project(np.array([[ego.x, ego.y]]))
-        left = self._path.length - s_now - p.front_length
-        v_des = min(v_des, math.sqrt(2.0 * c.end_of_road_decel * max(left, 0.0)))
-        # Slow ahead of curves (the profile already brakes towards the tighter ones ahead).
-        v_des = min(v_des, float(np.interp(s_now, self._path.s, self._curve_speed)))
         # Frenet start state of the rear axle (the trajectory's reference point).
         (s0,), (d0,) = self._project(np.array([[ego.x, ego.y]]))
+        # Stop comfortably at the end of the mapped road: v^2 = 2 b (distance left).
+        left = self._path.length - s0 - p.front_length
+        v_des = min(v_des, math.sqrt(2.0 * c.end_of_road_decel * max(left, 0.0)))
+        # Slow ahead of curves (the profile already brakes towards the tighter ones ahead).
+        v_des = min(v_des, float(np.interp(s0, self._path.s, self._curve_speed)))
         path_hd = float(np.interp(s0, self._path.s, self._unwrapped))
         theta = math.remainder(ego.heading - path_hd, 2.0 * math.pi)
         v0 = max(ego.vx, 0.0)
@@ -392,21 +397,25 @@ class FrenetixPlanner:
         # emergency stop the measured deceleration exceeds them, and unclamped every sample would
         # be infeasible at t = 0 and the emergency mode would lock itself in.
         a0 = min(max(ego.ax, c.a_min), c.a_max)
-        v_end = np.linspace(0.0, max(v_des, 0.0), c.num_v)
-        d_end, v_end, horizon = (a.ravel() for a in np.meshgrid(self._d_samples, v_end,
-                                                                self._horizons, indexing="ij"))
+        # Sample n = (i_d * num_v + i_v) * num_t + i_t. s(t) depends only on (end velocity,
+        # horizon): the V x T longitudinal profiles are computed once (row self._lon[n]).
         t = self._t
-        s, ds, dds = quartic_velocity_keeping(s0, v0, a0, v_end, horizon, t)
+        v_end = np.repeat(np.linspace(0.0, max(v_des, 0.0), c.num_v), c.num_t)
+        s, ds, dds = quartic_velocity_keeping(s0, v0, a0, v_end, np.tile(self._horizons, c.num_v), t)
         low = v0 < c.low_velocity
         if low:
-            # d as a function of the distance travelled: d'(0) = tan(theta) per metre.
-            sigma = s - s0
-            d = quintic(d0, math.tan(theta), 0.0, d_end, sigma[:, -1].copy(), sigma)
+            # d as a function of the distance travelled: d'(0) = tan(theta) per metre; each
+            # sample has its own d(t) (N rows).
+            sigma = (s - s0)[self._lon]
+            d = quintic(d0, math.tan(theta), 0.0, self._d_end, sigma[:, -1].copy(), sigma)
             d = np.where(sigma[:, -1:] > 1e-3, d, d0)
+            lat = np.arange(self._lon.size)
         else:
-            d = quintic(d0, v0 * math.sin(theta), a0 * math.sin(theta), d_end, horizon, t)
-        valid, safe, cost, info, fallback = self._evaluate(s, ds, dds, d, t, obs, v_des,
-                                                           separable=not low)
+            # d(t) depends only on (end offset, horizon): D x T lateral profiles (row self._lat[n]).
+            d = quintic(d0, v0 * math.sin(theta), a0 * math.sin(theta),
+                        np.repeat(self._d_samples, c.num_t), np.tile(self._horizons, c.num_d), t)
+            lat = self._lat
+        valid, safe, cost, info, fallback = self._evaluate(s, ds, dds, d, lat, t, obs, v_des)
         # Prefer samples that end able to stop behind what is ahead (and slow enough for the
         # curves ahead); else any valid one; else, when the ego is already partly off the road
         # or in an oncoming lane, the feasible collision-free samples that leave it soonest
@@ -416,7 +425,7 @@ class FrenetixPlanner:
             pick = fallback == fallback.min()
         if pick.any():
             k = int(np.flatnonzero(pick)[np.argmin(cost[pick])])
-            s_k, d_k, v_k, mode = s[k], d[k], ds[k], 0.0
+            s_k, d_k, v_k, mode = s[self._lon[k]], d[lat[k]], ds[self._lon[k]], 0.0
         else:
             s_k, d_k, v_k = self._stopping(s0, v0, d0, t)
             mode = 1.0
@@ -426,48 +435,66 @@ class FrenetixPlanner:
                           **info}
         return self._to_trajectory(obs.t, s_k, d_k, v_k, cap)
 
-    def _evaluate(self, s, ds, dds, d, t, obs: Observation, v_des: float, separable: bool):
-        """Validity (N,), terminal safety (N,) and cost (N,) of every sample."""
+    def _evaluate(self, s, ds, dds, d, lat, t, obs: Observation, v_des: float):
+        """Validity (N,), terminal safety (N,) and cost (N,) of every sample.
+
+        ``s``, ``ds``, ``dds`` (V*T, K): the longitudinal profiles, sample n using row
+        ``self._lon[n]``; ``d`` (D*T, K) or (N, K): the lateral profiles, sample n using row
+        ``lat[n]``. Every quantity that depends on one profile only is computed once per profile,
+        and the Cartesian checks only for samples whose longitudinal profile is feasible (the
+        others are infeasible whatever their lateral profile): the same values, element by
+        element, as evaluating all N samples in full. The cost only matters for feasible samples
+        (no other is chosen or a fallback); it is computed for all, from per-profile terms.
+        """
         c, p = self.cfg, self._params
         dt = c.dt
+        lon = self._lon
+        n = lon.size
+        # Longitudinal feasibility per profile: acceleration within the comfort bounds (and the
+        # physical limit above the switching speed), no reversing.
+        a_up = np.minimum(c.a_max, c.physical_a_max * np.minimum(1.0, c.v_switch / np.maximum(ds, 1e-3)))
+        lon_ok = (np.all((dds <= a_up + 1e-9) & (dds >= c.a_min - 1e-9), 1)
+                  & np.all(ds >= -1e-6, 1))
+        cand_l = np.flatnonzero(lon_ok[lon])
         # Cartesian speed, curvature and yaw rate from the Frenet motion, by finite differences
         # of the poses (exact enough at 0.1 s and robust to the path's own curvature).
-        xy = self._frenet_to_xy(s, d)
-        step = np.diff(xy, axis=1)  # (N, K-1, 2)
+        rows = lon[cand_l]
+        s_l, d_l = s[rows], d[lat[cand_l]]
+        # The path frame depends only on s: once per longitudinal profile.
+        xy = self._offset_xy(tuple(f[rows] for f in self._path_frame(s)), d_l)
+        step = np.diff(xy, axis=1)  # (L, K-1, 2)
         speed = np.hypot(step[..., 0], step[..., 1]) / dt
         heading = np.arctan2(step[..., 1], step[..., 0])
         yaw_rate = np.remainder(np.diff(heading, axis=1) + math.pi, 2.0 * math.pi) - math.pi
         yaw_rate /= dt
         moving = (speed[:, 1:] > 0.5) & (speed[:, :-1] > 0.5)  # headings of standing steps are noise
         kappa = np.where(moving, yaw_rate / np.maximum(speed[:, 1:], 1e-3), 0.0)
-        a_lon = dds
-        a_up = np.minimum(c.a_max, c.physical_a_max * np.minimum(1.0, c.v_switch / np.maximum(ds, 1e-3)))
         kappa_max = math.tan(c.max_steering) / p.wheelbase
-        feasible = (np.all((a_lon <= a_up + 1e-9) & (a_lon >= c.a_min - 1e-9), 1)
-                    & np.all(np.abs(kappa) <= kappa_max, 1)
-                    & np.all(~moving | (np.abs(yaw_rate) <= c.max_yaw_rate), 1)
-                    & np.all(ds >= -1e-6, 1))
+        ok_l = (np.all(np.abs(kappa) <= kappa_max, 1)
+                & np.all(~moving | (np.abs(yaw_rate) <= c.max_yaw_rate), 1))
+        feasible = np.zeros(n, bool)
+        feasible[cand_l[ok_l]] = True
         # Drivable area: the ego's box corners in the drivable raster every few steps (from the
         # first step on: the current box is not the sample's choice). Lateral extents along the
         # path are not enough: in a turn the box's heading and the road's shape both matter.
         # Only feasible samples are checked: an infeasible one is neither chosen nor a fallback,
         # so its road check cannot change the result (and most samples are infeasible).
         ks = np.arange(c.road_check_stride, s.shape[1], c.road_check_stride)
-        cand = np.flatnonzero(feasible)
-        bad = np.ones((s.shape[0], len(ks)), bool)
+        cand = cand_l[ok_l]
+        bad = np.ones((n, len(ks)), bool)
         n_off = n_wrong = 0.0
         if cand.size:
-            pts = xy[cand][:, ks]  # rear axles (F, k, 2)
+            pts = xy[ok_l][:, ks]  # rear axles (F, k, 2)
             # Heading of each checked pose: that of the step leading to it, the path's where
             # standing.
-            sp, hd, s_c, d_c = speed[cand], heading[cand], s[cand], d[cand]
+            sp, hd, s_c, d_c = speed[ok_l], heading[ok_l], s_l[ok_l], d_l[ok_l]
             ang = np.where(sp[:, ks - 1] > 0.5, hd[:, ks - 1],
                            np.interp(s_c[:, ks], self._path.s, self._unwrapped))
             cos, sin = np.cos(ang)[..., None], np.sin(ang)[..., None]
-            lon = np.array([p.front_length, -p.rear_length, -p.rear_length, p.front_length])
-            lat = np.array([p.width, p.width, -p.width, -p.width]) / 2.0
-            cx = pts[..., 0:1] + lon * cos - lat * sin
-            cy = pts[..., 1:2] + lon * sin + lat * cos
+            lon_c = np.array([p.front_length, -p.rear_length, -p.rear_length, p.front_length])
+            lat_c = np.array([p.width, p.width, -p.width, -p.width]) / 2.0
+            cx = pts[..., 0:1] + lon_c * cos - lat_c * sin
+            cy = pts[..., 1:2] + lon_c * sin + lat_c * cos
             off_road = (~self._road.contains(cx, cy)).any(-1)  # (F, k)
             # Direction: the ego centre out of oncoming lanes at every checked step.
             sc = s_c[:, ks] + p.rear_axle_to_center
@@ -479,19 +506,18 @@ class FrenetixPlanner:
             n_off, n_wrong = float(off_road.any(1).sum()), float(wrong_way.any(1).sum())
         on_road = ~bad.any(1)
 
-        collide, unsafe, risk = self._prediction(s, ds, d, t, obs, separable)
-        jerk_d = third_difference(d, dt)
-        jerk_s = third_difference(s, dt)
-        cost = (c.w_lateral_jerk * np.sum(jerk_d**2, 1) * dt
-                + c.w_longitudinal_jerk * np.sum(jerk_s**2, 1) * dt
-                + c.w_velocity_offset * np.sum((ds - v_des) ** 2, 1) * dt
-                + c.w_distance_to_reference * np.sum(np.abs(d), 1) * dt
-                + c.w_prediction * risk)
+        collide, unsafe, risk = self._prediction(s, ds, d, lat, t, obs, feasible)
+        # Cost terms per profile, combined per sample in the order of the cost formula.
+        jerk_d = c.w_lateral_jerk * np.sum(third_difference(d, dt) ** 2, 1) * dt
+        jerk_s = c.w_longitudinal_jerk * np.sum(third_difference(s, dt) ** 2, 1) * dt
+        v_off = c.w_velocity_offset * np.sum((ds - v_des) ** 2, 1) * dt
+        dist = c.w_distance_to_reference * np.sum(np.abs(d), 1) * dt
+        cost = jerk_d[lat] + jerk_s[lon] + v_off[lon] + dist[lat] + c.w_prediction * risk
         valid = feasible & on_road & ~collide
         # Terminal curve speed: the end state can still slow to the curves ahead.
         v_curve = np.interp(s[:, -1], self._path.s, self._curve_speed,
                             right=float(self._curve_speed[-1]))
-        safe = ~unsafe & (ds[:, -1] <= v_curve + 1e-6)
+        safe = ~unsafe & (ds[:, -1] <= v_curve + 1e-6)[lon]
         # Recovery order (used only when no sample is valid): the first bad step, later is better.
         first_bad = np.where(bad.any(1), np.argmax(bad, 1), bad.shape[1]).astype(float)
         fallback = np.where(feasible & ~collide, -first_bad - bad.sum(1) / (bad.shape[1] + 1.0), np.inf)
@@ -559,6 +585,17 @@ class FrenetixPlanner:
         return (np.broadcast_to(iv[:, 0], wall.shape).copy(), np.broadcast_to(iv[:, 1], wall.shape).copy(),
                 -wall, wall)
 
+    @staticmethod
+    def _axis_gaps(x, lo, hi, ahead: float, behind: float, sigma):
+        """Overlap flags and risk factors along one Frenet axis, shapes (..., K, M).
+
+        ``x`` (..., K): the ego's reference coordinate, its rectangle [x - behind, x + ahead];
+        ``lo``, ``hi`` (K, M): the agents' extents; ``sigma`` (K, 1): the risk spread. Returns
+        (gap <= 0, exp(-(gap / sigma)^2)), the exponent clipped: far agents give a tiny constant
+        without slow denormal arithmetic; no risk (None) when ``sigma`` is None."""
+        gap = np.maximum(np.maximum(lo - (x + ahead)[..., None], (x - behind)[..., None] - hi), 0.0)
+        return gap <= 0.0, None if sigma is None else np.exp(-np.minimum((gap / sigma) ** 2, 50.0))
+
     def _gaps(self, s, d, ext, t):
         """Longitudinal and lateral gap factors of samples to agents, shapes (..., K, M).
 
@@ -567,45 +604,61 @@ class FrenetixPlanner:
         and exp(-(gap / sigma)^2) per direction (the risk factorises over s and d)."""
         c, p = self.cfg, self._params
         s_lo, s_hi, d_lo, d_hi = ext
-        sig_s = (c.risk_sigma_s + c.risk_sigma_s_rate * t)[:, None]
-        sig_d = (c.risk_sigma_d + c.risk_sigma_d_rate * t)[:, None]
-        gap_s = np.maximum(np.maximum(s_lo - (s + p.front_length)[..., None],
-                                      (s - p.rear_length)[..., None] - s_hi), 0.0)
-        gap_d = np.maximum(np.maximum(d_lo - (d + p.width / 2.0)[..., None],
-                                      (d - p.width / 2.0)[..., None] - d_hi), 0.0)
-        # Clipped exponents: far agents give exactly 0 without slow denormal arithmetic.
-        risk_s = np.exp(-np.minimum((gap_s / sig_s) ** 2, 50.0))
-        risk_d = np.exp(-np.minimum((gap_d / sig_d) ** 2, 50.0))
-        return gap_s <= 0.0, gap_d <= 0.0, risk_s, risk_d
+        over_s, risk_s = self._axis_gaps(s, s_lo, s_hi, p.front_length, p.rear_length,
+                                         (c.risk_sigma_s + c.risk_sigma_s_rate * t)[:, None])
+        over_d, risk_d = self._axis_gaps(d, d_lo, d_hi, p.width / 2.0, p.width / 2.0,
+                                         (c.risk_sigma_d + c.risk_sigma_d_rate * t)[:, None])
+        return over_s, over_d, risk_s, risk_d
 
-    def _prediction(self, s, ds, d, t, obs: Observation, separable: bool) -> tuple[np.ndarray, np.ndarray]:
-        """Collision flags (N,) and risk (N,) against constant-velocity predictions.
+    def _prediction(self, s, ds, d, lat, t, obs: Observation, feasible: np.ndarray):
+        """Collision flags (N,), terminal-safety flags (N,) and risk (N,) against constant-velocity
+        predictions.
 
         The ego rectangle meets an agent's Frenet box when both gaps are zero. Risk: the time
         integral of sum over agents of exp(-(gap_s / sigma_s)^2 - (gap_d / sigma_d)^2), the
         spreads growing with the prediction time.
 
-        ``separable``: s depends only on (end velocity, horizon) and d only on (end offset,
-        horizon), as in the time-parametrised mode; then the gaps are computed once per distinct
-        s and d profile (15 x 6 and 9 x 6 instead of 810) and combined by one matrix product per
-        horizon, whose sum over time steps and agents is exactly what the risk and the
-        collision count need.
+        ``s``, ``ds`` (V*T, K) longitudinal profiles; ``d`` the lateral ones, (D*T, K) when they
+        are separable (time-parametrised mode) or (N, K) (low-velocity mode), sample n using
+        ``lat[n]``. The longitudinal gaps are computed once per s profile. When d is separable
+        too, the lateral gaps are computed once per d profile and combined by one matrix product
+        per horizon, whose sum over time steps and agents is exactly what the risk and the
+        collision count need. Otherwise the risk is computed only for ``feasible`` samples (no
+        other is chosen; the rest get 0), the collision flags for all (a diagnostic counts them).
         """
         c = self.cfg
-        n = s.shape[0]
+        n = self._lon.size
         ext = self._agent_extents(s, d, t, obs)
         if ext is None:
             return np.zeros(n, bool), np.zeros(n, bool), np.zeros(n)
-        if not separable:
-            over_s, over_d, rs, rd = self._gaps(s, d, ext, t)
-            collide = np.any(over_s & over_d, (1, 2))
-            unsafe = np.any(over_d[:, -1] & self._short_of_stopping(s, ds, ext), 1)
-            return collide, unsafe, (rs * rd).sum((1, 2)) * c.dt
         nd, nv, nt = c.num_d, c.num_v, c.num_t
-        grid = (nd, nv, nt, -1)
-        s_u = s.reshape(grid)[0]  # (V, T, K): the same for every end offset
-        ds_u = ds.reshape(grid)[0]
-        d_u = d.reshape(grid)[:, 0]  # (D, T, K): the same for every end velocity
+        if d.shape[0] == n:
+            p = self._params
+            lon = self._lon
+            over_s, rs = self._axis_gaps(s, ext[0], ext[1], p.front_length, p.rear_length,
+                                         (c.risk_sigma_s + c.risk_sigma_s_rate * t)[:, None])
+            f = np.flatnonzero(feasible)
+            # Lateral overlap flags of all samples (gap <= 0: both differences are <= 0): for
+            # the collisions only at the (time step, agent) pairs that some longitudinal profile
+            # overlaps, for the terminal safety at the last step; the risk factors of feasible
+            # samples only.
+            half = p.width / 2.0
+            k_i, m_i = np.nonzero(over_s.any(0))  # (P,) pairs
+            d_k = d[:, k_i]  # (N, P)
+            over_d = (ext[2][k_i, m_i] <= d_k + half) & (d_k - half <= ext[3][k_i, m_i])
+            collide = np.any(over_s[:, k_i, m_i][lon] & over_d, 1)
+            d_end = d[:, -1:]
+            over_end = (ext[2][-1] <= d_end + half) & (d_end - half <= ext[3][-1])  # (N, M)
+            unsafe = np.any(over_end & self._short_of_stopping(s, ds, ext)[lon], 1)
+            risk = np.zeros(n)
+            if f.size:
+                _, rd = self._axis_gaps(d[f], ext[2], ext[3], p.width / 2.0, p.width / 2.0,
+                                        (c.risk_sigma_d + c.risk_sigma_d_rate * t)[:, None])
+                risk[f] = (rs[lon[f]] * rd).sum((1, 2)) * c.dt
+            return collide, unsafe, risk
+        s_u = s.reshape(nv, nt, -1)  # (V, T, K)
+        ds_u = ds.reshape(nv, nt, -1)
+        d_u = d.reshape(nd, nt, -1)  # (D, T, K)
         over_s, over_d, rs, rd = self._gaps(s_u, d_u, ext, t)
         k_m = over_s.shape[-2] * over_s.shape[-1]
         # (T, D, K*M) @ (T, K*M, V) -> (T, D, V), then back to the sample order (D, V, T).
@@ -648,8 +701,8 @@ class FrenetixPlanner:
         v = np.maximum(v0 - c.physical_a_max * t, 0.0)
         return s, np.full_like(t, d0), v
 
-    def _frenet_to_xy(self, s: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """Cartesian points (..., 2) of Frenet coordinates on the path (offset along the normal).
+    def _path_frame(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Path point x, y and the sine and cosine of the path heading at progress ``s`` (...,).
 
         Linear interpolation of the vertices' x, y and heading (np.interp: the path is fixed, so
         three C-level look-ups beat a general polyline interpolation by an order of magnitude)."""
@@ -662,7 +715,17 @@ class FrenetixPlanner:
         over = np.maximum(s - ps[-1], 0.0) + np.minimum(s, 0.0)
         x = x + over * np.where(s > 0.0, self._end_dir[1, 0], self._end_dir[0, 0])
         y = y + over * np.where(s > 0.0, self._end_dir[1, 1], self._end_dir[0, 1])
-        return np.stack([x - d * np.sin(hd), y + d * np.cos(hd)], -1)
+        return x, y, np.sin(hd), np.cos(hd)
+
+    @staticmethod
+    def _offset_xy(frame, d: np.ndarray) -> np.ndarray:
+        """Cartesian points (..., 2) at offset ``d`` along the normal of a ``_path_frame``."""
+        x, y, sin, cos = frame
+        return np.stack([x - d * sin, y + d * cos], -1)
+
+    def _frenet_to_xy(self, s: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Cartesian points (..., 2) of Frenet coordinates on the path (offset along the normal)."""
+        return self._offset_xy(self._path_frame(s), d)
 
     def _to_trajectory(self, t0: float, s: np.ndarray, d: np.ndarray, v: np.ndarray,
                        cap: float) -> Trajectory:
