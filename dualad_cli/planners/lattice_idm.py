@@ -120,6 +120,17 @@ class LatticeIDMConfig:
     faithful_velocity: float = 100.0
 
 
+#: Agent kinds that are static objects, as a lookup table by kind.
+_IS_STATIC = np.zeros(max(int(k) for k in AgentKind) + 1, bool)
+_IS_STATIC[[int(k) for k in STATIC_KINDS]] = True
+
+
+def _allclose(a: np.ndarray, b: np.ndarray) -> bool:
+    """``np.allclose(a, b)`` for finite points (|a - b| <= 1e-8 + 1e-5 |b|), without its
+    per-call overhead."""
+    return bool(np.all(np.abs(a - b) <= 1e-8 + 1e-5 * np.abs(b)))
+
+
 @dataclass(frozen=True, slots=True)
 class LaneChain:
     """A lane chain from a start lane, as a polyline resampled at ``sample_spacing``."""
@@ -222,19 +233,26 @@ class LatticeIDMPlanner:
         order = sorted((i for i in range(len(chains)) if remaining[i] >= keep_len - 1e-9),
                        key=lambda i: cuts[i][1])
         kept, cand_chain, cand_xy = [], [], []
-        for i in order:
+        i_cuts = [int(np.searchsorted(chains[i].line.s, cuts[i][0])) for i in order]
+        # The connectors to the j-th target of every kept chain, one batched call per j (the same
+        # arithmetic per connector as one call each).
+        beziers = {}
+        for j in cfg.target_samples:
+            reach = [c for c, i in enumerate(order) if i_cuts[c] + j < len(chains[i].line.s) - 1]
+            if reach:
+                targets = np.array([[*chains[order[c]].line.xy[i_cuts[c] + j],
+                                     chains[order[c]].line.heading[i_cuts[c] + j]] for c in reach])
+                beziers.update(((c, j), b) for c, b in zip(reach, cubic_bezier(ego_pose, targets, j + 1)))
+        for i, i_cut in zip(order, i_cuts):
             ch, (s_cut, offset) = chains[i], cuts[i]
             c = len(kept)
             kept.append((float(remaining[i]), offset, self._chain_limit(ch, s_cut)))
-            i_cut = int(np.searchsorted(ch.line.s, s_cut))
             for j in cfg.target_samples:
                 it = i_cut + j
                 if it >= len(ch.line.s) - 1:
                     break
-                target = np.array([*ch.line.xy[it], ch.line.heading[it]])
-                bez = cubic_bezier(ego_pose, target, j + 1)
                 cand_chain.append(c)
-                cand_xy.append(np.vstack([bez, ch.line.xy[it + 1:]]))
+                cand_xy.append(np.vstack([beziers[c, j], ch.line.xy[it + 1:]]))
             if not cand_xy or cand_chain[-1] != c:  # too short for any target: follow the lane
                 ahead = ch.line.xy[i_cut:]
                 if len(ahead) == 0 or s_cut >= ch.line.length - 1e-6:
@@ -264,14 +282,14 @@ class LatticeIDMPlanner:
         checks = [xy[::step][:n_check] for xy in cand_xy]
         sizes = [len(c) for c in checks]
         pts = np.vstack(checks)
-        owner = np.repeat(np.arange(len(checks)), sizes)
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
         n = len(checks)
 
         # Obstacles in range: stopped vehicles and static objects (not pedestrians, cyclists).
         dist = np.hypot(agents.x - center[0], agents.y - center[1])
         kind = agents.kind
         speed = np.hypot(agents.vx, agents.vy)
-        static = np.isin(kind, [int(k) for k in STATIC_KINDS])
+        static = _IS_STATIC[kind]
         vehicle = kind == int(AgentKind.VEHICLE)
         in_range = dist < cfg.obstacle_range
         obst = np.flatnonzero(in_range & (static | (vehicle & (speed < cfg.stopped_speed))))
@@ -283,14 +301,17 @@ class LatticeIDMPlanner:
             lon, lat = rel_x * c + rel_y * s, -rel_x * s + rel_y * c
             inside = ((np.abs(lon) <= agents.length[obst] / 2 + half_w)
                       & (np.abs(lat) <= agents.width[obst] / 2 + half_w)).any(1)
-            np.logical_or.at(hit, owner, inside)
+            hit = np.logical_or.reduceat(inside, starts)
 
-        off_road = np.zeros(n, bool)
-        np.logical_or.at(off_road, owner, ~self._map.in_drivable_area(pts))
+        # Each candidate's points are one contiguous run of ``pts`` (every run is non-empty).
+        off_road = np.logical_or.reduceat(~self._map.in_drivable_area(pts), starts)
 
-        curvature = np.array([
-            discrete_curvature(xy[::step][: max(3, cfg.curvature_points // step)]).max(initial=0.0)
-            for xy in cand_xy])
+        # Max curvature over each candidate's first points; candidates of equal length in one call.
+        heads = [xy[::step][: max(3, cfg.curvature_points // step)] for xy in cand_xy]
+        curvature = np.zeros(n)
+        for size in {len(h) for h in heads}:
+            same = [i for i, h in enumerate(heads) if len(h) == size]
+            curvature[same] = discrete_curvature(np.stack([heads[i] for i in same])).max(-1, initial=0.0)
 
         # Target-lane bonus per kept chain: long enough, and no moving vehicle within 5 m.
         longest = max(k[0] for k in kept)
@@ -318,7 +339,7 @@ class LatticeIDMPlanner:
         """Every 10th point, cubic spline in arc length sampled every 0.1 m, <= 1200 poses."""
         cfg = self.cfg
         pts = xy[:: cfg.spline_every]
-        if len(pts) < 2 or not np.allclose(pts[-1], xy[-1]):
+        if len(pts) < 2 or not _allclose(pts[-1], xy[-1]):
             pts = np.vstack([pts, xy[-1:]])
         seg = np.hypot(*np.diff(pts, axis=0).T)
         keep = np.concatenate([[True], seg > 1e-6])
@@ -352,7 +373,7 @@ class LatticeIDMPlanner:
         # IDM along the chosen path (a 1 m copy keeps the projections cheap).
         step = max(1, int(round(cfg.idm_path_spacing / cfg.spline_spacing)))
         idm_xy = poses[::step, :2]
-        if not np.allclose(idm_xy[-1], poses[-1, :2]):
+        if not _allclose(idm_xy[-1], poses[-1, :2]):
             idm_xy = np.vstack([idm_xy, poses[-1:, :2]])
         path = Polyline.from_xy(idm_xy)
         projector = ExactProjector(path)
