@@ -8,11 +8,18 @@ grammar ignores minimum/maximum, so the bound is spelled out in the grammar itse
 This tiny model answers with nearly the same speed whatever the scene. It proves the pipeline
 offline; it does not reason about traffic, and results need a real model (docs/llm.md).
 One model instance is loaded per process and reused by every job in it.
+
+Threads: llama.cpp runs ``cores // workers`` threads per process (at least 1), so that the
+workers of ``dualad run`` together start one thread per core instead of oversubscribing them.
+The runner tells its worker processes the worker count once, through ``configure_workers``
+(an environment variable that spawned workers inherit); a process that was told nothing counts
+as the only worker. See docs/llm.md.
 """
 
 from __future__ import annotations
 
 import importlib.util
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -38,11 +45,41 @@ ws ::= [ ]?
 ''' + NUMBER_RULES
 
 
+#: Environment variable holding the number of worker processes that share this machine's cores.
+WORKERS_ENV = "DUALAD_WORKERS"
+
+
+def configure_workers(workers: int) -> None:
+    """Record the number of worker processes of a run, before they start (inherited by them)."""
+    os.environ[WORKERS_ENV] = str(max(1, int(workers)))
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def threads_per_worker(workers: int | None = None, cores: int | None = None) -> int:
+    """llama.cpp threads for one worker: cores // workers, at least 1.
+
+    ``workers`` defaults to the count ``configure_workers`` recorded (1 when none or not a
+    positive integer), ``cores`` to ``available_cores()``."""
+    if workers is None:
+        raw = os.environ.get(WORKERS_ENV, "")
+        workers = int(raw) if raw.isdigit() and int(raw) > 0 else 1
+    cores = available_cores() if cores is None else cores
+    return max(1, cores // max(1, workers))
+
+
 @dataclass(frozen=True, slots=True)
 class LocalSettings:
-    """llama.cpp settings. 2 threads: the machines this runs on share few cores."""
+    """llama.cpp settings. ``n_threads`` None: ``threads_per_worker()``, resolved once, when the
+    process loads the model."""
 
-    n_threads: int = 2
+    n_threads: int | None = None
     n_ctx: int = 4096
     #: Default completion budget when the run sets none: a number needs few tokens.
     number_max_tokens: int = 8
@@ -76,10 +113,11 @@ def _load(settings: LocalSettings):
         raise DualadError("--llm local needs llama-cpp-python; install it with `make install` "
                           "(built from source with portable CPU flags)") from None
     path = str(gguf_path())
-    key = (path, settings.n_ctx, settings.n_threads)
+    threads = settings.n_threads or threads_per_worker()
+    key = (path, settings.n_ctx, threads)
     if key not in _MODELS:
-        _MODELS[key] = Llama(model_path=path, n_ctx=settings.n_ctx, n_threads=settings.n_threads,
-                             verbose=False)
+        _MODELS[key] = Llama(model_path=path, n_ctx=settings.n_ctx, n_threads=threads,
+                             n_threads_batch=threads, verbose=False)
     if not _GRAMMARS:
         _GRAMMARS["number"] = LlamaGrammar.from_string(NUMBER_GRAMMAR, verbose=False)
         _GRAMMARS["json"] = LlamaGrammar.from_string(JSON_GRAMMAR, verbose=False)
