@@ -7,10 +7,15 @@ import sys
 from pathlib import Path
 
 
-def main() -> int:
+def main(argv: list[str]) -> int:
+    """``python -m benchmarks`` runs every benchmark, the targets table (bench_targets) last;
+    ``python -m benchmarks targets`` only the table."""
     here = Path(__file__).resolve().parent
     failed = []
-    for path in sorted(here.glob("bench_*.py")):
+    paths = sorted(here.glob("bench_*.py"), key=lambda p: (p.stem == "bench_targets", p.stem))
+    if argv[:1] == ["targets"]:
+        paths = [here / "bench_targets.py"]
+    for path in paths:
         print(f"\n== {path.stem} ==", flush=True)
         rc = subprocess.call([sys.executable, "-m", f"benchmarks.{path.stem}"], cwd=here.parent)
         if rc != 0:
@@ -21,4 +26,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main(sys.argv[1:]))
