@@ -91,13 +91,13 @@ def scan_seconds_per_1000(files: list[Path]) -> float:
     return (time.perf_counter() - c0) / len(some) * 1000
 
 
-def default_run_estimate(files: list[Path]) -> tuple[float, int]:
+def default_run_estimate(files: list[Path], count: int) -> tuple[float, int]:
     """Estimated wall s of the default run on DEFAULT_RUN_WORKERS free cores, and its job count."""
     from dualad_cli.scenario.io import load_scenario
 
     names = planner_names()
     per_job = []
-    for path in files[:ESTIMATE_SCENARIOS]:
+    for path in files[:max(1, count)]:
         sc = load_scenario(path)
         mi = MapIndex(sc.map)
         for name in names:
@@ -125,9 +125,20 @@ def default_run_wall(files: list[Path]) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--default-run", action="store_true", help="run the default grid (slow)")
+    ap.add_argument("--estimate-scenarios", type=int, default=ESTIMATE_SCENARIOS,
+                    help="suite scenarios behind the default-run estimate")
     args = ap.parse_args()
     print(f"load average (1, 5, 15 min): {load()}")
     rows: list[tuple[str, str, str, bool]] = []
+
+    class Rows(list):
+        """Prints each row as it is measured (a long run shows progress), the table at the end."""
+
+        def append(self, row):
+            super().append(row)
+            print(f"  {row[0]}: {row[1]} ({row[2]}) {verdict(row[3])}", flush=True)
+
+    rows = Rows()
     scene = busy_road()
     mi = MapIndex(scene.map)
     for name, (target, repeats) in STEP_TARGETS.items():
@@ -173,7 +184,7 @@ def main() -> int:
         rows.append((f"default run, {DEFAULT_RUN_WORKERS} workers", f"{wall:.0f} s wall",
                      f"<= {DEFAULT_RUN_TARGET_S:g} s", wall <= DEFAULT_RUN_TARGET_S))
     else:
-        est, jobs = default_run_estimate(files)
+        est, jobs = default_run_estimate(files, args.estimate_scenarios)
         rows.append((f"default run, {jobs} jobs, {DEFAULT_RUN_WORKERS} workers",
                      f"{est:.0f} s (estimate)", f"<= {DEFAULT_RUN_TARGET_S:g} s",
                      est <= DEFAULT_RUN_TARGET_S))
