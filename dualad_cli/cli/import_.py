@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from dualad_cli.cli.common import cli_errors, err, out
@@ -54,7 +55,7 @@ def import_cmd(
                       str(len(sc.map.lanes)), str(len(sc.route_roadblock_ids)), str(d.output))
     out.print(table)
     for path, msg in report.failed:
-        err.print(f"[bold red]failed:[/] {msg}", highlight=False, soft_wrap=True)
+        err.print(f"[bold red]failed:[/] {escape(msg)}", highlight=False, soft_wrap=True)
     if report.failed:
         err.print(f"{len(report.failed)} of {len(report.failed) + len(report.done)} inputs "
                   "could not be imported", highlight=False)

@@ -99,6 +99,9 @@ def run(
     requests_per_minute: Optional[float] = typer.Option(None, help="Model requests per minute, across workers (default unlimited)."),
     max_retries: Optional[int] = typer.Option(None, help="Retries of a failed model request (default 3)."),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="On resume, run failed jobs again."),
+    allow_outside_set_paths: bool = typer.Option(
+        False, "--allow-outside-set-paths",
+        help="Let set files name scenario files outside their own folder (absolute or ../ paths); only for set files you trust."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar on stderr."),
 ) -> None:
     """Run closed-loop jobs (scenario x planner x llm x mode) and write the score tables.
@@ -107,6 +110,11 @@ def run(
     DIR/run.yaml; rerunning with the same --out resumes.
     """
     base = load_experiment(config) if config is not None else RunConfig()
+    for flag, text in (("--planners", planners), ("--modes", modes), ("--llm", llm),
+                       ("--encoder", encoder)):
+        if text is not None and not split_list(text):
+            raise typer.BadParameter("names nothing (leave the option out for the default)",
+                                     param_hint=flag)
 
     def decoding(flag: str, text: Optional[str], kind: str):
         return None if text is None else coerce_setting(flag.replace("-", "_"), text, kind, f"--{flag}")
@@ -124,7 +132,8 @@ def run(
         requests_per_minute=requests_per_minute, max_retries=max_retries,
     )
     with job_progress(progress) as callbacks:
-        result = run_experiment(cfg, retry_failed=retry_failed, **callbacks)
+        result = run_experiment(cfg, retry_failed=retry_failed,
+                                allow_outside_set_paths=allow_outside_set_paths, **callbacks)
     report_run(result)
     if result.interrupted:
         err.print(f"interrupted: finished rows kept; rerun with --out {result.out_dir} to resume",

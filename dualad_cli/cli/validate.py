@@ -19,6 +19,9 @@ def validate(
 ) -> None:
     """Check scenario files; print each problem as FILE: JSON_PATH: message.
 
+    Folders are searched with their sub-folders. Besides the format, the simulator's
+    conditions are checked (10 Hz steps, at least 1 s).
+
     Exits with 1 if any file is invalid, 0 otherwise.
     """
     files = iter_scenario_files(paths)
@@ -29,7 +32,7 @@ def validate(
         )
     invalid = 0
     for f in files:
-        problems = validate_file(f)
+        problems = validate_file(f, runnable=True)
         invalid += bool(problems)
         for p in problems:
             # markup off: JSON paths like agents[3] must print verbatim.

@@ -13,6 +13,7 @@ directory.
 from __future__ import annotations
 
 import os
+import stat
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping
@@ -153,6 +154,17 @@ class RunConfig:
             raise DualadError(f"workers: must be >= 1, got {self.workers}")
         if not self.llms:
             raise DualadError("llms: the list is empty; use 'none' for the bare planners")
+        # Hardening: credentials in a URL are refused before anything is recorded, and a
+        # grid axis naming a value twice would run jobs twice into one row.
+        from dualad_cli.reasoning.llm import check_base_url
+
+        for spec in self.llms:
+            check_base_url(spec)
+        for name in ("planners", "llms", "encoders", "modes"):
+            values = getattr(self, name)
+            twice = sorted({str(getattr(v, "value", v)) for v in values if values.count(v) > 1})
+            if twice:
+                raise DualadError(f"{name}: {', '.join(twice)} listed more than once")
         if not self.modes:
             raise DualadError("modes: the list is empty; use nr, r or both")
         if self.reasoning.every_n_steps < 1:
@@ -341,17 +353,56 @@ def config_from_mapping(data: Mapping[str, Any], where: str, base_dir: Path | No
         raise DualadError(f"{where}: {exc}") from None
 
 
+#: Largest experiment or set file read (bytes): a set of thousands of scenarios is ~100 kB.
+MAX_YAML_BYTES = 16 * 1024 * 1024
+
+
+class _NoAliasLoader(yaml.SafeLoader):
+    """YAML's safe loader without anchors and aliases.
+
+    An alias is a reference, so ten lines of nested aliases ("billion laughs") describe a
+    document of 10^9 strings that any code walking it never finishes; experiment and set files
+    have no use for them, so they are refused where they appear.
+    """
+
+    def compose_node(self, parent, index):  # noqa: D401  (PyYAML hook)
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(
+                None, None, "aliases (*name) are not allowed in dualad files", event.start_mark)
+        return super().compose_node(parent, index)
+
+
 def read_yaml(path: Path, what: str) -> Any:
     """The parsed YAML document at ``path``; a missing file or a syntax error is a DualadError
-    naming the file (and the line), ``what`` says which kind of file was expected."""
+    naming the file (and the line), ``what`` says which kind of file was expected.
+
+    Bounded: at most ``MAX_YAML_BYTES``, no aliases, no nesting deeper than Python can walk;
+    only regular files are read (a FIFO would block)."""
     try:
-        return yaml.safe_load(path.read_text(encoding="utf-8"))
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            raise DualadError(f"{path}: not a regular file")
+        if st.st_size > MAX_YAML_BYTES:
+            raise DualadError(f"{path}: {st.st_size} bytes; a {what} may hold at most "
+                              f"{MAX_YAML_BYTES} bytes")
+        text = Path(path).read_bytes().decode("utf-8")
     except FileNotFoundError:
         raise DualadError(f"{path}: no such {what}") from None
+    except UnicodeDecodeError as exc:
+        raise DualadError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except IsADirectoryError:
+        raise DualadError(f"{path}: is a directory, not a {what}") from None
+    except OSError as exc:
+        raise DualadError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        return yaml.load(text, Loader=_NoAliasLoader)  # noqa: S506  (a SafeLoader subclass)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         place = f"line {mark.line + 1}" if mark is not None else "?"
         raise DualadError(f"{path}: {place}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    except RecursionError:
+        raise DualadError(f"{path}: nested too deeply") from None
 
 
 def load_experiment(path: str | Path) -> RunConfig:

@@ -104,6 +104,7 @@ def scan_scenarios(resolved: ResolvedScenarios) -> tuple[list[ScenarioInfo], lis
 
     Two files holding the same scenario id are an error: results are keyed by id.
     """
+    from dualad_cli.scenario.bounds import simulation_problems
     from dualad_cli.scenario.io import ScenarioFormatError, load_scenario
 
     infos: list[ScenarioInfo] = []
@@ -115,6 +116,10 @@ def scan_scenarios(resolved: ResolvedScenarios) -> tuple[list[ScenarioInfo], lis
         except ScenarioFormatError as exc:
             # str(Problem) is the line ``dualad validate`` prints: FILE: JSON_PATH: message.
             invalid.extend(str(p) for p in exc.problems)
+            continue
+        unsteppable = simulation_problems(sc, str(f))
+        if unsteppable:
+            invalid.extend(str(p) for p in unsteppable)
             continue
         expected = resolved.expected_ids.get(f)
         if expected is not None and expected != sc.id:
@@ -382,9 +387,56 @@ def _init_worker() -> None:
     They are set here as well for any process a job starts."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.update({k: "1" for k in _THREAD_ENV})
+    _exit_with_parent()
     from dualad_cli.planners.base import planner_names
 
     planner_names()
+
+
+#: How often a pool worker checks that the process that started it is still alive (s).
+PARENT_POLL_S = 0.5
+
+
+def _exit_with_parent() -> None:
+    """End this worker soon after its parent dies (SIGKILL, a crash, SIGTERM without a
+    handler): a daemon thread polls the parent pid and exits the process when it changes
+    (the worker was re-parented). Without it, orphaned workers would run their queued jobs
+    into a results file nobody reads, and hold the CPU."""
+    import threading
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(PARENT_POLL_S)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="dualad-parent-watch", daemon=True).start()
+
+
+@contextlib.contextmanager
+def _results_lock(out: Path) -> Iterator[None]:
+    """An exclusive lock on the results folder for the whole run (``out/.lock``).
+
+    Two runs into one folder would rewrite results.csv under each other and lose rows; the
+    second one is refused instead. The kernel drops the lock when the process dies, so a
+    killed run never leaves the folder locked.
+    """
+    import fcntl
+
+    path = out / ".lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise DualadError(f"{out}: another dualad run is writing to this results folder "
+                              f"(it holds {path}); wait for it to finish or choose another "
+                              "--out") from None
+        yield
+    finally:
+        os.close(fd)
 
 
 @contextlib.contextmanager
@@ -473,7 +525,8 @@ def default_out_dir() -> Path:
 
 def run_experiment(cfg: RunConfig, *, progress: ProgressFn | None = None,
                    on_start: Callable[[int, int], None] | None = None,
-                   retry_failed: bool = False) -> RunResult:
+                   retry_failed: bool = False, allow_outside_set_paths: bool = False
+                   ) -> RunResult:
     """Run the grid of ``cfg``; results go to ``cfg.out`` (see the module docstring).
 
     ``on_start(total, to_run)`` is called once the grid is known; ``progress(done, to_run, row)``
@@ -483,6 +536,8 @@ def run_experiment(cfg: RunConfig, *, progress: ProgressFn | None = None,
     from dualad_cli.planners.base import planner_names
 
     out = Path(cfg.out) if cfg.out else default_out_dir()
+    if out.exists() and not out.is_dir():
+        raise DualadError(f"--out {out}: is a file, not a results folder")
     cfg = replace(cfg, out=str(out))
     registered = planner_names()
     planners = cfg.planners or registered
@@ -491,13 +546,25 @@ def run_experiment(cfg: RunConfig, *, progress: ProgressFn | None = None,
         raise DualadError(f"--planners: unknown planner(s) {', '.join(unknown)}; "
                           f"registered: {', '.join(registered)}")
     old = _check_resume(out, cfg)
-    resolved = resolve_scenarios(cfg.scenarios)
+    resolved = resolve_scenarios(cfg.scenarios, allow_outside=allow_outside_set_paths)
     scenarios, invalid = scan_scenarios(resolved)
     if not scenarios:
         raise DualadError("no valid scenarios to run" + (f" ({len(invalid)} invalid)" if invalid else ""))
     jobs = plan_jobs(cfg, scenarios, planners)
 
     out.mkdir(parents=True, exist_ok=True)
+    with _results_lock(out):
+        return _run_locked(cfg, out, old, resolved, jobs, planners, invalid, progress, on_start,
+                           retry_failed)
+
+
+def _run_locked(cfg: RunConfig, out: Path, old: dict | None, resolved: ResolvedScenarios,
+                jobs: list[Job], planners: Sequence[str], invalid: list[str],
+                progress: ProgressFn | None, on_start: Callable[[int, int], None] | None,
+                retry_failed: bool) -> RunResult:
+    """The part of ``run_experiment`` that writes into ``out`` (under its lock)."""
+    if old is None and (out / RUN_FILE).is_file():
+        old = _check_resume(out, cfg)  # a run that finished while this one waited
     record = _run_record(cfg, out, resolved, planners)
     if old is not None:
         record = _merge_run_record(old, record)

@@ -9,6 +9,7 @@ file provides (nuPlan tokens a user has not imported) are kept under ``missing``
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -159,6 +160,7 @@ def load_set_file(path: str | Path) -> ScenarioSet:
     for i, item in enumerate(raw):
         where = f"{p}: scenarios[{i}]"
         if isinstance(item, str):
+            _check_text(item, where)
             entries.append(SetEntry(id=item))
             continue
         if not isinstance(item, dict) or "id" not in item:
@@ -167,8 +169,12 @@ def load_set_file(path: str | Path) -> ScenarioSet:
         if bad:
             raise DualadError(f"{where}: unknown key(s) {', '.join(bad)}")
         score = item.get("score")
-        if score is not None and not isinstance(score, (int, float)):
-            raise DualadError(f"{where}.score: expected a number, got {score!r}")
+        if score is not None and (isinstance(score, bool) or not isinstance(score, (int, float))
+                                  or not math.isfinite(score)):
+            raise DualadError(f"{where}.score: expected a finite number, got {_short(score)}")
+        _check_text(item["id"], f"{where}.id", allow_int=True)
+        if item.get("path") is not None:
+            _check_text(item["path"], f"{where}.path")
         entries.append(SetEntry(id=str(item["id"]),
                                 path=None if item.get("path") is None else str(item["path"]),
                                 score=None if score is None else float(score)))
@@ -179,6 +185,13 @@ def load_set_file(path: str | Path) -> ScenarioSet:
     if not isinstance(selection, dict):
         raise DualadError(f"{p}: selection: expected a mapping")
     seed = data.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        raise DualadError(f"{p}: seed: expected an integer, got {_short(seed)}")
+    for i, m in enumerate(missing):
+        _check_text(m, f"{p}: missing[{i}]", allow_int=True)
+    for key in ("name", "description", "suite_version"):
+        if data.get(key) is not None and not isinstance(data[key], (str, int, float)):
+            raise DualadError(f"{p}: {key}: expected text, got {type(data[key]).__name__}")
     return ScenarioSet(
         name=str(data.get("name") or p.stem),
         entries=tuple(entries),
@@ -188,6 +201,22 @@ def load_set_file(path: str | Path) -> ScenarioSet:
         seed=None if seed is None else int(seed),
         selection=selection,
     )
+
+
+def _short(value: Any) -> str:
+    """A value for an error message, cut short (never a whole document)."""
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _check_text(value: Any, where: str, allow_int: bool = False) -> None:
+    """An id or path of a set file: a string (or an integer id) of at most 1000 characters."""
+    if allow_int and isinstance(value, int) and not isinstance(value, bool):
+        return
+    if not isinstance(value, str):
+        raise DualadError(f"{where}: expected a string, got {type(value).__name__}")
+    if len(value) > 1000:
+        raise DualadError(f"{where}: longer than 1000 characters")
 
 
 def write_set_file(scenario_set: ScenarioSet, path: str | Path) -> Path:
@@ -204,20 +233,49 @@ def relative_path(target: Path, set_file: Path) -> str:
     return Path(os.path.relpath(target.resolve(), set_file.resolve().parent)).as_posix()
 
 
-def _entry_file(entry: SetEntry, set_file: Path, suite: Path | None) -> Path | None:
+def _entry_file(entry: SetEntry, set_file: Path, suite: Path | None, where: str,
+                allow_outside: bool = False) -> Path | None:
+    """The file an entry names, or None when it does not exist (the id is then missing).
+
+    The rule (docs/scenario-format.md, "Set files"): a path is resolved against the set file's
+    folder and must name a scenario file (``*.json`` / ``*.json.gz``) inside that folder (any
+    depth) or inside the built-in suite folder. Absolute paths and paths that climb out with
+    ``..`` (or a symbolic link) are refused, unless ``allow_outside`` (``dualad run
+    --allow-outside-set-paths``, for set files one wrote oneself). A set file from elsewhere
+    therefore cannot make dualad open arbitrary files; a refused entry is reported by its index,
+    never by anything read from the file it names.
+    """
     if entry.path is None:
         return None
-    candidates = [Path(entry.path)] if os.path.isabs(entry.path) else [set_file.parent / entry.path]
+    from dualad_cli.scenario.format import SCENARIO_SUFFIXES
+
+    if not entry.path.endswith(SCENARIO_SUFFIXES):
+        raise DualadError(f"{where}.path: {entry.path[:200]!r} does not name a scenario file "
+                          f"({', '.join('*' + s for s in SCENARIO_SUFFIXES)})")
+    base = set_file.parent.resolve()
+    candidates = [Path(entry.path)] if os.path.isabs(entry.path) else [base / entry.path]
+    roots = [base]
     if suite is not None and not os.path.isabs(entry.path):
         candidates.append(suite / entry.path)
+        roots.append(Path(suite).resolve())
     for c in candidates:
-        if c.is_file():
-            return c.resolve()
+        if not c.is_file():
+            continue
+        f = c.resolve()
+        if not allow_outside and not any(f.is_relative_to(r) for r in roots):
+            raise DualadError(
+                f"{where}.path: {entry.path[:200]!r} lies outside the set file's folder; set "
+                "files may only name files below their own folder (or in the built-in suite); "
+                "pass --allow-outside-set-paths to dualad run if you trust this set file")
+        return f
     return None
 
 
-def resolve_scenarios(specs: Sequence[str | Path]) -> ResolvedScenarios:
+def resolve_scenarios(specs: Sequence[str | Path], *, allow_outside: bool = False
+                      ) -> ResolvedScenarios:
     """Turn ``--scenarios`` values into files. No specs = the embedded default suite.
+
+    ``allow_outside`` lets set files name files outside their own folder (``_entry_file``).
 
     Raises DualadError for a path that does not exist or when nothing is left to run.
     """
@@ -243,8 +301,8 @@ def resolve_scenarios(specs: Sequence[str | Path]) -> ResolvedScenarios:
             needs_suite = any(e.path and not (p.parent / e.path).is_file() for e in sset.entries)
             if needs_suite and suite_dir is None:
                 suite_dir = default_suite_dir()
-            for e in sset.entries:
-                f = _entry_file(e, p, suite_dir)
+            for i, e in enumerate(sset.entries):
+                f = _entry_file(e, p, suite_dir, f"{p}: scenarios[{i}]", allow_outside)
                 if f is None:
                     missing.append(e.id)
                 else:

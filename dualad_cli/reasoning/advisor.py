@@ -111,6 +111,7 @@ class ReasoningConfig:
                               f"must be >= 1")
         if self.timeout_s <= 0:
             raise DualadError(f"reasoning setting timeout_s={self.timeout_s}: must be > 0")
+        _check_ranges(self)
 
     @property
     def enabled(self) -> bool:
@@ -137,6 +138,32 @@ class ReasoningConfig:
         """The settings of the paper's tables: faithful parsing, provider-default sampling."""
         base = dict(llm=llm, parse="faithful", temperature=None, seed=None)
         return ReasoningConfig(**{**base, **overrides})
+
+
+#: Value ranges of the numeric settings: (lowest, highest, lowest allowed itself).
+#: Temperatures above 2 are outside every provider's range; a request per minute below one
+#: is a typo; the timeout is per request, at most a day.
+_RANGES: dict[str, tuple[float, float, bool]] = {
+    "temperature": (0.0, 2.0, True), "timeout_s": (0.0, 86400.0, False),
+    "requests_per_minute": (0.0, 1e6, False), "max_retries": (0, 100, True),
+    "max_tokens": (1, 1_000_000, True), "max_concurrency": (1, 1024, True),
+    "every_n_steps": (1, 1_000_000, True), "seed": (-2**63, 2**63 - 1, True),
+    "initial_cap": (0.0, 1000.0, True), "extend_back": (0.0, 1000.0, True),
+}
+
+
+def _check_ranges(cfg: "ReasoningConfig") -> None:
+    """Every numeric setting finite and in range (NaN, inf, negative retries are refused
+    here, before a job starts, instead of failing every job or reaching the server)."""
+    for name, (lo, hi, closed) in _RANGES.items():
+        v = getattr(cfg, name)
+        if v is None:
+            continue
+        ok = (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+              and (v >= lo if closed else v > lo) and v <= hi)
+        if not ok:
+            bound = f"{'>=' if closed else '>'} {lo:g} and <= {hi:g}"
+            raise DualadError(f"reasoning setting {name}={v!r}: must be a finite number {bound}")
 
 
 def reasoning_configs(llms: str | list[str], **common) -> list[ReasoningConfig]:
@@ -194,10 +221,15 @@ class LLMAdvisor:
             t0 = time.perf_counter()
             try:
                 reply, hit, key = self._ask(req)
-            except LLMError:
-                if self.cfg.parse == "faithful":
-                    raise
+            except LLMError as exc:
+                # Every request sent counts, whatever its fate (llm_requests, llm_retries).
+                sent = getattr(exc, "attempts", 0)
+                acc["requests"] += sent
+                acc["retries"] += max(0, sent - 1)
                 acc["latency_s"] += time.perf_counter() - t0
+                if self.cfg.parse == "faithful":
+                    exc.advice = Advice(None, raw, failure="transport", **acc)
+                    raise
                 return Advice(None, raw, failure="transport", **acc)
             acc["latency_s"] += time.perf_counter() - t0
             acc["requests"] += 0 if hit else 1 + reply.retries
@@ -208,9 +240,10 @@ class LLMAdvisor:
             raw = reply.text
             try:
                 parsed = parse_reply(raw, self.cfg.parse, structured)
-            except LLMFormatError:
+            except LLMFormatError as exc:
                 if not hit:
                     self.cache.put(key, self.chat.provider, self.chat.model, req, reply, None)
+                exc.advice = Advice(None, raw, failure="format", **acc)
                 raise
             if not hit:
                 self.cache.put(key, self.chat.provider, self.chat.model, req, reply, parsed.speed)
@@ -316,7 +349,13 @@ class ReasoningPlanner:
             self._stats.calls_saved += 1
             self._cap = self.cfg.initial_cap
             return False
-        advice = self.advisor.advise(agents)
+        try:
+            advice = self.advisor.advise(agents)
+        except Exception as exc:
+            # A consultation that fails the job still counts, with the requests it sent
+            # (the advisor attaches what it spent to the error).
+            self._stats.add(getattr(exc, "advice", None) or Advice(None, failure="transport"))
+            raise
         self._stats.add(advice)
         if advice.speed is not None:
             self._cap = advice.speed

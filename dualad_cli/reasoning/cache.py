@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import sqlite3
 import time
@@ -31,6 +32,8 @@ CACHE_MODES = ("use", "refresh", "off", "only")
 DB_NAME = "llm-cache.sqlite"
 #: Bumped when the key recipe changes, so that old rows are never misread.
 KEY_VERSION = 1
+#: Longest line ``cache import`` reads (characters): a reply with its prompt is a few kB.
+MAX_ENTRY_CHARS = 10_000_000
 #: How long a writer waits for another process's lock (ms).
 BUSY_TIMEOUT_MS = 30_000
 
@@ -106,6 +109,7 @@ class ReplyCache:
         self.mode = mode
         self.path = Path(cache_dir) / DB_NAME
         self._conn: sqlite3.Connection | None = None
+        self._identity: tuple[int, int] | None = None
 
     @property
     def conn(self) -> sqlite3.Connection:
@@ -118,10 +122,31 @@ class ReplyCache:
                 conn.execute("PRAGMA journal_mode=WAL")
                 conn.execute("PRAGMA synchronous=NORMAL")
                 conn.execute(_SCHEMA)
+                st = os.stat(self.path)
             except (OSError, sqlite3.Error) as exc:
                 raise DualadError(f"LLM cache {self.path}: cannot open ({exc})") from None
             self._conn = conn
+            self._identity = (st.st_dev, st.st_ino)
+        else:
+            self._check_same_file()
         return self._conn
+
+    def _check_same_file(self) -> None:
+        """Fail loudly when the cache file was deleted or replaced under an open connection.
+
+        SQLite keeps writing to the unlinked file, so a run would go on asking the model and
+        keep none of the answers (a later ``--cache-mode only`` replay then misses them all).
+        """
+        try:
+            st = os.stat(self.path)
+            same = (st.st_dev, st.st_ino) == self._identity
+        except OSError:
+            same = False
+        if not same:
+            raise DualadError(
+                f"LLM cache {self.path}: the file was deleted or replaced while this run used "
+                "it; answers would be lost. Rerun with the same --out to resume (the cache is "
+                "recreated)")
 
     def close(self) -> None:
         if self._conn is not None:
@@ -181,17 +206,26 @@ class ReplyCache:
         """Merge entries from an export (same key = replaced); a bad line names its number."""
         entries = []
         try:
-            lines = Path(path).read_text(encoding="utf-8").splitlines()
+            lines = Path(path).read_bytes().splitlines()
         except OSError as exc:
             raise DualadError(f"{path}: cannot read ({exc.strerror})") from None
-        for no, line in enumerate(lines, 1):
-            if not line.strip():
+        for no, raw in enumerate(lines, 1):
+            if not raw.strip():
                 continue
+            try:
+                line = raw.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                raise DualadError(f"{path}:{no}: not UTF-8 text (byte {exc.start})") from None
+            if len(line) > MAX_ENTRY_CHARS:
+                raise DualadError(f"{path}:{no}: line longer than {MAX_ENTRY_CHARS} characters")
             try:
                 obj = json.loads(line)
                 entries.append(_entry_from_dict(obj))
-            except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-                raise DualadError(f"{path}:{no}: not a cache entry ({exc})") from None
+            except RecursionError:
+                raise DualadError(f"{path}:{no}: not a cache entry (nested too deeply)") from None
+            except (json.JSONDecodeError, KeyError, TypeError, ValueError, OverflowError) as exc:
+                msg = " ".join(str(exc).split())[:120]
+                raise DualadError(f"{path}:{no}: not a cache entry ({msg})") from None
         self._write(entries, force=True)
         return len(entries)
 
@@ -225,6 +259,20 @@ def _entry_from_dict(obj: dict) -> CachedReply:
     if not isinstance(obj, dict):
         raise TypeError("expected a JSON object")
     speed = obj["speed"]
+    for k in ("key", "provider", "model", "request", "raw"):
+        if not isinstance(obj[k], str):
+            raise TypeError(f"{k} must be a string")
+    for k in ("prompt_tokens", "completion_tokens"):
+        v = obj[k]
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**62:
+            raise ValueError(f"{k} must be a whole number from 0 to 2^62")
+    for k in ("latency_s", "created", "speed"):
+        v = obj[k]
+        if k == "speed" and v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or not 0 <= v < 1e12:
+            raise ValueError(f"{k} must be a finite number >= 0")
     payload = json.loads(obj["request"])
     blob = json.dumps(payload, sort_keys=True, ensure_ascii=False, separators=(",", ":"))
     if hashlib.sha256(blob.encode()).hexdigest() != obj["key"]:

@@ -27,7 +27,19 @@ from dualad_cli.reasoning.ratelimit import RateLimiter
 
 
 class LLMError(DualadError):
-    """A model call that failed after its retries (transport, HTTP status, malformed body)."""
+    """A model call that failed after its retries (transport, HTTP status, malformed body).
+
+    ``attempts`` is the number of HTTP requests sent for it (the first one and the retries),
+    so that a failed call is counted in ``llm_requests`` / ``llm_retries`` like a good one.
+    """
+
+    def __init__(self, message: str, attempts: int = 0):
+        super().__init__(message)
+        self.attempts = attempts
+
+
+class _Deadline(Exception):
+    """The total time of one request ran out (raised between two chunks of the body)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,89 +88,33 @@ class ChatModel(Protocol):
     provider: str  # identity for the cache key: "openai", "zhipu", "http://host:port/v1", "local"
     model: str
 
-    def complete(self, request: ChatRequest) -> ChatReply: ...
+    def _post(self, url: str, body: dict) -> tuple[httpx.Response, bytes]:
+        """One request with a total deadline of ``timeout_s`` seconds.
 
-
-@dataclass(frozen=True, slots=True)
-class HttpSettings:
-    """Transport settings of a run. Backoff doubles from ``backoff_s`` up to ``max_backoff_s``;
-    a server's Retry-After is honoured up to ``max_backoff_s``."""
-
-    timeout_s: float = 60.0
-    max_retries: int = 3
-    backoff_s: float = 1.0
-    max_backoff_s: float = 60.0
-
-
-@dataclass(frozen=True, slots=True)
-class Endpoint:
-    """A named provider: base URL, default model, and the environment variable of its key."""
-
-    base_url: str
-    default_model: str
-    key_env: str | None
-    key_required: bool
-
-
-#: DualAD: GPT-4o (gpt-4o-2024-08-06) and GLM-4-Flash at Zhipu's OpenAI-compatible endpoint.
-ENDPOINTS = {
-    "openai": Endpoint("https://api.openai.com/v1", "gpt-4o-2024-08-06", "OPENAI_API_KEY", True),
-    "zhipu": Endpoint("https://open.bigmodel.cn/api/paas/v4", "glm-4-flash", "ZHIPUAI_API_KEY",
-                      True),
-}
-#: Optional key for a self-hosted OpenAI-compatible server.
-CUSTOM_KEY_ENV = "DUALAD_LLM_API_KEY"
-RETRY_STATUS = frozenset({408, 409, 429}) | frozenset(range(500, 600))
-
-
-def public_url(url: str) -> str:
-    """A base URL without user info, query or fragment: safe for labels, caches and logs."""
-    p = urlsplit(url)
-    host = p.hostname or ""
-    netloc = f"{host}:{p.port}" if p.port else host
-    return urlunsplit((p.scheme, netloc, p.path.rstrip("/"), "", ""))
-
-
-@dataclass
-class OpenAICompatible:
-    """A chat-completions client for one base URL and model (one httpx.Client per instance)."""
-
-    provider: str
-    model: str
-    base_url: str
-    key_env: str | None = None
-    settings: HttpSettings = field(default_factory=HttpSettings)
-    limiter: RateLimiter | None = None
-    #: Zhipu accepts temperature only in (0, 1] and asks for ``do_sample: false`` for greedy
-    #: decoding (its API reference); temperature 0 is sent that way.
-    greedy_as_do_sample: bool = False
-    sleep: Callable[[float], None] = time.sleep  # injectable for tests
-
-    def __post_init__(self) -> None:
-        self._client = httpx.Client(timeout=httpx.Timeout(self.settings.timeout_s))
-
-    def close(self) -> None:
-        self._client.close()
-
-    def _headers(self) -> dict[str, str]:
-        headers = {"Content-Type": "application/json"}
-        key = os.environ.get(self.key_env) if self.key_env else None
-        if key:
-            headers["Authorization"] = f"Bearer {key}"
-        return headers
-
-    def _body(self, req: ChatRequest) -> dict:
-        body: dict = {"model": self.model, "messages": [dict(m) for m in req.messages]}
-        if req.temperature is not None:
-            if req.temperature <= 0 and self.greedy_as_do_sample:
-                body["do_sample"] = False
-            else:
-                body["temperature"] = req.temperature
-        if req.max_tokens is not None:
-            body["max_tokens"] = req.max_tokens
-        if req.seed is not None:
-            body["seed"] = req.seed
-        return body
+        httpx's timeout bounds each read, so a server sending one byte every half second
+        would hold a request forever; the body is read in chunks and the request given up
+        (``_Deadline``) once ``timeout_s`` has passed since it was sent, each read waiting at
+        most for the time that is left.
+        """
+        deadline = time.monotonic() + self.settings.timeout_s
+        req = self._client.build_request("POST", url, json=body, headers=self._headers())
+        resp = self._client.send(req, stream=True)
+        try:
+            chunks = []
+            timeouts = req.extensions.get("timeout")
+            for chunk in resp.iter_raw():
+                chunks.append(chunk)
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise _Deadline()
+                if isinstance(timeouts, dict):  # read per chunk by the transport
+                    timeouts["read"] = left
+            if time.monotonic() > deadline:
+                raise _Deadline()
+            raw = b"".join(chunks)
+        finally:
+            resp.close()
+        return resp, raw
 
     def complete(self, request: ChatRequest) -> ChatReply:
         url = f"{self.base_url.rstrip('/')}/chat/completions"
@@ -166,30 +122,38 @@ class OpenAICompatible:
         body = self._body(request)
         last = "no attempt"
         t0 = time.perf_counter()
+        attempts = 0
         for attempt in range(self.settings.max_retries + 1):
             wait = min(self.settings.backoff_s * 2 ** attempt, self.settings.max_backoff_s)
+            attempts += 1
             try:
                 if self.limiter is not None:
                     with self.limiter.slot():
-                        resp = self._client.post(url, json=body, headers=self._headers())
+                        resp, raw = self._post(url, body)
                 else:
-                    resp = self._client.post(url, json=body, headers=self._headers())
-            except httpx.TimeoutException:
+                    resp, raw = self._post(url, body)
+            except (httpx.TimeoutException, _Deadline):
                 last = f"timed out after {self.settings.timeout_s:g} s"
             except httpx.TransportError as exc:
                 last = f"connection failed ({exc.__class__.__name__})"
             else:
+                resp = httpx.Response(resp.status_code, headers=resp.headers, content=raw,
+                                      request=resp.request)
                 if resp.status_code == 200:
-                    return _read_reply(resp, where, time.perf_counter() - t0, attempt)
+                    try:
+                        return _read_reply(resp, where, time.perf_counter() - t0, attempt)
+                    except LLMError as exc:
+                        raise LLMError(str(exc), attempts) from None
                 last = f"HTTP {resp.status_code}"
                 if resp.status_code not in RETRY_STATUS:
-                    raise LLMError(f"{where}: {last}: {_error_text(resp)}")
+                    raise LLMError(f"{where}: {last}: {_error_text(resp)}", attempts)
                 after = retry_after(resp.headers.get("Retry-After"))
                 if after is not None:
                     wait = min(after, self.settings.max_backoff_s)
             if attempt < self.settings.max_retries:
                 self.sleep(wait)
-        raise LLMError(f"{where}: {last} (after {self.settings.max_retries + 1} attempts)")
+        raise LLMError(f"{where}: {last} (after {self.settings.max_retries + 1} attempts)",
+                       attempts)
 
 
 def retry_after(value: str | None, now: float | None = None) -> float | None:
@@ -253,8 +217,9 @@ def make_http_model(spec: str, model: str | None, settings: HttpSettings,
     """Build the client for ``openai:<m>``, ``zhipu:<m>`` or a base URL; checks the key exists."""
     name, model = split_spec(spec, model)
     if name.startswith(("http://", "https://")):
+        check_base_url(name)
         if not urlsplit(name).hostname:
-            raise DualadError(f"--llm {spec!r}: not a valid base URL")
+            raise DualadError(f"--llm {public_url(spec)!r}: not a valid base URL")
         return OpenAICompatible(public_url(name), model or "default", name, CUSTOM_KEY_ENV,
                                 settings, limiter)
     if name not in ENDPOINTS:

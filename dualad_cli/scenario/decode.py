@@ -336,7 +336,7 @@ def decode(doc: Any, file: str) -> tuple[Scenario | None, list[Problem]]:
 
     if r.problems:
         return None, r.problems
-    return Scenario(
+    scenario = Scenario(
         id=sid,
         scenario_type=scenario_type,
         timestamps=timestamps,
@@ -348,7 +348,12 @@ def decode(doc: Any, file: str) -> tuple[Scenario | None, list[Problem]]:
         source=source,
         tags=tags,
         mission_goal=goal,
-    ), []
+    )
+    # Bounds beyond the structure (ids, physical ranges, geometry): scenario/bounds.py.
+    from dualad_cli.scenario.bounds import scenario_problems
+
+    problems = scenario_problems(scenario, file)
+    return (None, problems) if problems else (scenario, [])
 
 
 def _decode_source(r: _Reader, doc: dict) -> Source | None:

@@ -29,6 +29,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from dualad_cli.errors import DualadError
+from dualad_cli.scenario.bounds import BoundsError, read_bounded, simulation_problems
 from dualad_cli.scenario.decode import decode
 # The format's constants and problem report live in ``format``; they are re-exported here, the
 # module users import.
@@ -248,13 +249,13 @@ def _object(pairs: list[tuple[str, Any]]) -> dict:
 def _read_text(path: Path) -> tuple[str | None, list[Problem]]:
     f = str(path)
     try:
-        raw = path.read_bytes()
-        if path.name.endswith(".gz"):
-            raw = gzip.decompress(raw)
+        raw = read_bounded(path)
     except FileNotFoundError:
         return None, [Problem(f, "$", "file not found")]
     except IsADirectoryError:
         return None, [Problem(f, "$", "is a directory, not a scenario file")]
+    except BoundsError as exc:
+        return None, [Problem(f, "$", str(exc))]
     except EOFError:
         return None, [Problem(f, "$", "file is truncated: the gzip stream ends early")]
     except (OSError, zlib.error) as exc:  # gzip.BadGzipFile is an OSError
@@ -267,7 +268,9 @@ def _read_text(path: Path) -> tuple[str | None, list[Problem]]:
 
 def _parse_json(text: str, file: str) -> tuple[Any, list[Problem]]:
     try:
-        return json.loads(text, parse_constant=NonFinite, object_pairs_hook=_object), []
+        doc = json.loads(text, parse_constant=NonFinite, object_pairs_hook=_object)
+    except RecursionError:
+        return None, [Problem(file, "$", "nested too deeply to be a scenario file")]
     except json.JSONDecodeError as exc:
         if not text.strip():
             return None, [Problem(file, "$", "file is empty")]
@@ -278,6 +281,7 @@ def _parse_json(text: str, file: str) -> tuple[Any, list[Problem]]:
         if cut_token or exc.msg.startswith("Unterminated string"):
             return None, [Problem(file, "$", f"file is truncated: JSON ends early at {where} ({exc.msg})")]
         return None, [Problem(file, "$", f"invalid JSON at {where}: {exc.msg}")]
+    return doc, []
 
 
 def _read_document(path: str | os.PathLike) -> tuple[Any, list[Problem]]:
@@ -288,12 +292,19 @@ def _read_document(path: str | os.PathLike) -> tuple[Any, list[Problem]]:
     return _parse_json(text, str(path))
 
 
-def validate_file(path: str | os.PathLike) -> list[Problem]:
-    """Every problem in a scenario file (empty list: the file loads). Never raises on bad data."""
+def validate_file(path: str | os.PathLike, *, runnable: bool = False) -> list[Problem]:
+    """Every problem in a scenario file (empty list: the file loads). Never raises on bad data.
+
+    ``runnable`` adds the simulator's conditions (``bounds.simulation_problems``: 10 Hz steps,
+    at least 1 s), as ``dualad validate`` and ``dualad run`` apply them.
+    """
     doc, problems = _read_document(path)
     if problems:
         return problems
-    return decode(doc, str(path))[1]
+    scenario, problems = decode(doc, str(path))
+    if runnable and scenario is not None:
+        return simulation_problems(scenario, str(path))
+    return problems
 
 
 def load_scenario(path: str | os.PathLike) -> Scenario:
@@ -318,7 +329,8 @@ def scenario_from_dict(doc: Any, *, file: str = "<dict>") -> Scenario:
 
 
 def iter_scenario_files(paths: Iterable[str | os.PathLike]) -> list[Path]:
-    """Files named directly, plus each directory's ``*.json`` / ``*.json.gz`` files (sorted by name).
+    """Files named directly, plus the ``*.json`` / ``*.json.gz`` files in each directory and
+    its sub-folders (``scenario_files_below``).
 
     Order follows ``paths``; a file named twice is listed once. A missing path is a DualadError.
     """
@@ -326,8 +338,7 @@ def iter_scenario_files(paths: Iterable[str | os.PathLike]) -> list[Path]:
     seen: set[Path] = set()
     for p in map(Path, paths):
         if p.is_dir():
-            found = sorted(f for f in p.iterdir() if f.is_file() and f.name.endswith(SCENARIO_SUFFIXES)
-                           and not f.name.startswith("."))
+            found = scenario_files_below(p)
         elif p.exists():
             found = [p]
         else:
@@ -337,3 +348,19 @@ def iter_scenario_files(paths: Iterable[str | os.PathLike]) -> list[Path]:
                 seen.add(f)
                 out.append(f)
     return out
+
+
+def scenario_files_below(folder: Path) -> list[Path]:
+    """The scenario files in ``folder`` and every sub-folder, sorted by their path below it.
+
+    Hidden files and folders (a leading ``.``) are skipped, symbolic links to folders are not
+    followed (no loops), and only regular files are listed (a FIFO would block the reader).
+    """
+    found: list[Path] = []
+    for root, dirs, files in os.walk(folder, followlinks=False):
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        for name in files:
+            f = Path(root) / name
+            if name.endswith(SCENARIO_SUFFIXES) and not name.startswith(".") and f.is_file():
+                found.append(f)
+    return sorted(found, key=lambda f: f.relative_to(folder).parts)

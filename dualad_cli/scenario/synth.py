@@ -799,10 +799,11 @@ def parse_types(types: Iterable[str] | str | None) -> tuple[str, ...]:
 
 def _job(args: tuple[str, int, int, str]) -> str:
     from dualad_cli.scenario.io import save_scenario
+    from dualad_cli.scenario.naming import scenario_path
 
     scenario_type, seed, index, out_dir = args
     scen = generate_scenario(scenario_type, seed, index)
-    save_scenario(scen, Path(out_dir) / f"{scen.id}.json")
+    save_scenario(scen, scenario_path(out_dir, scen.id))
     return scen.id
 
 
@@ -830,7 +831,9 @@ def generate_suite(out_dir: str | os.PathLike, count: int, seed: int = 0,
                 ids.append(sid)
                 if progress:
                     progress(sid)
-    return [out / f"{sid}.json" for sid in ids]
+    from dualad_cli.scenario.naming import scenario_path
+
+    return [scenario_path(out, sid) for sid in ids]
 
 
 def default_suite_dir(seed: int, count: int) -> Path:

@@ -18,16 +18,16 @@ def invoke(*args: str):
 
 
 def test_valid_files_and_directories_pass_with_a_summary(tmp_path):
-    save_scenario(straight_road_scenario([AgentSpec("a", 20.0)], num_steps=10), tmp_path / "d" / "a.json")
+    save_scenario(straight_road_scenario([AgentSpec("a", 20.0)], num_steps=11), tmp_path / "d" / "a.json")
     save_scenario(intersection_scenario(), tmp_path / "d" / "b.json.gz")
-    single = save_scenario(straight_road_scenario(num_steps=5), tmp_path / "c.json")
+    single = save_scenario(straight_road_scenario(num_steps=11), tmp_path / "c.json")
     result = invoke(str(tmp_path / "d"), str(single))
     assert result.exit_code == 0, result.output
     assert result.output.strip().splitlines()[-1] == "3 files ok"
 
 
 def test_each_problem_is_printed_as_file_json_path_message_and_exit_code_is_1(tmp_path):
-    good = save_scenario(straight_road_scenario(num_steps=10), tmp_path / "good.json")
+    good = save_scenario(straight_road_scenario(num_steps=11), tmp_path / "good.json")
     doc = scenario_to_dict(intersection_scenario())
     doc["agents"][3]["x"][12] = float("nan")
     doc["agents"][2]["kind"] = "truck"

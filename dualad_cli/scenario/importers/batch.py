@@ -2,7 +2,8 @@
 
 A folder import converts what it can and lists what it could not; the caller (the CLI) exits 1
 if anything failed. Each converted scenario is written with ``io.save_scenario`` as
-``<out>/<scenario id>.json``.
+``<out>/<file name>.json``, the name made from the scenario id by ``naming.safe_stem``
+(ids from the data may hold ``/`` or ``..``; the id itself is kept inside the file).
 """
 
 from __future__ import annotations
@@ -48,7 +49,8 @@ def import_source(fmt: str, src: Path, out: Path, cfg: ImportConfig = ImportConf
                   ego_id: str | None = None,
                   on_done: Callable[[Imported], None] | None = None) -> ImportReport:
     """Convert every scenario of format ``fmt`` found at ``src`` into ``out``."""
-    from dualad_cli.scenario.io import save_scenario
+    from dualad_cli.scenario.io import ScenarioFormatError, save_scenario
+    from dualad_cli.scenario.naming import scenario_path
 
     if fmt not in FORMATS:
         raise DualadError(f"unknown import format {fmt!r}; formats: {', '.join(FORMATS)}")
@@ -66,9 +68,25 @@ def import_source(fmt: str, src: Path, out: Path, cfg: ImportConfig = ImportConf
         t0 = time.perf_counter()
         try:
             sc = convert(item, cfg, ego_id)
-            dest = save_scenario(sc, out / f"{sc.id}.json")
+            dest = save_scenario(sc, scenario_path(out, sc.id))
+        except ScenarioFormatError as exc:
+            # The converted scenario broke a format rule: name the input, one line.
+            first = exc.problems[0] if exc.problems else None
+            more = f" (and {len(exc.problems) - 1} more problems)" if len(exc.problems) > 1 else ""
+            report.failed.append((item, f"{item}: converts to an invalid scenario: "
+                                        f"{first.json_path}: {first.message}{more}"
+                                  if first else f"{item}: {exc}"))
+            continue
         except DualadError as exc:
-            report.failed.append((item, str(exc)))
+            report.failed.append((item, " ".join(str(exc).split())))
+            continue
+        except (TypeError, ValueError, AttributeError, KeyError, IndexError, OverflowError,
+                RecursionError, MemoryError, ZeroDivisionError) as exc:
+            # Hostile or damaged inputs reach places a well-formed file never does; whatever
+            # the importer tripped over, the user gets one line naming the input file.
+            msg = " ".join(str(exc).split())[:200]
+            report.failed.append((item, f"{item}: not a valid {fmt} scenario "
+                                        f"({type(exc).__name__}: {msg})"))
             continue
         done = Imported(item, sc, Path(dest), time.perf_counter() - t0)
         report.done.append(done)
