@@ -88,6 +88,115 @@ class ChatModel(Protocol):
     provider: str  # identity for the cache key: "openai", "zhipu", "http://host:port/v1", "local"
     model: str
 
+    def complete(self, request: ChatRequest) -> ChatReply: ...
+
+
+@dataclass(frozen=True, slots=True)
+class HttpSettings:
+    """Transport settings of a run. Backoff doubles from ``backoff_s`` up to ``max_backoff_s``;
+    a server's Retry-After is honoured up to ``max_backoff_s``."""
+
+    timeout_s: float = 60.0
+    max_retries: int = 3
+    backoff_s: float = 1.0
+    max_backoff_s: float = 60.0
+
+
+@dataclass(frozen=True, slots=True)
+class Endpoint:
+    """A named provider: base URL, default model, and the environment variable of its key."""
+
+    base_url: str
+    default_model: str
+    key_env: str | None
+    key_required: bool
+
+
+#: DualAD: GPT-4o (gpt-4o-2024-08-06) and GLM-4-Flash at Zhipu's OpenAI-compatible endpoint.
+ENDPOINTS = {
+    "openai": Endpoint("https://api.openai.com/v1", "gpt-4o-2024-08-06", "OPENAI_API_KEY", True),
+    "zhipu": Endpoint("https://open.bigmodel.cn/api/paas/v4", "glm-4-flash", "ZHIPUAI_API_KEY",
+                      True),
+}
+#: Optional key for a self-hosted OpenAI-compatible server.
+CUSTOM_KEY_ENV = "DUALAD_LLM_API_KEY"
+RETRY_STATUS = frozenset({408, 409, 429}) | frozenset(range(500, 600))
+
+
+def check_base_url(spec: str) -> None:
+    """Refuse a base URL that carries credentials or a query (DualadError).
+
+    ``http://user:KEY@host/v1?api_key=KEY`` would put the key into every recorded form of the
+    run (results, summaries, run.yaml, the terminal) and would not even reach the server as a
+    key (user info is sent as Basic auth, the query ends up in the middle of the path). The
+    message shows the URL without them and names the environment variable to use instead.
+    Specs that are not URLs pass.
+    """
+    if not spec.startswith(("http://", "https://")):
+        return
+    p = urlsplit(spec)
+    if p.username is not None or p.password is not None or "@" in p.netloc or p.query \
+            or p.fragment:
+        raise DualadError(
+            f"--llm {public_url(spec)}: the URL holds user info, a query or a fragment; "
+            f"credentials do not belong in the URL (they would be recorded in the results): "
+            f"pass the key in the environment variable {CUSTOM_KEY_ENV} (sent as a Bearer "
+            f"token) and give the plain base URL")
+
+
+def public_url(url: str) -> str:
+    """A base URL without user info, query or fragment: safe for labels, caches and logs."""
+    p = urlsplit(url)
+    host = p.hostname or ""
+    try:
+        port = p.port
+    except ValueError:  # a port that is not a number: shown without it
+        port = None
+    netloc = f"{host}:{port}" if port else host
+    return urlunsplit((p.scheme, netloc, p.path.rstrip("/"), "", ""))
+
+
+@dataclass
+class OpenAICompatible:
+    """A chat-completions client for one base URL and model (one httpx.Client per instance)."""
+
+    provider: str
+    model: str
+    base_url: str
+    key_env: str | None = None
+    settings: HttpSettings = field(default_factory=HttpSettings)
+    limiter: RateLimiter | None = None
+    #: Zhipu accepts temperature only in (0, 1] and asks for ``do_sample: false`` for greedy
+    #: decoding (its API reference); temperature 0 is sent that way.
+    greedy_as_do_sample: bool = False
+    sleep: Callable[[float], None] = time.sleep  # injectable for tests
+
+    def __post_init__(self) -> None:
+        self._client = httpx.Client(timeout=httpx.Timeout(self.settings.timeout_s))
+
+    def close(self) -> None:
+        self._client.close()
+
+    def _headers(self) -> dict[str, str]:
+        headers = {"Content-Type": "application/json"}
+        key = os.environ.get(self.key_env) if self.key_env else None
+        if key:
+            headers["Authorization"] = f"Bearer {key}"
+        return headers
+
+    def _body(self, req: ChatRequest) -> dict:
+        body: dict = {"model": self.model, "messages": [dict(m) for m in req.messages]}
+        if req.temperature is not None:
+            if req.temperature <= 0 and self.greedy_as_do_sample:
+                body["do_sample"] = False
+            else:
+                body["temperature"] = req.temperature
+        if req.max_tokens is not None:
+            body["max_tokens"] = req.max_tokens
+        if req.seed is not None:
+            body["seed"] = req.seed
+        return body
+
     def _post(self, url: str, body: dict) -> tuple[httpx.Response, bytes]:
         """One request with a total deadline of ``timeout_s`` seconds.
 

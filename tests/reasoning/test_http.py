@@ -134,8 +134,10 @@ def test_named_providers_need_their_key_and_urls_drop_user_info(monkeypatch):
     assert (z.provider, z.model, z.base_url) == ("zhipu", "glm-4-flash",
                                                  "https://open.bigmodel.cn/api/paas/v4")
     assert z.greedy_as_do_sample
-    c = make_http_model("http://user:pw@127.0.0.1:8080/v1/?token=x", "qwen", HttpSettings(), None)
-    assert c.provider == "http://127.0.0.1:8080/v1" and "pw" not in c.provider
+    c = make_http_model("http://127.0.0.1:8080/v1/", "qwen", HttpSettings(), None)
+    assert c.provider == "http://127.0.0.1:8080/v1"
+    with pytest.raises(DualadError, match="DUALAD_LLM_API_KEY"):  # credentials in the URL
+        make_http_model("http://user:pw@127.0.0.1:8080/v1/?token=x", "qwen", HttpSettings(), None)
     with pytest.raises(DualadError, match="unknown provider 'gemini'"):
         make_http_model("gemini:pro", None, HttpSettings(), None)
 

@@ -1,5 +1,8 @@
 """CommonRoad XML scenarios (formats 2018b and 2020a), parsed with ``xml.etree``.
 
+Files are parsed with ``defusedxml`` (untrusted XML: entity expansion, external entities and
+DTD tricks are refused), and every number must be finite.
+
 Read: lanelets (left/right bounds, successors, predecessors, adjacency with driving direction),
 speed limits (2018b ``<speedLimit>``, 2020a speed-limit signs R2-1 / 274 / MAX_SPEED in m/s),
 traffic lights with cycles (attached to the lanelets after the stop line), intersections, and
@@ -13,11 +16,14 @@ position (ties: the nearest). It is removed from the agents, and the log is cut 
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from defusedxml import DefusedXmlException
+from defusedxml.ElementTree import parse as safe_parse
 
 from dualad_cli.errors import DualadError
 from dualad_cli.scenario.importers.common import (
@@ -56,10 +62,18 @@ COLORS = {"red": LightStatus.RED, "redYellow": LightStatus.RED, "yellow": LightS
 def _num(el: ET.Element | None, where: str) -> float:
     if el is None or el.text is None:
         raise DualadError(f"{where}: missing number")
+    return _float(el.text, where)
+
+
+def _float(text: str | None, where: str) -> float:
+    """A finite number from XML text; anything else is a DualadError naming ``where``."""
     try:
-        return float(el.text)
-    except ValueError:
-        raise DualadError(f"{where}: {el.text!r} is not a number") from None
+        v = float(text)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise DualadError(f"{where}: {str(text)[:40]!r} is not a number") from None
+    if not math.isfinite(v):
+        raise DualadError(f"{where}: {text.strip()!r} is not a finite number")  # type: ignore[union-attr]
+    return v
 
 
 def _exact(el: ET.Element, tag: str, where: str, default: float | None = None) -> float:
@@ -103,7 +117,7 @@ def _lanelets(root: ET.Element, path: Path, cfg: ImportConfig, defaults: list[tu
             sid = (e.findtext("trafficSignID") or "").strip()
             val = e.findtext("additionalValue")
             if sid in SPEED_SIGNS and val:
-                signs[s.get("id", "")] = float(val)
+                signs[s.get("id", "")] = _float(val, f"{path}: trafficSign {s.get('id', '')}")
     connectors: set[str] = set()
     for inc in root.iter("incoming"):
         for tag in ("successorsRight", "successorsStraight", "successorsLeft"):
@@ -152,13 +166,14 @@ def _lights(root: ET.Element, light_lanes: dict[str, list[str]], lanes: list[Lan
         cyc = tl.find("cycle")
         if cyc is None:
             continue
-        els = [(int(float(e.findtext("duration", "0"))), COLORS.get(e.findtext("color", ""),
-                                                                       LightStatus.UNKNOWN))
+        where = f"trafficLight {tl.get('id', '')}/cycle"
+        els = [(int(min(_float(e.findtext("duration", "0"), where), 1e6)),
+                COLORS.get(e.findtext("color", ""), LightStatus.UNKNOWN))
                for e in cyc.findall("cycleElement")]
         total = sum(d for d, _ in els)
         if total <= 0:
             continue
-        offset = int(float(cyc.findtext("timeOffset", "0")))
+        offset = int(min(_float(cyc.findtext("timeOffset", "0"), where), 1e6))
         starts = np.cumsum([0] + [d for d, _ in els])
         phase = (steps - offset) % total
         col = np.array([els[int(np.searchsorted(starts, p, side="right") - 1)][1] for p in phase],
@@ -180,12 +195,14 @@ def import_file(path: Path, cfg: ImportConfig = ImportConfig(), ego_id: str | No
     """One CommonRoad XML file; ``ego_id`` picks the recorded vehicle promoted to ego."""
     path = Path(path)
     try:
-        root = ET.parse(path).getroot()
+        root = safe_parse(path).getroot()
+    except DefusedXmlException as exc:
+        raise DualadError(f"{path}: refused XML construct ({type(exc).__name__}: {exc})") from None
     except (ET.ParseError, OSError) as exc:
         raise DualadError(f"{path}: not readable CommonRoad XML ({exc})") from None
     if root.tag != "commonRoad":
         raise DualadError(f"{path}: root element is <{root.tag}>, expected <commonRoad>")
-    dt = float(root.get("timeStepSize", cfg.dt))
+    dt = _float(root.get("timeStepSize", str(cfg.dt)), f"{path}: timeStepSize")
     if abs(dt - cfg.dt) > 1e-6:
         raise DualadError(f"{path}: timeStepSize {dt} s; only {cfg.dt} s scenarios are supported")
     defaults: list[tuple[str, str]] = []

@@ -83,33 +83,124 @@ _ALLOWED = {
 }
 
 
+#: Bounds on what an unpickled scenario may hold. A real ScenarioNet scenario is a few MB of
+#: arrays; a hostile pickle can ask for a 10 GB ``bytearray`` or array in a few bytes, or share
+#: one list many times over (a "memo bomb": 30 levels of [l, l] describe 2^30 elements for any
+#: code that walks them), so sizes are checked while unpickling and the structure is walked
+#: once, counting shared objects every time they appear, before any of it is used.
+MAX_PICKLE_BYTES = 512 * 1024 * 1024
+MAX_ARRAY_BYTES = 256 * 1024 * 1024
+MAX_ELEMENTS = 20_000_000
+MAX_DEPTH = 32
+
+
+def _bounded_bytearray(*args):
+    if args and isinstance(args[0], int) and not 0 <= args[0] <= MAX_ARRAY_BYTES:
+        raise pickle.UnpicklingError(f"bytearray of {args[0]} bytes refused")
+    return bytearray(*args)
+
+
+def _bounded_reconstruct(factory):
+    def reconstruct(subtype, shape, dtype, *rest):
+        try:
+            n = int(np.prod([int(d) for d in shape], dtype=object))
+            item = np.dtype(dtype).itemsize if not isinstance(dtype, bytes) else 1
+        except (TypeError, ValueError, OverflowError):
+            raise pickle.UnpicklingError("array with a malformed shape refused") from None
+        if not 0 <= n * max(item, 1) <= MAX_ARRAY_BYTES:
+            raise pickle.UnpicklingError(f"array of {n} elements refused")
+        return factory(subtype, shape, dtype, *rest)
+
+    return reconstruct
+
+
 class SafeUnpickler(pickle.Unpickler):
-    """Rebuilds numpy arrays, numpy scalars and builtin containers only."""
+    """Rebuilds numpy arrays, numpy scalars and builtin containers only, of bounded size."""
 
     def find_class(self, module: str, name: str):
         if (module, name) in _ALLOWED:
-            return super().find_class(module, name)
+            obj = super().find_class(module, name)
+            if (module, name) == ("builtins", "bytearray"):
+                return _bounded_bytearray
+            if name == "_reconstruct":
+                return _bounded_reconstruct(obj)
+            return obj
         raise pickle.UnpicklingError(f"refused to load {module}.{name} (not data)")
+
+
+def check_size(data, limit: int = MAX_ELEMENTS, max_depth: int = MAX_DEPTH) -> None:
+    """Walk an unpickled structure once (iteratively), counting every element each time it is
+    reached; raise ValueError when it holds more than ``limit`` or nests deeper than
+    ``max_depth``. Arrays count their size and are not entered."""
+    count = 0
+    stack = [(data, 0)]
+    while stack:
+        obj, depth = stack.pop()
+        if depth > max_depth:
+            raise ValueError(f"nested deeper than {max_depth} levels")
+        if isinstance(obj, np.ndarray):
+            count += obj.size
+            if obj.dtype == object:
+                stack.extend((v, depth + 1) for v in obj.reshape(-1)[:limit])
+        elif isinstance(obj, dict):
+            count += len(obj)
+            stack.extend((v, depth + 1) for v in obj.values())
+        elif isinstance(obj, (list, tuple, set, frozenset)):
+            count += len(obj)
+            stack.extend((v, depth + 1) for v in obj)
+        else:
+            count += 1
+        if count > limit:
+            raise ValueError(f"holds more than {limit} elements")
 
 
 def safe_load(path: Path) -> dict:
     """Read a ScenarioNet pickle with ``SafeUnpickler``; every failure is a DualadError."""
     try:
+        size = path.stat().st_size
+        if size > MAX_PICKLE_BYTES:
+            raise DualadError(f"{path}: {size} bytes; at most {MAX_PICKLE_BYTES} are read")
         data = SafeUnpickler(io.BytesIO(path.read_bytes())).load()
+        check_size(data)
     except pickle.UnpicklingError as exc:
         raise DualadError(f"{path}: unsafe or damaged pickle: {exc}") from None
     except (OSError, EOFError, ValueError, TypeError, AttributeError, ImportError,
-            IndexError, KeyError) as exc:
+            IndexError, KeyError, MemoryError, RecursionError, OverflowError) as exc:
         raise DualadError(f"{path}: cannot read the pickle ({type(exc).__name__}: {exc})") from None
     if not isinstance(data, dict) or "tracks" not in data or "map_features" not in data:
         raise DualadError(f"{path}: not a ScenarioNet scenario (no 'tracks'/'map_features')")
+    _check_layout(data, path)
     return data
+
+
+def _check_layout(data: dict, path: Path) -> None:
+    """The containers the importer walks have the types ScenarioNet writes."""
+    for key, kind, name in (("tracks", dict, "a mapping of track id -> track"),
+                            ("map_features", dict, "a mapping of feature id -> feature"),
+                            ("metadata", dict, "a mapping"),
+                            ("dynamic_map_states", dict, "a mapping")):
+        v = data.get(key)
+        if v is None and key in ("metadata", "dynamic_map_states"):
+            continue
+        if not isinstance(v, kind):
+            raise DualadError(f"{path}: {key}: must be {name}, got {type(v).__name__}")
+    for tid, tr in data["tracks"].items():
+        if not isinstance(tr, dict) or not isinstance(tr.get("state"), dict):
+            raise DualadError(f"{path}: tracks[{str(tid)[:40]}]: must be a mapping with a "
+                              "'state' mapping")
+    for fid, f in data["map_features"].items():
+        if not isinstance(f, dict):
+            raise DualadError(f"{path}: map_features[{str(fid)[:40]}]: must be a mapping, got "
+                              f"{type(f).__name__}")
+    for sid, st in (data.get("dynamic_map_states") or {}).items():
+        if not isinstance(st, dict) or not isinstance(st.get("state") or {}, dict):
+            raise DualadError(f"{path}: dynamic_map_states[{str(sid)[:40]}]: must be a mapping")
 
 
 def _state(track: dict, key: str, path: Path, tid: str) -> np.ndarray:
     try:
         return np.asarray(track["state"][key], dtype=float)
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise DualadError(f"{path}: tracks[{tid}].state.{key}: missing or not numeric ({exc})") \
             from None
 
@@ -199,6 +290,9 @@ def import_file(path: Path, cfg: ImportConfig = ImportConfig()) -> Scenario:
     if ts.shape != (T,) or np.any(np.diff(ts) <= 0):
         raise DualadError(f"{path}: metadata.ts is not {T} increasing time stamps")
     t = ts - ts[0]
+    if pos.ndim != 2 or pos.shape[1] < 2 or not np.isfinite(pos[:, :2]).all():
+        raise DualadError(f"{path}: tracks[{sdc}].state.position: must be (T, 2+) finite "
+                          "numbers")
     ego_valid = _state(ego_raw, "valid", path, sdc).astype(bool).reshape(T)
     if not ego_valid.all():
         # The ego must exist at every step of a closed-loop log.
@@ -266,8 +360,13 @@ def import_file(path: Path, cfg: ImportConfig = ImportConfig()) -> Scenario:
     route = route_from_ego_path(MapIndex(map_data), ego.center_xy, ego.heading, cfg)
     lights = _traffic_lights(data.get("dynamic_map_states") or {}, {l.id for l in lanes}, T)
     sid = str(data.get("id", path.stem))
+    # nuPlan: ScenarioNet names a scenario by its nuPlan token (``id`` and
+    # ``metadata.scenario_token``); the token itself is the id, so that token lists such as the
+    # paper's Hard-55 (``select-hard --from-ids``) match the imported files.
+    token = meta.get("scenario_token") if dataset == "nuplan" else None
+    scenario_id = str(token or sid) if dataset == "nuplan" else f"{dataset}-{sid}"
     scenario = Scenario(
-        id=f"{dataset}-{sid}", scenario_type=f"{dataset}_log", timestamps=t, ego=ego,
+        id=scenario_id, scenario_type=f"{dataset}_log", timestamps=t, ego=ego,
         agents=agents, map=map_data, route_roadblock_ids=route, traffic_lights=lights,
         source=Source(dataset=f"{dataset} (ScenarioNet)", original_id=sid,
                       license=LICENSES.get(dataset, "see the source dataset's licence"),
