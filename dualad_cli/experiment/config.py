@@ -353,8 +353,8 @@ def config_from_mapping(data: Mapping[str, Any], where: str, base_dir: Path | No
         raise DualadError(f"{where}: {exc}") from None
 
 
-#: Largest experiment or set file read (bytes): a set of thousands of scenarios is ~100 kB.
-MAX_YAML_BYTES = 16 * 1024 * 1024
+#: Largest experiment or set file read (bytes): a set of 10,000 scenarios is ~1 MB.
+MAX_YAML_BYTES = 4 * 1024 * 1024
 
 
 class _NoAliasLoader(yaml.SafeLoader):

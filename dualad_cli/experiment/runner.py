@@ -378,7 +378,7 @@ def _check_resume(out: Path, cfg: RunConfig) -> dict | None:
 # --------------------------------------------------------------------------- executors
 
 
-def _init_worker() -> None:
+def _init_worker(parent_pid: int | None = None) -> None:
     """Pool worker start-up (spawn-safe): Ctrl-C is handled by the parent alone, which stops
     handing out jobs and keeps finished rows; the registry is imported once per process.
 
@@ -387,7 +387,7 @@ def _init_worker() -> None:
     They are set here as well for any process a job starts."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.update({k: "1" for k in _THREAD_ENV})
-    _exit_with_parent()
+    _exit_with_parent(parent_pid)
     from dualad_cli.planners.base import planner_names
 
     planner_names()
@@ -397,14 +397,17 @@ def _init_worker() -> None:
 PARENT_POLL_S = 0.5
 
 
-def _exit_with_parent() -> None:
+def _exit_with_parent(parent_pid: int | None = None) -> None:
     """End this worker soon after its parent dies (SIGKILL, a crash, SIGTERM without a
     handler): a daemon thread polls the parent pid and exits the process when it changes
     (the worker was re-parented). Without it, orphaned workers would run their queued jobs
-    into a results file nobody reads, and hold the CPU."""
+    into a results file nobody reads, and hold the CPU. ``parent_pid`` comes from the parent
+    itself: a worker still starting up when its parent died is re-parented already."""
     import threading
 
-    parent = os.getppid()
+    parent = parent_pid if parent_pid is not None else os.getppid()
+    if os.getppid() != parent:
+        os._exit(1)
 
     def watch() -> None:
         while True:
@@ -475,7 +478,7 @@ def _run_pool_inner(jobs: Sequence[Job], cfg: RunConfig, workers: int,
                     sink: Callable[[dict[str, str]], None], fn: Callable) -> None:
     pending_jobs = list(reversed(jobs))
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                               initializer=_init_worker)
+                               initializer=_init_worker, initargs=(os.getpid(),))
     in_flight: set[Future] = set()
     try:
         while pending_jobs or in_flight:

@@ -78,12 +78,13 @@ SIMULATION = SimulationBounds()
 
 
 # =================================================================================== reading
-def read_bounded(path: os.PathLike | str, bounds: FileBounds = FILE) -> bytes:
+def read_bounded(path: os.PathLike | str, bounds: FileBounds | None = None) -> bytes:
     """The bytes of a scenario file (decompressed for ``.gz``), refusing what it must not read.
 
     Raises BoundsError for a non-regular file or one over ``max_bytes`` (before or after
     decompression), FileNotFoundError / IsADirectoryError / OSError as ``open`` does.
     """
+    bounds = bounds or FILE
     # O_NONBLOCK: opening a FIFO for reading would otherwise wait for a writer.
     fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     with os.fdopen(fd, "rb") as fh:
