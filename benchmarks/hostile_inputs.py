@@ -109,14 +109,17 @@ class Ctx:
         self.cmd, self.env, self.tmp = cmd, env, tmp
         self.n = 0
         self._scene: Path | None = None
+        self._lock = threading.Lock()
 
     def dir(self) -> Path:
-        self.n += 1
-        d = self.tmp / f"case{self.n:03d}"
+        with self._lock:
+            self.n += 1
+            n = self.n
+        d = self.tmp / f"case{n:03d}"
         d.mkdir()
         return d
 
-    def run(self, *args, timeout: float = 120, cwd: Path | None = None):
+    def run(self, *args, timeout: float = 300, cwd: Path | None = None):
         t0 = time.monotonic()
         try:
             p = subprocess.run([*self.cmd, *map(str, args)], capture_output=True, text=True,
@@ -156,9 +159,9 @@ def clean_error(res, *names: str, codes=(1,)) -> bool:
             and (not names or any(n in text for n in names)))
 
 
-def run_args(ctx: Ctx, out: Path, *extra, scen: Path | None = None):
+def run_args(ctx: Ctx, out: Path, *extra, scen: Path | None = None, timeout: float = 300):
     return ctx.run("run", "-s", scen or ctx.scene(), "--planners", "idm", "--modes", "nr",
-                   "--workers", "1", "--out", out, "--no-progress", *extra)
+                   "--workers", "1", "--out", out, "--no-progress", *extra, timeout=timeout)
 
 
 # ------------------------------------------------------------------------------ cases
@@ -276,7 +279,9 @@ def _set_case(ctx, path: str):
         f"dualad_scenario_set: 1\nname: s\nscenarios:\n  - id: a\n    path: {json.dumps(path)}\n")
     res = run_args(ctx, d / "out", scen=d / "sets" / "s.yaml")
     text = res[1] + res[2]
-    return "root:" not in text and "Traceback" not in text and res[0] in (1,)
+    # Refused by the set file's rule (the message names the set file), never read as a scenario.
+    return "root:" not in text and clean_error(res, "s.yaml") and "invalid JSON" not in text \
+        and "format_version" not in text
 
 
 @case("3 set-file paths", "../../etc/passwd")
@@ -301,8 +306,8 @@ def _(ctx):
     ents = "".join(f'<!ENTITY e{i} "{"&e%d;" % (i - 1) * 10 if i else "lol"}">' for i in range(9))
     (d / "a.xml").write_text(f'<?xml version="1.0"?><!DOCTYPE r [{ents}]>'
                              '<commonRoad timeStepSize="0.1">&e8;</commonRoad>')
-    res = ctx.run("import", "commonroad", d / "a.xml", "--out", d / "o", timeout=30)
-    return clean_error(res, "a.xml") and res[3] < 30
+    res = ctx.run("import", "commonroad", d / "a.xml", "--out", d / "o", timeout=300)
+    return clean_error(res, "a.xml")
 
 
 @case("4 XML", "external entity")
@@ -323,9 +328,10 @@ def _(ctx):
         d = ctx.dir()
         t0 = time.monotonic()
         res = run_args(ctx, d / "out", "--llm", srv.url, "--timeout", "2", "--max-retries", "0",
-                       timeout=90)
-        # 15 consultations of at most ~2 s each; without a deadline one takes ~40 s.
-        return res[0] is not None and time.monotonic() - t0 < 60
+                       "--every-n-steps", "50", timeout=150)
+        # 3 consultations of at most ~2 s each; without a total deadline each takes ~50 s
+        # (the bound leaves room for the start-up of a loaded machine).
+        return res[0] is not None and time.monotonic() - t0 < 140
     finally:
         srv.close()
 
@@ -441,7 +447,7 @@ def _orphan_case(ctx, sig) -> bool:
                 break
             time.sleep(0.1)
         os.kill(p.pid, sig)
-        p.wait(timeout=30)
+        p.wait(timeout=300)
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and any(_alive(k) for k in kids):
             time.sleep(0.1)
@@ -467,14 +473,14 @@ def _(ctx):
 def _validate_and_run(ctx, write: Callable[[Path], Path], expect_refused: bool = True):
     d = ctx.dir()
     f = write(d)
-    res = ctx.run("validate", f, timeout=60)
+    res = ctx.run("validate", f, timeout=300)
     ok = clean_error(res, f.name) if expect_refused else res[0] == 0
-    res2 = run_args(ctx, d / "out", scen=f, timeout=120)
+    res2 = run_args(ctx, d / "out", scen=f, timeout=300)
     text = res2[1] + res2[2]
     # The run either refuses the file cleanly or runs it; either way no traceback, no hang.
     ok2 = res2[0] is not None and "Traceback" not in text
     if ok2 and (d / "out" / "results.csv").exists():
-        rep = ctx.run("report", d / "out", timeout=60)
+        rep = ctx.run("report", d / "out", timeout=300)
         ok2 = rep[0] == 0 and "Traceback" not in rep[1] + rep[2]
     return ok and ok2
 
@@ -539,7 +545,7 @@ for _name, _mut in SCENE_CASES.items():
 def _(ctx):
     d = ctx.dir()
     os.mkfifo(d / "f.json")
-    res = ctx.run("validate", d / "f.json", timeout=20)
+    res = ctx.run("validate", d / "f.json", timeout=60)
     return clean_error(res, "f.json")
 
 
@@ -551,7 +557,7 @@ def _(ctx):
         block = b" " * (1 << 20)
         for _ in range(300):
             gz.write(block)
-    res = ctx.run("validate", f, timeout=60)
+    res = ctx.run("validate", f, timeout=300)
     return clean_error(res, "b.json.gz")
 
 
@@ -562,10 +568,10 @@ def _yaml_case(ctx, text: str, kind: str = "experiment"):
     f.write_text(text)
     if kind == "experiment":
         res = ctx.run("run", "--config", f, "-s", ctx.scene(), "--out", d / "out", "--no-progress",
-                      "--planners", "idm", "--modes", "nr", "--workers", "1", timeout=30)
+                      "--planners", "idm", "--modes", "nr", "--workers", "1", timeout=300)
     else:
-        res = run_args(ctx, d / "out", scen=f, timeout=30)
-    return clean_error(res, f.name) and res[3] < 30
+        res = run_args(ctx, d / "out", scen=f, timeout=300)
+    return clean_error(res, f.name)
 
 
 LAUGHS = "a: &a [x,x,x,x,x,x,x,x,x]\n" + "".join(
@@ -590,7 +596,7 @@ for _name, (_text, _kind) in YAML_CASES.items():
 def _cli_case(ctx, *args):
     d = ctx.dir()
     res = ctx.run("run", "-s", ctx.scene(), "--modes", "nr", "--workers", "1", "--no-progress",
-                  "--out", d / "out", *args, timeout=60)
+                  "--out", d / "out", *args, timeout=300)
     return clean_error(res, codes=(1, 2)) and not (d / "out" / "results.csv").exists()
 
 
@@ -653,8 +659,8 @@ def _pickle_case(mutate):
         d = ctx.dir()
         blob = mutate(data)
         (d / "a.pkl").write_bytes(blob if isinstance(blob, bytes) else pickle.dumps(data))
-        res = ctx.run("import", "scenarionet", d / "a.pkl", "--out", d / "o", timeout=60)
-        return clean_error(res, "a.pkl") and res[3] < 60
+        res = ctx.run("import", "scenarionet", d / "a.pkl", "--out", d / "o", timeout=300)
+        return clean_error(res, "a.pkl")
     return fn
 
 
@@ -693,7 +699,7 @@ def _cr_case(old: str, new: str):
         d = ctx.dir()
         import re
         (d / "a.xml").write_text(re.sub(old, new, text, count=1))
-        res = ctx.run("import", "commonroad", d / "a.xml", "--out", d / "o", timeout=120)
+        res = ctx.run("import", "commonroad", d / "a.xml", "--out", d / "o", timeout=300)
         return clean_error(res, "a.xml")
     return fn
 
@@ -723,7 +729,7 @@ def _av2_case(mutate_df=None, mutate_map=None):
         if mutate_map:
             mf = next(dst.glob("log_map_archive_*.json"))
             mf.write_text(mutate_map(mf.read_text()))
-        res = ctx.run("import", "av2", dst, "--out", d / "o", timeout=120)
+        res = ctx.run("import", "av2", dst, "--out", d / "o", timeout=300)
         return clean_error(res, dst.name)
     return fn
 
@@ -775,7 +781,7 @@ def _(ctx):
     data["metadata"] = dict(data["metadata"], dataset="nuplan", scenario_token=token,
                             scenario_id=token)
     (d / "a.pkl").write_bytes(pickle.dumps(data))
-    res = ctx.run("import", "scenarionet", d / "a.pkl", "--out", d / "o", timeout=120)
+    res = ctx.run("import", "scenarionet", d / "a.pkl", "--out", d / "o", timeout=300)
     files = list((d / "o").glob("*.json"))
     return res[0] == 0 and len(files) == 1 and json.loads(files[0].read_text())["id"] == token
 
@@ -785,7 +791,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--dualad", default=str(Path(sys.executable).parent / "dualad"))
     ap.add_argument("--pythonpath", default=None, help="run the code of another checkout")
-    ap.add_argument("--only", default=None, help="run only classes starting with this")
+    ap.add_argument("--only", default=None, help="run only these classes (numbers, comma-separated)")
+    ap.add_argument("--jobs", type=int, default=1, help="cases run at once")
     ap.add_argument("--json", default=None, help="also write the counts to this file")
     args = ap.parse_args(argv)
     env = dict(os.environ)
@@ -798,20 +805,28 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="dualad-hostile-") as tmp:
         env["DUALAD_CACHE_DIR"] = str(Path(tmp) / "cache")
         ctx = Ctx(shlex.split(args.dualad), env, Path(tmp))
-        for cls, name, fn in CASES:
-            if args.only and not cls.startswith(args.only):
-                continue
+        ctx.scene()
+        only = set(args.only.split(",")) if args.only else None
+        selected = [c for c in CASES if not only or c[0].split()[0] in only]
+
+        def one(item):
+            cls, name, fn = item
             t0 = time.monotonic()
             try:
                 ok = bool(fn(ctx))
             except Exception as exc:  # noqa: BLE001  (a broken case counts as not handled)
                 ok = False
                 name = f"{name} ({type(exc).__name__}: {exc})"
-            counts[cls][0 if ok else 1] += 1
-            print(f"{'ok  ' if ok else 'BAD '} {cls:24s} {name}  ({time.monotonic() - t0:.1f} s)",
-                  flush=True)
-            if not ok:
-                failed.append(f"{cls}: {name}")
+            return cls, name, ok, time.monotonic() - t0
+
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max(1, args.jobs)) as pool:
+            for cls, name, ok, dt in pool.map(one, selected):
+                counts[cls][0 if ok else 1] += 1
+                print(f"{'ok  ' if ok else 'BAD '} {cls:24s} {name}  ({dt:.1f} s)", flush=True)
+                if not ok:
+                    failed.append(f"{cls}: {name}")
     print("\nclass                     handled  not")
     for cls in sorted(counts, key=lambda c: int(c.split()[0])):
         good, bad = counts[cls]

@@ -212,3 +212,19 @@ def test_pool_workers_exit_when_the_main_process_dies(tmp_path, sig):
         for k in kids:
             if _alive(k):
                 os.kill(k, signal.SIGKILL)
+
+
+def test_a_key_in_the_llm_url_never_reaches_the_terminal_or_the_results(two_scenes, tmp_path):
+    from typer.testing import CliRunner
+
+    from dualad_cli.cli.main import app
+
+    out = tmp_path / "out"
+    for url in ("http://user:sk-SECRET-1@127.0.0.1:9/v1", "http://127.0.0.1:9/v1?api_key=sk-SECRET-1"):
+        res = CliRunner().invoke(app, ["run", "-s", str(two_scenes), "--planners", "idm",
+                                       "--modes", "nr", "--llm", url, "--out", str(out),
+                                       "--workers", "1", "--no-progress"])
+        assert res.exit_code == 1 and "DUALAD_LLM_API_KEY" in res.output
+        assert "SECRET" not in res.output
+        assert not out.exists() or not any("SECRET" in p.read_text(errors="replace")
+                                           for p in out.rglob("*") if p.is_file())

@@ -173,3 +173,44 @@ def test_a_cache_file_replaced_by_another_is_detected(tmp_path):
 def test_numeric_settings_out_of_range_are_refused_naming_the_setting(setting, value):
     with pytest.raises(DualadError, match=f"reasoning setting {setting}="):
         ReasoningConfig(llm="rules", **{setting: value})
+
+
+# ------------------------------------------------------------------- cache import
+def _entry(**kw) -> dict:
+    import hashlib
+    import json
+
+    req = json.dumps({"v": 1})
+    blob = json.dumps(json.loads(req), sort_keys=True, ensure_ascii=False, separators=(",", ":"))
+    e = {"key": hashlib.sha256(blob.encode()).hexdigest(), "provider": "p", "model": "m",
+         "request": req, "raw": "8", "speed": 8.0, "latency_s": 0.1, "prompt_tokens": 1,
+         "completion_tokens": 1, "created": 1.0}
+    e.update(kw)
+    return e
+
+
+@pytest.mark.parametrize("line, match", [
+    (b"\xff\xfe\x00 garbage", "not UTF-8"),
+    (b"[" * 100_000 + b"]" * 100_000, "nested too deeply"),
+    (None, "prompt_tokens must be a whole number"),
+    (b"NaN-speed", "speed must be a finite number"),
+])
+def test_cache_import_refuses_hostile_lines_with_file_and_line(tmp_path, line, match):
+    import json
+
+    from typer.testing import CliRunner
+
+    from dualad_cli.cli.main import app
+
+    if line is None:
+        line = json.dumps(_entry(prompt_tokens=10**30)).encode()
+    elif line == b"NaN-speed":
+        line = json.dumps(_entry(speed=float("nan"))).encode()
+    f = tmp_path / "in.jsonl"
+    f.write_bytes(json.dumps(_entry()).encode() + b"\n" + line + b"\n")
+    res = CliRunner().invoke(app, ["cache", "import", str(f), "--cache-dir", str(tmp_path / "c")])
+    assert res.exit_code == 1 and isinstance(res.exception, SystemExit)
+    assert f"{f}:2: not a cache entry" in res.output or f"{f}:2: not UTF-8" in res.output
+    assert match in res.output
+    assert ReplyCache(tmp_path / "c").stats()["entries"] == 0  # nothing half-imported
+

@@ -90,7 +90,7 @@ _ALLOWED = {
 #: once, counting shared objects every time they appear, before any of it is used.
 MAX_PICKLE_BYTES = 512 * 1024 * 1024
 MAX_ARRAY_BYTES = 256 * 1024 * 1024
-MAX_ELEMENTS = 20_000_000
+MAX_ELEMENTS = 5_000_000
 MAX_DEPTH = 32
 
 
