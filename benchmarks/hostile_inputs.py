@@ -391,19 +391,22 @@ def _(ctx):
 # 8. two runs, one --out -------------------------------------------------------------------
 @case("8 results lock", "second run on the same --out")
 def _(ctx):
-    srv = Server("ok", delay=0.3)
+    # The first run's model call hangs until the second run has had its say.
+    srv = Server("ok", delay=600)
     try:
         d = ctx.dir()
         first = ctx.popen("run", "-s", ctx.scene(), "--planners", "idm", "--modes", "nr",
                           "--workers", "1", "--out", d / "out", "--no-progress", "--llm", srv.url,
-                          "--cache-mode", "off")
-        for _ in range(200):
-            if (d / "out" / "run.yaml").exists():
+                          "--cache-mode", "off", "--timeout", "900")
+        for _ in range(3000):
+            if srv.hits:
                 break
             time.sleep(0.1)
-        res = run_args(ctx, d / "out", "--llm", srv.url, "--cache-mode", "off")
-        first.wait(timeout=300)
-        return clean_error(res, str(d / "out")) and len(_rows(d / "out")) == 1
+        res = run_args(ctx, d / "out", "--llm", "rules")
+        os.killpg(first.pid, signal.SIGKILL)
+        first.wait(timeout=60)
+        second_wrote = len(_rows(d / "out")) > 0
+        return clean_error(res, str(d / "out")) and not second_wrote
     finally:
         srv.close()
 

@@ -53,7 +53,9 @@ def test_hard_set_records_rule_scores_and_relative_paths_and_round_trips(tmp_pat
                                                                ("c", "../suite/c.json", 0.4)]
     assert back.selection["planner"] == "idm" and back.selection["score"] == "r-cls"
     assert (back.suite_version, back.seed) == ("1", 7)
-    resolved = resolve_scenarios([out])
+    with pytest.raises(DualadError, match="outside the set file's folder"):
+        resolve_scenarios([out])  # ../suite climbs out of the set's folder: only with the flag
+    resolved = resolve_scenarios([out], allow_outside=True)
     assert resolved.files == ((data / "b.json").resolve(), (data / "c.json").resolve())
     assert resolved.expected_ids == {(data / "b.json").resolve(): "b", (data / "c.json").resolve(): "c"}
 

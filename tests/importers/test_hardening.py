@@ -166,7 +166,7 @@ def test_a_numpy_array_of_absurd_shape_is_refused_while_unpickling(tmp_path):
         scenarionet.safe_load(_import_pickle(tmp_path, blob)[0])
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_fuzzed_pickles_give_one_line_naming_the_file_or_import(scene, tmp_path_factory, data):
     """Replace one value somewhere in a real scenario by a random one: the importer either

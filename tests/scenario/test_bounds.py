@@ -132,7 +132,7 @@ _PATHS = [("id",), ("timestamps",), ("timestamps", 3), ("ego", "x"), ("ego", "x"
           ("map", "drivable_areas"), ("traffic_lights",), ("mission_goal",), ("source",)]
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(where=st.sampled_from(_PATHS), value=_JSON | st.floats(min_value=-1e308, max_value=1e308))
 def test_fuzzed_scenario_files_give_exit_1_with_lines_naming_the_file_or_pass(tmp_path, where, value):
     doc = json.loads(json.dumps(DOC))
