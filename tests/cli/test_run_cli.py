@@ -119,8 +119,12 @@ def test_select_hard_from_results_then_run_exactly_that_set(run_dir, tmp_path):
     sset = load_set_file(set_file)
     assert [(e.id, e.score) for e in sset.entries] == [(worst, rows[worst])]
     assert sset.selection["planner"] == "log-replay" and sset.selection["score"] == "nr-cls"
+    # The set lies in another folder than the scenes: running it needs the explicit flag.
     res = invoke("run", "-s", set_file, "--planners", "idm", "--modes", "nr", "--workers", 1,
                  "--out", tmp_path / "o", "--no-progress")
+    assert res.exit_code == 1 and "--allow-outside-set-paths" in res.output
+    res = invoke("run", "-s", set_file, "--planners", "idm", "--modes", "nr", "--workers", 1,
+                 "--out", tmp_path / "o", "--no-progress", "--allow-outside-set-paths")
     assert res.exit_code == 0, res.output
     assert [r["scenario_id"] for r in load_results(tmp_path / "o")] == [worst]
 
