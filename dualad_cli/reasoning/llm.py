@@ -27,7 +27,19 @@ from dualad_cli.reasoning.ratelimit import RateLimiter
 
 
 class LLMError(DualadError):
-    """A model call that failed after its retries (transport, HTTP status, malformed body)."""
+    """A model call that failed after its retries (transport, HTTP status, malformed body).
+
+    ``attempts`` is the number of HTTP requests sent for it (the first one and the retries),
+    so that a failed call is counted in ``llm_requests`` / ``llm_retries`` like a good one.
+    """
+
+    def __init__(self, message: str, attempts: int = 0):
+        super().__init__(message)
+        self.attempts = attempts
+
+
+class _Deadline(Exception):
+    """The total time of one request ran out (raised between two chunks of the body)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,11 +125,36 @@ CUSTOM_KEY_ENV = "DUALAD_LLM_API_KEY"
 RETRY_STATUS = frozenset({408, 409, 429}) | frozenset(range(500, 600))
 
 
+def check_base_url(spec: str) -> None:
+    """Refuse a base URL that carries credentials or a query (DualadError).
+
+    ``http://user:KEY@host/v1?api_key=KEY`` would put the key into every recorded form of the
+    run (results, summaries, run.yaml, the terminal) and would not even reach the server as a
+    key (user info is sent as Basic auth, the query ends up in the middle of the path). The
+    message shows the URL without them and names the environment variable to use instead.
+    Specs that are not URLs pass.
+    """
+    if not spec.startswith(("http://", "https://")):
+        return
+    p = urlsplit(spec)
+    if p.username is not None or p.password is not None or "@" in p.netloc or p.query \
+            or p.fragment:
+        raise DualadError(
+            f"--llm {public_url(spec)}: the URL holds user info, a query or a fragment; "
+            f"credentials do not belong in the URL (they would be recorded in the results): "
+            f"pass the key in the environment variable {CUSTOM_KEY_ENV} (sent as a Bearer "
+            f"token) and give the plain base URL")
+
+
 def public_url(url: str) -> str:
     """A base URL without user info, query or fragment: safe for labels, caches and logs."""
     p = urlsplit(url)
     host = p.hostname or ""
-    netloc = f"{host}:{p.port}" if p.port else host
+    try:
+        port = p.port
+    except ValueError:  # a port that is not a number: shown without it
+        port = None
+    netloc = f"{host}:{port}" if port else host
     return urlunsplit((p.scheme, netloc, p.path.rstrip("/"), "", ""))
 
 
@@ -162,36 +199,72 @@ class OpenAICompatible:
             body["seed"] = req.seed
         return body
 
+    def _post(self, url: str, body: dict) -> tuple[httpx.Response, bytes]:
+        """One request with a total deadline of ``timeout_s`` seconds.
+
+        httpx's timeout bounds each read, so a server sending one byte every half second
+        would hold a request forever; the body is read in chunks and the request given up
+        (``_Deadline``) once ``timeout_s`` has passed since it was sent, each read waiting at
+        most for the time that is left.
+        """
+        deadline = time.monotonic() + self.settings.timeout_s
+        req = self._client.build_request("POST", url, json=body, headers=self._headers())
+        resp = self._client.send(req, stream=True)
+        try:
+            chunks = []
+            timeouts = req.extensions.get("timeout")
+            for chunk in resp.iter_raw():
+                chunks.append(chunk)
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise _Deadline()
+                if isinstance(timeouts, dict):  # read per chunk by the transport
+                    timeouts["read"] = left
+            if time.monotonic() > deadline:
+                raise _Deadline()
+            raw = b"".join(chunks)
+        finally:
+            resp.close()
+        return resp, raw
+
     def complete(self, request: ChatRequest) -> ChatReply:
         url = f"{self.base_url.rstrip('/')}/chat/completions"
         where = f"{self.provider} model {self.model!r} at {public_url(self.base_url)}"
         body = self._body(request)
         last = "no attempt"
         t0 = time.perf_counter()
+        attempts = 0
         for attempt in range(self.settings.max_retries + 1):
             wait = min(self.settings.backoff_s * 2 ** attempt, self.settings.max_backoff_s)
+            attempts += 1
             try:
                 if self.limiter is not None:
                     with self.limiter.slot():
-                        resp = self._client.post(url, json=body, headers=self._headers())
+                        resp, raw = self._post(url, body)
                 else:
-                    resp = self._client.post(url, json=body, headers=self._headers())
-            except httpx.TimeoutException:
+                    resp, raw = self._post(url, body)
+            except (httpx.TimeoutException, _Deadline):
                 last = f"timed out after {self.settings.timeout_s:g} s"
             except httpx.TransportError as exc:
                 last = f"connection failed ({exc.__class__.__name__})"
             else:
+                resp = httpx.Response(resp.status_code, headers=resp.headers, content=raw,
+                                      request=resp.request)
                 if resp.status_code == 200:
-                    return _read_reply(resp, where, time.perf_counter() - t0, attempt)
+                    try:
+                        return _read_reply(resp, where, time.perf_counter() - t0, attempt)
+                    except LLMError as exc:
+                        raise LLMError(str(exc), attempts) from None
                 last = f"HTTP {resp.status_code}"
                 if resp.status_code not in RETRY_STATUS:
-                    raise LLMError(f"{where}: {last}: {_error_text(resp)}")
+                    raise LLMError(f"{where}: {last}: {_error_text(resp)}", attempts)
                 after = retry_after(resp.headers.get("Retry-After"))
                 if after is not None:
                     wait = min(after, self.settings.max_backoff_s)
             if attempt < self.settings.max_retries:
                 self.sleep(wait)
-        raise LLMError(f"{where}: {last} (after {self.settings.max_retries + 1} attempts)")
+        raise LLMError(f"{where}: {last} (after {self.settings.max_retries + 1} attempts)",
+                       attempts)
 
 
 def retry_after(value: str | None, now: float | None = None) -> float | None:
@@ -255,8 +328,9 @@ def make_http_model(spec: str, model: str | None, settings: HttpSettings,
     """Build the client for ``openai:<m>``, ``zhipu:<m>`` or a base URL; checks the key exists."""
     name, model = split_spec(spec, model)
     if name.startswith(("http://", "https://")):
+        check_base_url(name)
         if not urlsplit(name).hostname:
-            raise DualadError(f"--llm {spec!r}: not a valid base URL")
+            raise DualadError(f"--llm {public_url(spec)!r}: not a valid base URL")
         return OpenAICompatible(public_url(name), model or "default", name, CUSTOM_KEY_ENV,
                                 settings, limiter)
     if name not in ENDPOINTS:

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from dualad_cli.scenario.bounds import scenario_problems
 from dualad_cli.scenario.format import (
     AGENT_FIELDS,
     AGENT_KEYS,
@@ -342,7 +343,7 @@ def decode(doc: Any, file: str) -> tuple[Scenario | None, list[Problem]]:
 
     if r.problems:
         return None, r.problems
-    return Scenario(
+    scenario = Scenario(
         id=sid,
         scenario_type=scenario_type,
         timestamps=timestamps,
@@ -355,7 +356,10 @@ def decode(doc: Any, file: str) -> tuple[Scenario | None, list[Problem]]:
         tags=tags,
         mission_goal=goal,
         future=future,
-    ), []
+    )
+    # Bounds beyond the structure (ids, physical ranges, geometry): scenario/bounds.py.
+    problems = scenario_problems(scenario, file)
+    return (None, problems) if problems else (scenario, [])
 
 
 def _decode_source(r: _Reader, doc: dict) -> Source | None:
