@@ -99,6 +99,10 @@ def run(
     requests_per_minute: Optional[float] = typer.Option(None, help="Model requests per minute, across workers (default unlimited)."),
     max_retries: Optional[int] = typer.Option(None, help="Retries of a failed model request (default 3)."),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="On resume, run failed jobs again."),
+    save_rollouts: Optional[bool] = typer.Option(
+        None, "--save-rollouts/--no-save-rollouts",
+        help="Save each job's rollout under DIR/rollouts (for `dualad plot`). Default: on for "
+             "grids of at most 300 jobs, off beyond."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar on stderr."),
 ) -> None:
     """Run closed-loop jobs (scenario x planner x llm x mode) and write the score tables.
@@ -122,6 +126,7 @@ def run(
         seed=decoding("seed", seed, "decoding-int"),
         paper_settings=paper_settings, timeout_s=timeout_s, max_concurrency=max_concurrency,
         requests_per_minute=requests_per_minute, max_retries=max_retries,
+        save_rollouts=save_rollouts,
     )
     with job_progress(progress) as callbacks:
         result = run_experiment(cfg, retry_failed=retry_failed, **callbacks)

@@ -136,6 +136,9 @@ class RunConfig:
     reasoning: ReasoningSettings = field(default_factory=ReasoningSettings)
     #: Free text copied into run.yaml (what the experiment reproduces).
     description: str = ""
+    #: Save every job's rollout under ``out/rollouts`` (``rollout_store``); None = only when the
+    #: grid has at most ``rollout_store.AUTO_MAX_JOBS`` jobs. Never changes a score.
+    save_rollouts: bool | None = None
 
     def __post_init__(self) -> None:
         # Accept lists and mode strings from callers; store tuples of Mode (hashable, frozen).
@@ -197,6 +200,7 @@ class RunConfig:
             "workers": self.workers,
             "out": self.out,
             "paper_settings": self.reasoning.paper,
+            "save_rollouts": self.save_rollouts,
         }
         out.update({key: rs[field] for key, (field, _kind, _fp) in _REASONING_KEYS.items()
                     if key != "paper_settings"})
@@ -222,7 +226,7 @@ class RunConfig:
 
 
 _TOP_KEYS = ("description", "scenarios", "planners", "llms", "encoders", "modes", "controller",
-             "workers", "out")
+             "workers", "out", "save_rollouts")
 #: Experiment keys (and ``dualad run`` flags, with dashes) of the upper layer:
 #: key -> (ReasoningSettings field, value kind, part of the run fingerprint).
 #: Kinds: str, int, float, bool, and "decoding" (a number or ``provider``; YAML null = provider).
@@ -323,6 +327,7 @@ def config_from_mapping(data: Mapping[str, Any], where: str, base_dir: Path | No
     if "modes" in kw:
         kw["modes"] = [parse_mode(m, f"{where}: modes") for m in kw["modes"]]
     kinds = {"controller": "str", "description": "str", "out": "str", "workers": "int",
+             "save_rollouts": "bool",
              **{k: kind for k, (_f, kind, _fp) in _REASONING_KEYS.items()}}
     for key, kind in kinds.items():
         if key not in data:

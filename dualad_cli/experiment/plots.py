@@ -48,6 +48,23 @@ def _fill(ax, geom, **kw) -> None:
             ax.fill(x, y, **kw)
 
 
+def draw_map(ax, scenario: Scenario, index: MapIndex, style: PlotStyle = PlotStyle()) -> None:
+    """The map layers under a scene: drivable area, route lanes, crosswalks, lane edges and
+    centre lines (z-orders 0-2, so agents and paths drawn later lie on top)."""
+    _fill(ax, index.drivable_area, color=style.drivable, lw=0, zorder=0)
+    route = set(index.route_lanes(scenario.route_roadblock_ids))
+    for i, poly in enumerate(index.lane_polygons):
+        if i in route:
+            _fill(ax, poly, color=style.route, lw=0, zorder=1)
+    for cw in scenario.map.crosswalks:
+        ax.fill(*np.asarray(cw).T, color=style.crosswalk, lw=0, zorder=1)
+    for lane in scenario.map.lanes:
+        edge = style.connector_edge if lane.is_connector else style.lane_edge
+        for b in (lane.left_boundary, lane.right_boundary):
+            ax.plot(*b.T, color=edge, lw=0.5, zorder=2)
+        ax.plot(*lane.centerline.T, color=style.centerline, lw=0.4, ls="--", zorder=2)
+
+
 def plot_scenario(scenario: Scenario, path: str | Path, rollout: Rollout | None = None,
                   map_index: MapIndex | None = None, *, step: int = 0,
                   style: PlotStyle = PlotStyle()) -> Path:
@@ -67,18 +84,7 @@ def plot_scenario(scenario: Scenario, path: str | Path, rollout: Rollout | None 
     path.parent.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=style.size, dpi=style.dpi)
     try:
-        _fill(ax, index.drivable_area, color=style.drivable, lw=0, zorder=0)
-        route = set(index.route_lanes(scenario.route_roadblock_ids))
-        for i, poly in enumerate(index.lane_polygons):
-            if i in route:
-                _fill(ax, poly, color=style.route, lw=0, zorder=1)
-        for cw in scenario.map.crosswalks:
-            ax.fill(*np.asarray(cw).T, color=style.crosswalk, lw=0, zorder=1)
-        for lane in scenario.map.lanes:
-            edge = style.connector_edge if lane.is_connector else style.lane_edge
-            for b in (lane.left_boundary, lane.right_boundary):
-                ax.plot(*b.T, color=edge, lw=0.5, zorder=2)
-            ax.plot(*lane.centerline.T, color=style.centerline, lw=0.4, ls="--", zorder=2)
+        draw_map(ax, scenario, index, style)
         tr = scenario.agents
         colours = dict(style.kinds)
         v = tr.valid[step]
@@ -134,4 +140,4 @@ def plot_scenario(scenario: Scenario, path: str | Path, rollout: Rollout | None 
     return path
 
 
-__all__ = ["PlotStyle", "plot_scenario"]
+__all__ = ["PlotStyle", "draw_map", "plot_scenario"]

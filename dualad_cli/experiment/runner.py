@@ -31,7 +31,8 @@ import yaml
 
 import dualad_cli
 from dualad_cli.errors import DualadError
-from dualad_cli.experiment import tables
+from dualad_cli.experiment import rollout_store, tables
+from dualad_cli.experiment import sets as set_names
 from dualad_cli.experiment.config import NO_LLM, RunConfig
 from dualad_cli.experiment.scenario_sets import ResolvedScenarios, resolve_scenarios, suite_version
 from dualad_cli.sim.state import Mode
@@ -80,6 +81,8 @@ class ScenarioInfo:
     path: str
     id: str
     scenario_type: str
+    #: The sets this file came from (``experiment.sets``).
+    sets: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,6 +96,10 @@ class Job:
     llm: str
     encoder: str
     mode: Mode
+    #: The sets the scenario belongs to (the row's ``sets`` column; not part of the key).
+    sets: tuple[str, ...] = ()
+    #: Where to save the rollout (``rollout_store``); None = not saved.
+    rollout_file: str | None = None
 
     @property
     def key(self) -> Key:
@@ -124,14 +131,14 @@ def scan_scenarios(resolved: ResolvedScenarios) -> tuple[list[ScenarioInfo], lis
             raise DualadError(f"{f}: id: scenario id {sc.id!r} is also used by {by_id[sc.id]}; "
                               "results are keyed by id, so ids must be unique in a run")
         by_id[sc.id] = str(f)
-        infos.append(ScenarioInfo(str(f), sc.id, sc.scenario_type))
+        infos.append(ScenarioInfo(str(f), sc.id, sc.scenario_type, resolved.file_sets.get(f, ())))
     return infos, invalid
 
 
 def plan_jobs(cfg: RunConfig, scenarios: Sequence[ScenarioInfo], planners: Sequence[str]) -> list[Job]:
     """The full grid, scenario-major so a partial run covers every variant of early scenarios."""
     return [
-        Job(s.path, s.id, s.scenario_type, p, llm, enc, mode)
+        Job(s.path, s.id, s.scenario_type, p, llm, enc, mode, s.sets)
         for s in scenarios
         for p in planners
         for llm, enc in cfg.variants()
@@ -169,6 +176,14 @@ def _fmt(value: object) -> str:
     return str(value)
 
 
+def job_meta(job: Job, row: Mapping[str, object]) -> dict[str, object]:
+    """What a saved rollout records about its job (the key, the sets, the score)."""
+    return {"scenario_id": job.scenario_id, "scenario_type": job.scenario_type,
+            "scenario_file": job.scenario_file, "planner": job.planner, "llm": job.llm,
+            "encoder": job.encoder, "mode": job.mode.value, "sets": list(job.sets),
+            "score": row.get("score")}
+
+
 def run_job(job: Job, cfg: RunConfig) -> dict[str, str]:
     """Run one job and return its results row (CSV-ready strings). Never raises an Exception."""
     t0 = time.perf_counter()
@@ -176,6 +191,7 @@ def run_job(job: Job, cfg: RunConfig) -> dict[str, str]:
         "scenario_id": job.scenario_id, "scenario_type": job.scenario_type, "planner": job.planner,
         "llm": job.llm, "encoder": job.encoder, "mode": job.mode.value, "status": tables.STATUS_OK,
         "failure_reason": "", "score": None, "scenario_file": job.scenario_file,
+        set_names.SETS_COLUMN: set_names.join_sets(job.sets),
     }
     planner = None
     try:
@@ -200,10 +216,14 @@ def run_job(job: Job, cfg: RunConfig) -> dict[str, str]:
         protected = set(BASE_COLUMNS) | set(LLM_COLUMNS) | set(TAIL_COLUMNS) | set(result.metrics)
         for k, v in result.stats.items():
             row[k if k not in protected else f"stat_{k}"] = float(v)
+        if job.rollout_file is not None:
+            rollout_store.save_rollout(job.rollout_file, ro, planner, job_meta(job, row))
     except Exception as exc:  # noqa: BLE001  (a job failure is data, not a crash)
         row["status"] = tables.STATUS_FAILED
         row["score"] = None
         row["failure_reason"] = _one_line(f"{type(exc).__name__}: {exc}")
+        if job.rollout_file is not None:
+            rollout_store.discard(job.rollout_file)  # never leave an earlier job's rollout
     stats_fn = getattr(planner, "llm_stats", None)
     if callable(stats_fn):
         try:
@@ -278,6 +298,17 @@ class ResultsStore:
             for k in keys:
                 self.rows.pop(k, None)
             self._reopen(rewrite=True)
+
+    def update_column(self, column: str, cells: Mapping[Key, str]) -> None:
+        """Set one column of stored rows (the file is rewritten once when anything changes)."""
+        cells = {k: v for k, v in cells.items() if k in self.rows}
+        if not cells:
+            return
+        if column not in self.columns:
+            self.columns.append(column)
+        for k, v in cells.items():
+            self.rows[k][column] = v
+        self._reopen(rewrite=True)
 
     def append(self, row: Mapping[str, str]) -> None:
         new = [c for c in row if c not in self.columns]
@@ -492,18 +523,29 @@ def run_experiment(cfg: RunConfig, *, progress: ProgressFn | None = None,
                           f"registered: {', '.join(registered)}")
     old = _check_resume(out, cfg)
     resolved = resolve_scenarios(cfg.scenarios)
+    digests = {n: set_names.members_digest(m) for n, m in resolved.set_members.items()
+               if n != set_names.NO_SET}
+    set_names.check_resume(old, digests, out / RUN_FILE)
     scenarios, invalid = scan_scenarios(resolved)
     if not scenarios:
         raise DualadError("no valid scenarios to run" + (f" ({len(invalid)} invalid)" if invalid else ""))
     jobs = plan_jobs(cfg, scenarios, planners)
+    save = rollout_store.should_save(cfg.save_rollouts, len(jobs))
+    if save:
+        jobs = [replace(j, rollout_file=str(rollout_store.rollout_path(out, j.key))) for j in jobs]
 
     out.mkdir(parents=True, exist_ok=True)
     record = _run_record(cfg, out, resolved, planners)
     if old is not None:
         record = _merge_run_record(old, record)
+    record = set_names.record_sets(record, old, digests)
+    record["rollouts_saved"] = save
     (out / RUN_FILE).write_text(yaml.safe_dump(record, sort_keys=False), encoding="utf-8")
 
-    store = ResultsStore(out / RESULTS_FILE, first_columns=metric_names())
+    store = ResultsStore(out / RESULTS_FILE, first_columns=(set_names.SETS_COLUMN, *metric_names()))
+    # Rows of earlier invocations gain the sets of this one that hold their scenario.
+    store.update_column(set_names.SETS_COLUMN, set_names.relabel(
+        store.rows, {s.id: s.sets for s in scenarios}, record["sets"]))
     if retry_failed:
         store.drop(store.failed() & {j.key for j in jobs})
     done_keys = store.finished()

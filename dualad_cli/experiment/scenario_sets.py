@@ -17,6 +17,7 @@ from typing import Any, Sequence
 import yaml
 
 from dualad_cli.errors import DualadError
+from dualad_cli.experiment import sets as set_names
 from dualad_cli.experiment.config import read_yaml
 
 #: Format tag and version written at the top of every set file.
@@ -70,13 +71,17 @@ class ResolvedScenarios:
     """The scenario files a run covers, in a stable order.
 
     ``expected_ids`` maps a file to the id a set file promised for it (checked on load);
-    ``missing`` holds set entries that no file provides.
+    ``missing`` holds set entries that no file provides. ``file_sets`` maps a file to the names
+    of the sets it came from (``experiment.sets``), ``set_members`` a set name to its members
+    as the set names them (ids of a set file, missing ones included; file names in a folder).
     """
 
     files: tuple[Path, ...]
     expected_ids: dict[Path, str] = field(default_factory=dict)
     missing: tuple[str, ...] = ()
     sources: tuple[str, ...] = ()
+    file_sets: dict[Path, tuple[str, ...]] = field(default_factory=dict)
+    set_members: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
 
 def default_suite_dir() -> Path | None:
@@ -222,6 +227,7 @@ def resolve_scenarios(specs: Sequence[str | Path]) -> ResolvedScenarios:
     Raises DualadError for a path that does not exist or when nothing is left to run.
     """
     sources = tuple(str(s) for s in specs)
+    builtin = not specs
     if not specs:
         suite = default_suite_dir()
         if suite is None:
@@ -233,25 +239,51 @@ def resolve_scenarios(specs: Sequence[str | Path]) -> ResolvedScenarios:
     expected: dict[Path, str] = {}
     missing: list[str] = []
     suite_dir: Path | None = None
+    file_sets: dict[Path, list[str]] = {}
+    members: dict[str, list[str]] = {}
+    named_by: dict[str, Path] = {}
+
+    def add_to_set(name: str, spec: Path, new_files: list[Path], member_names: list[str]) -> None:
+        # One name, one set: two different folders or set files of the same name would mix.
+        if name != set_names.NO_SET:
+            first = named_by.setdefault(name, spec.resolve())
+            if first != spec.resolve():
+                raise DualadError(f"{spec}: another --scenarios value ({first}) gives a set of the "
+                                  f"same name {name!r}; rename one of them")
+        for f in new_files:
+            file_sets.setdefault(f, [])
+            if name not in file_sets[f]:
+                file_sets[f].append(name)
+        members.setdefault(name, []).extend(member_names)
+
     for spec in specs:
         p = Path(spec)
         if p.is_dir():
-            files.extend(f.resolve() for f in scenario_files_in(p))
+            found = [f.resolve() for f in scenario_files_in(p)]
+            files.extend(found)
+            root = p.resolve()
+            add_to_set(set_names.set_name_of(p, kind="builtin" if builtin else "folder"), p, found,
+                       [f.relative_to(root).as_posix() for f in found])
         elif p.is_file() and is_set_file(p):
             sset = load_set_file(p)
             missing.extend(sset.missing)
             needs_suite = any(e.path and not (p.parent / e.path).is_file() for e in sset.entries)
             if needs_suite and suite_dir is None:
                 suite_dir = default_suite_dir()
+            found = []
             for e in sset.entries:
                 f = _entry_file(e, p, suite_dir)
                 if f is None:
                     missing.append(e.id)
                 else:
                     files.append(f)
+                    found.append(f)
                     expected[f] = e.id
+            add_to_set(set_names.set_name_of(p, kind="set-file"), p, found,
+                       [e.id for e in sset.entries] + list(sset.missing))
         elif p.is_file():
             files.append(p.resolve())
+            add_to_set(set_names.NO_SET, p, [p.resolve()], [p.resolve().name])
         else:
             raise DualadError(f"{p}: no such scenario file, directory or set file")
     unique: list[Path] = []
@@ -260,7 +292,9 @@ def resolve_scenarios(specs: Sequence[str | Path]) -> ResolvedScenarios:
         if f not in seen:
             seen.add(f)
             unique.append(f)
-    return ResolvedScenarios(tuple(unique), expected, tuple(dict.fromkeys(missing)), sources)
+    return ResolvedScenarios(tuple(unique), expected, tuple(dict.fromkeys(missing)), sources,
+                             {f: tuple(v) for f, v in file_sets.items()},
+                             {k: tuple(v) for k, v in members.items()})
 
 
 def read_id_list(path: str | Path) -> list[str]:

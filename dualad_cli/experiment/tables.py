@@ -6,8 +6,9 @@ nuPlan drops failed simulations from that mean. We report that number over compl
 count of failed jobs beside it, and a second score that counts every failed job as 0, so a
 planner cannot look better by failing on its hardest scenarios.
 
-summary.csv is long form, one row per (planner, llm, encoder, mode, scenario_type), with
-``scenario_type = "all"`` for the whole set. summary.md shows the wide tables: per planner the bare
+Every table groups by scenario set (``experiment.sets``): a row of results.csv counts once in
+each set its ``sets`` column names. summary.csv is long form, one row per (set, planner, llm,
+encoder, mode, scenario_type), with ``scenario_type = "all"`` for the whole set. summary.md shows the wide tables: per planner the bare
 row, then one row per (llm, encoder), NR-CLS and R-CLS side by side, each with its delta to the
 bare planner (the improvement the paper reports); then the same per scenario type.
 """
@@ -23,6 +24,7 @@ from typing import Iterable, Mapping, Sequence
 import pandas as pd
 from rich.table import Table
 
+from dualad_cli.experiment.sets import NO_SET, SET_COLUMN, SETS_COLUMN, expand_sets
 from dualad_cli.sim.state import Mode
 
 #: Papers print nuPlan scores (in [0, 1]) on a 0-100 scale.
@@ -36,7 +38,9 @@ NO_LLM = "none"
 STATUS_OK = "ok"
 STATUS_FAILED = "failed"
 VARIANT_KEYS = ("planner", "llm", "encoder")
-GROUP_KEYS = VARIANT_KEYS + ("mode", "scenario_type")
+#: The scenario set of an expanded row (``experiment.sets.expand_sets``).
+SET_KEY = SET_COLUMN
+GROUP_KEYS = (SET_KEY,) + VARIANT_KEYS + ("mode", "scenario_type")
 SUMMARY_COLUMNS = GROUP_KEYS + ("scenarios", "completed", "failed", "score", "score_failed_as_0")
 MODE_LABEL = {Mode.NON_REACTIVE.value: "NR-CLS", Mode.REACTIVE.value: "R-CLS"}
 
@@ -51,14 +55,19 @@ class Summary:
 
 
 def _frame(rows: Sequence[Mapping[str, object]]) -> pd.DataFrame:
-    cols = ["scenario_id", "scenario_type", *VARIANT_KEYS, "mode", "status", "score"]
+    """The rows as a frame, one row per (job, set): a scenario in two sets counts in both."""
+    cols = ["scenario_id", "scenario_type", *VARIANT_KEYS, "mode", "status", "score", SETS_COLUMN]
     df = pd.DataFrame([{c: r.get(c, "") for c in cols} for r in rows], columns=cols)
     for c in cols:
         if c != "score":
             df[c] = df[c].fillna("").astype(str)
     df["score"] = pd.to_numeric(df["score"], errors="coerce")
     df["ok"] = df["status"] == STATUS_OK
-    return df
+    return expand_sets(df)
+
+
+#: The frame every table reads: one row per (job, set), ``ok`` and numeric ``score`` added.
+results_frame = _frame
 
 
 def _aggregate(df: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
@@ -79,13 +88,13 @@ def _aggregate(df: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
 def summarize(rows: Sequence[Mapping[str, object]]) -> Summary:
     """Aggregate results rows (as read from results.csv) into the summary tables."""
     df = _frame(rows)
-    base = list(VARIANT_KEYS) + ["mode"]
+    base = [SET_KEY, *VARIANT_KEYS, "mode"]
     overall = _aggregate(df, base).assign(scenario_type=ALL_TYPES)
     per_type = _aggregate(df, base + ["scenario_type"])
     long = pd.concat([overall, per_type], ignore_index=True)[list(SUMMARY_COLUMNS)] if len(df) else \
         pd.DataFrame(columns=list(SUMMARY_COLUMNS))
-    return Summary(long=long, wide=_widen(overall, list(VARIANT_KEYS)),
-                   by_type=_widen(per_type, list(VARIANT_KEYS) + ["scenario_type"]))
+    return Summary(long=long, wide=_widen(overall, [SET_KEY, *VARIANT_KEYS]),
+                   by_type=_widen(per_type, [SET_KEY, *VARIANT_KEYS, "scenario_type"]))
 
 
 def _is_bare(llm: object) -> bool:
@@ -97,7 +106,10 @@ def _variant_order(keys: list[tuple], index: list[str]) -> list[tuple]:
     encoder) variants in first-seen order (a resumed or merged run may have mixed them)."""
     pi, li = index.index("planner"), index.index("llm")
     planners = list(dict.fromkeys(k[pi] for k in keys))
-    return sorted(keys, key=lambda k: (planners.index(k[pi]), not _is_bare(k[li])))
+    si = index.index(SET_KEY) if SET_KEY in index else None
+    sets = list(dict.fromkeys(k[si] for k in keys)) if si is not None else []
+    return sorted(keys, key=lambda k: (sets.index(k[si]) if si is not None else 0,
+                                       planners.index(k[pi]), not _is_bare(k[li])))
 
 
 def _widen(agg: pd.DataFrame, index: list[str]) -> pd.DataFrame:
@@ -157,9 +169,30 @@ def markdown_table(df: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _one_set(df: pd.DataFrame) -> bool:
+    return SET_KEY not in df.columns or df[SET_KEY].nunique() <= 1
+
+
+def _without_single_set(df: pd.DataFrame) -> pd.DataFrame:
+    """A table of one set leaves the set column out (the title line names the set)."""
+    return df.drop(columns=[SET_KEY]) if SET_KEY in df.columns and _one_set(df) else df
+
+
+def set_line(summary: Summary) -> str:
+    """``Set: hard55`` above the tables of a one-set run ('' for an unnamed set or several)."""
+    df = summary.wide
+    if SET_KEY not in df.columns or df.empty or not _one_set(df) or df[SET_KEY].iloc[0] == NO_SET:
+        return ""
+    return f"Set: `{df[SET_KEY].iloc[0]}`.\n\n"
+
+
 def summary_markdown(summary: Summary, title: str = "Closed-loop scores") -> str:
+    line = set_line(summary)
+    summary = Summary(summary.long, _without_single_set(summary.wide),
+                      _without_single_set(summary.by_type))
     return (
         f"# {title}\n\n"
+        f"{line}"
         "Scores on the 0-100 scale (nuPlan CLS x 100), mean over completed jobs as nuPlan "
         "aggregates; `delta` is the change against the same planner without a language model "
         "(`llm` none); `(fail=0)` counts every failed job as 0; `n` is the number of jobs "
@@ -171,16 +204,35 @@ def summary_markdown(summary: Summary, title: str = "Closed-loop scores") -> str
 
 
 def write_summaries(rows: Sequence[Mapping[str, object]], out_dir: str | Path) -> Summary:
-    """Write ``summary.csv`` and ``summary.md`` into ``out_dir``; returns the summary."""
+    """Write ``summary.csv`` and ``summary.md`` into ``out_dir``; returns the summary.
+
+    Both also carry the paired statistics (``experiment.paired``: wins / losses / ties and the
+    bootstrap interval, as extra summary.csv columns); summary.md adds the paper and metric
+    layouts (``experiment.layouts``), also written as ``paper_table*.csv`` and ``metrics.csv``,
+    and links the pictures of ``dualad plot``.
+    """
+    from dualad_cli.experiment import layouts, paired
+
     out = Path(out_dir)
     summary = summarize(rows)
+    extras = layouts.build_extras(rows, summary, out)
+    long = summary.long.merge(extras.paired, on=list(GROUP_KEYS), how="left") \
+        if len(extras.paired) else summary.long.reindex(
+            columns=[*SUMMARY_COLUMNS, *paired.PAIRED_COLUMNS])
+    for c in paired.COUNT_COLUMNS:  # bare rows have none: keep the counts integers
+        long[c] = long[c].astype("Int64")
     with open(out / "summary.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
-        w.writerow(SUMMARY_COLUMNS)
-        for rec in summary.long.itertuples(index=False, name=None):
-            w.writerow(["" if isinstance(v, float) and math.isnan(v) else v for v in rec])
-    (out / "summary.md").write_text(summary_markdown(summary), encoding="utf-8")
+        w.writerow([*SUMMARY_COLUMNS, *paired.PAIRED_COLUMNS])
+        for rec in long[[*SUMMARY_COLUMNS, *paired.PAIRED_COLUMNS]].itertuples(index=False, name=None):
+            w.writerow(["" if _missing(v) else v for v in rec])
+    (out / "summary.md").write_text(summary_markdown(summary) + extras.markdown(), encoding="utf-8")
+    extras.write_csvs(out)
     return summary
+
+
+def _missing(v: object) -> bool:
+    return v is None or v is pd.NA or (isinstance(v, float) and math.isnan(v))
 
 
 def variant_label(planner: str, llm: str, encoder: str) -> str:
@@ -200,6 +252,9 @@ def rich_table(summary: Summary, title: str = "Closed-loop scores (0-100)") -> T
     """
     table = Table(title=title)
     df = summary.wide
+    with_set = not _one_set(df)
+    if with_set:
+        table.add_column("set", no_wrap=True)
     table.add_column("planner", no_wrap=True)
     labels = [m for m in MODE_LABEL.values() if m in df.columns]
     with_llm = bool((df["llm"].astype(str) != "none").any()) if len(df) else False
@@ -213,6 +268,8 @@ def rich_table(summary: Summary, title: str = "Closed-loop scores (0-100)") -> T
         table.add_column("n/failed", justify="right", no_wrap=True)
     for rec in df.to_dict("records"):
         cells = [variant_label(str(rec["planner"]), str(rec["llm"]), str(rec["encoder"]))]
+        if with_set:
+            cells.insert(0, str(rec[SET_KEY]))
         for label in labels:
             cells.append(_cell(rec[label]))
             if with_llm:

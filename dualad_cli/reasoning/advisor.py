@@ -280,6 +280,9 @@ class ReasoningPlanner:
         self._timer = 0  # planning iterations so far (the reference's LOCAL_TIMER)
         self._stats = LLMStats()
         self.last_info: dict[str, float] = {}
+        #: Every consultation: (planning step, speed in m/s or NaN without a usable answer,
+        #: the model's raw reply), in order; saved with the rollout.
+        self.answers: list[tuple[int, float, str]] = []
 
     def reference_path(self) -> np.ndarray | None:
         return self.inner.reference_path()
@@ -318,6 +321,8 @@ class ReasoningPlanner:
             return False
         advice = self.advisor.advise(agents)
         self._stats.add(advice)
+        self.answers.append((int(obs.step), math.nan if advice.speed is None else float(advice.speed),
+                             str(advice.raw)))
         if advice.speed is not None:
             self._cap = advice.speed
         return True
