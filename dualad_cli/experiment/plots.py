@@ -18,6 +18,10 @@ from dualad_cli.scenario.model import AgentKind, Scenario
 from dualad_cli.sim.state import Rollout
 
 
+#: Velocity arrows show this many seconds of travel (m/s x s = m).
+ARROW_S = 2.0
+
+
 @dataclass(frozen=True, slots=True)
 class PlotStyle:
     """Figure settings: size in inches, dpi, margin around the scene (m), colours by kind."""
@@ -33,6 +37,9 @@ class PlotStyle:
     route: str = "#cfe3f7"
     ego: str = "#d62728"
     sim_ego: str = "#1f77b4"
+    #: Font size of ticks and legend (labels and title are 2 pt larger); agent path width.
+    font: float = 7.0
+    path_width: float = 0.5
     kinds: tuple[tuple[AgentKind, str], ...] = (
         (AgentKind.VEHICLE, "#2ca02c"), (AgentKind.PEDESTRIAN, "#9467bd"),
         (AgentKind.BICYCLE, "#ff7f0e"), (AgentKind.TRAFFIC_CONE, "#8c564b"),
@@ -67,10 +74,13 @@ def draw_map(ax, scenario: Scenario, index: MapIndex, style: PlotStyle = PlotSty
 
 def plot_scenario(scenario: Scenario, path: str | Path, rollout: Rollout | None = None,
                   map_index: MapIndex | None = None, *, step: int = 0,
-                  style: PlotStyle = PlotStyle()) -> Path:
+                  style: PlotStyle = PlotStyle(),
+                  window: tuple[float, float, float] | None = None) -> Path:
     """Write a PNG of ``scenario`` at log step ``step``: map, agents as boxes coloured by kind
-    (with their paths faint), the logged ego path and box, and the simulated ego path of
-    ``rollout`` if given. Returns the path written."""
+    (with their paths faint and, when moving, an arrow of the next ``ARROW_S`` seconds of
+    travel), the logged ego path and box, and the simulated ego path of ``rollout`` if given.
+    ``window`` = (x, y, half height) in m frames that region (1.6 x wider than high) instead
+    of the whole scene. Returns the path written."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -98,10 +108,21 @@ def plot_scenario(scenario: Scenario, path: str | Path, rollout: Rollout | None 
             m = tr.valid[:, i]
             if m.sum() > 1:
                 ax.plot(tr.x[m, i], tr.y[m, i], color=colours[AgentKind(int(tr.kind[i]))],
-                        lw=0.5, alpha=0.35, zorder=3)
+                        lw=style.path_width, alpha=0.45, zorder=3)
+        moving = v & (np.hypot(tr.vx[step], tr.vy[step]) > 0.5)
+        if moving.any():
+            ax.quiver(tr.x[step, moving], tr.y[step, moving], ARROW_S * tr.vx[step, moving],
+                      ARROW_S * tr.vy[step, moving], angles="xy", scale_units="xy", scale=1.0,
+                      width=0.003, color="black", alpha=0.7, zorder=7)
         e = scenario.ego
         cxy = e.center_xy
         ax.plot(*cxy.T, color=style.ego, lw=1.5, zorder=5, label="logged ego path")
+        ev = np.array([e.vx[step] * np.cos(e.heading[step]) - e.vy[step] * np.sin(e.heading[step]),
+                       e.vx[step] * np.sin(e.heading[step]) + e.vy[step] * np.cos(e.heading[step])])
+        if np.hypot(*ev) > 0.5:
+            ax.quiver([cxy[step, 0]], [cxy[step, 1]], [ARROW_S * ev[0]], [ARROW_S * ev[1]],
+                      angles="xy", scale_units="xy", scale=1.0, width=0.003, color=style.ego,
+                      zorder=7)
         ec = box_corners(cxy[step, 0], cxy[step, 1], e.heading[step], e.params.length,
                          e.params.width)
         ax.add_patch(MplPolygon(ec, closed=True, fc=style.ego, ec="black", lw=0.6, zorder=6))
@@ -113,26 +134,36 @@ def plot_scenario(scenario: Scenario, path: str | Path, rollout: Rollout | None 
             ax.plot(sx, sy, color=style.sim_ego, lw=1.5, ls="-.", zorder=5)
             handles.append(Patch(color=style.sim_ego, label=f"ego ({rollout.planner}, "
                                                             f"{rollout.mode.value})"))
+        from matplotlib.lines import Line2D
+
+        handles.append(Line2D([], [], color="black", lw=1.2,
+                              label=f"arrow: the next {ARROW_S:.0f} s of travel"))
         present = sorted({int(k) for k in tr.kind})
         handles += [Patch(color=colours[AgentKind(k)], label=AgentKind(k).label) for k in present]
-        ax.legend(handles=handles, loc="upper right", fontsize=7, framealpha=0.9)
+        ax.legend(handles=handles, loc="upper right", fontsize=style.font, framealpha=0.9)
         # Frame the scene: the ego path and the agents near it, plus a margin.
         pts = [cxy]
         if v.any():
             near = np.hypot(tr.x[step, v] - cxy[step, 0], tr.y[step, v] - cxy[step, 1]) < 60.0
             pts.append(np.stack([tr.x[step, v][near], tr.y[step, v][near]], -1))
-        allp = np.vstack(pts)
-        lo, hi = allp.min(0) - style.margin, allp.max(0) + style.margin
-        half = 0.5 * float(max(hi - lo))
-        mid = 0.5 * (lo + hi)
-        ax.set_xlim(mid[0] - half, mid[0] + half)
-        ax.set_ylim(mid[1] - half, mid[1] + half)
-        ax.set_aspect("equal")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
+        if window is not None:
+            wx, wy, wh = window
+            ax.set_xlim(wx - 1.6 * wh, wx + 1.6 * wh)
+            ax.set_ylim(wy - wh, wy + wh)
+            ax.set_aspect("equal", adjustable="datalim")
+        else:
+            allp = np.vstack(pts)
+            lo, hi = allp.min(0) - style.margin, allp.max(0) + style.margin
+            half = 0.5 * float(max(hi - lo))
+            mid = 0.5 * (lo + hi)
+            ax.set_xlim(mid[0] - half, mid[0] + half)
+            ax.set_ylim(mid[1] - half, mid[1] + half)
+            ax.set_aspect("equal")
+        ax.set_xlabel("x (m)", fontsize=style.font + 2)
+        ax.set_ylabel("y (m)", fontsize=style.font + 2)
         ax.set_title(f"{scenario.id}  ({scenario.source.dataset}, t = "
-                     f"{scenario.timestamps[step]:.1f} s)", fontsize=9)
-        ax.tick_params(labelsize=7)
+                     f"{scenario.timestamps[step]:.1f} s)", fontsize=style.font + 2)
+        ax.tick_params(labelsize=style.font)
         fig.tight_layout()
         fig.savefig(path, format="png", metadata={"Software": None})
     finally:

@@ -1,0 +1,66 @@
+"""What saving rollouts costs a run: CPU time of jobs with and without ``--save-rollouts``.
+
+Target (issue): saving adds at most 10 % to a default run's time. A default run is every
+registered planner on the built-in suite in both modes; here the first N scenarios of that suite,
+idm and log-replay (the fastest planners, so the largest relative cost), with and without the
+rules advisor, both modes. Each job is run twice through the runner's own job function, once
+saving its rollout and once not, alternating, and timed in process CPU time (``time.process_time``),
+which a busy shared machine disturbs far less than wall time; which of the two runs goes first
+alternates. Also prints the mean file size.
+
+Run: ``python -m benchmarks.bench_rollout_store [--scenarios N] [--planners idm,log-replay]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from dualad_cli.experiment.config import RunConfig
+from dualad_cli.experiment.rollout_store import rollout_path
+from dualad_cli.experiment.runner import plan_jobs, run_job, scan_scenarios
+from dualad_cli.experiment.scenario_sets import resolve_scenarios
+from dualad_cli.scenario.synth import ensure_default_suite
+
+DEFAULT_SCENARIOS = 4
+TARGET = 0.10
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenarios", type=int, default=DEFAULT_SCENARIOS)
+    ap.add_argument("--planners", default="idm,log-replay")
+    args = ap.parse_args()
+    files = resolve_scenarios([ensure_default_suite()]).files[: args.scenarios]
+    infos, _ = scan_scenarios(resolve_scenarios([str(f) for f in files]))
+    cfg = RunConfig(planners=tuple(args.planners.split(",")), llms=("none", "rules"), workers=1)
+    jobs = plan_jobs(cfg, infos, cfg.planners)
+    plain = saving = 0.0
+    sizes = []
+    with tempfile.TemporaryDirectory() as tmp:
+        run_job(jobs[0], cfg)  # imports and caches out of the timing
+        for i, job in enumerate(jobs):
+            path = rollout_path(tmp, job.key)
+            # Alternate which run goes first, so warm caches favour neither.
+            order = (False, True) if i % 2 == 0 else (True, False)
+            for save in order:
+                t0 = time.process_time()
+                row = run_job(replace(job, rollout_file=str(path)) if save else job, cfg)
+                dt = time.process_time() - t0
+                assert row["status"] == "ok", row["failure_reason"]
+                if save:
+                    saving += dt
+                    sizes.append(Path(path).stat().st_size)
+                else:
+                    plain += dt
+    extra = saving / plain - 1.0
+    print(f"{len(jobs)} jobs ({args.planners}; none, rules; nr, r): CPU {plain:.2f} s without "
+          f"saving, {saving:.2f} s saving = {100 * extra:+.1f} % (target <= {100 * TARGET:.0f} %); "
+          f"mean file {sum(sizes) / len(sizes) / 1024:.1f} kB")
+
+
+if __name__ == "__main__":
+    main()
