@@ -4,7 +4,7 @@ What a picture or an analysis needs that results.csv does not hold: the simulate
 agents as they were driven (log replay in NR-CLS, IDM in R-CLS), the speed cap the language
 model set, every model answer with its step, and the planner's per-step diagnostics.
 
-File format (``numpy.savez_compressed``, readable with ``np.load(path, allow_pickle=False)``;
+File format (an ``.npz`` archive as ``numpy.savez_compressed`` writes, deflate level 1, readable with ``np.load(path, allow_pickle=False)``;
 version ``FORMAT_VERSION``). S = rollout samples (log steps - 1), N = agents, K = answers:
 
 =====================  ===========  ================================================================
@@ -16,14 +16,15 @@ key                    shape        content
                                     llm, encoder, mode, sets, score), ``rollout_planner`` (the
                                     planner's own name), ``agent_ids`` (N), ``red_connectors`` (S
                                     lists of lane connector ids), ``info_keys``, package version
-``ego_<f>``            (S,)         EgoHistory fields t (s), x, y (m, rear axle), heading (rad), vx,
-                                    vy (m/s), ax, ay (m/s^2), steering (rad), yaw_rate (rad/s),
-                                    yaw_accel (rad/s^2)
-``agents_<f>``         (S, N)       x, y (m, box centre), heading (rad), vx, vy (m/s, map frame);
-                                    ``agents_valid`` (S, N) bool; ``agents_kind``, ``agents_length``,
-                                    ``agents_width`` (N,)
-``info_<key>``         (S,)         planner diagnostics; with a model: ``llm_cap`` (m/s, the cap
-                                    held at each step) and ``llm_called`` (0/1)
+``ego``                (S, 11)      EgoHistory columns t (s), x, y (m, rear axle), heading (rad),
+                                    vx, vy (m/s), ax, ay (m/s^2), steering (rad), yaw_rate (rad/s),
+                                    yaw_accel (rad/s^2), in this order (``meta.ego_fields``)
+``agents``             (5, S, N)    x, y (m, box centre), heading (rad), vx, vy (m/s, map frame)
+``agents_valid``       (S, N)       bool
+``agents_kind``        (N,)         AgentKind codes; ``agents_size`` (N, 2): length, width (m)
+``info``               (K_i, S)     planner diagnostics, one row per key of ``meta.info_keys``;
+                                    with a model: ``llm_cap`` (m/s, the cap held at each step)
+                                    and ``llm_called`` (0/1)
 ``answers_step``       (K,)         planning step of each consultation of the model
 ``answers_speed``      (K,)         its speed in m/s, NaN when it gave no usable answer
 ``answers_raw``        (K,)         the reply text
@@ -41,6 +42,7 @@ import io
 import json
 import os
 import re
+import zipfile
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -60,8 +62,9 @@ ROLLOUT_DIR = "rollouts"
 #: files of some 30-150 kB each); a larger grid saves only when asked.
 AUTO_MAX_JOBS = 300
 _EGO_FIELDS = tuple(f.name for f in fields(EgoHistory))
-_AGENT_STEP_FIELDS = ("x", "y", "heading", "vx", "vy", "valid")
-_AGENT_FIELDS = ("kind", "length", "width")
+_AGENT_STEP_FIELDS = ("x", "y", "heading", "vx", "vy")
+#: zlib level of the archive members (1 = fastest).
+COMPRESS_LEVEL = 1
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
 
 
@@ -95,26 +98,43 @@ def save_rollout(path: str | Path, rollout: Rollout, planner: object = None,
         "agent_ids": list(rollout.agents.ids),
         "red_connectors": [list(r) for r in rollout.red_connectors],
         "info_keys": info_keys,
+        "ego_fields": list(_EGO_FIELDS),
         "package_version": dualad_cli.__version__,
     }
     arrays: dict[str, np.ndarray] = {
         "format": np.array(FORMAT), "version": np.array(FORMAT_VERSION),
         "meta": np.array(json.dumps(meta, default=str)),
     }
-    arrays.update({f"ego_{f}": np.asarray(getattr(rollout.ego, f)) for f in _EGO_FIELDS})
-    arrays.update({f"agents_{f}": np.asarray(getattr(rollout.agents, f))
-                   for f in (*_AGENT_STEP_FIELDS, *_AGENT_FIELDS)})
-    arrays.update({f"info_{i}": np.asarray(rollout.planner_info[k]) for i, k in enumerate(info_keys)})
+    # Few archive members: each costs a header and a compressor of its own.
+    ag = rollout.agents
+    arrays["ego"] = np.stack([np.asarray(getattr(rollout.ego, f), dtype=float) for f in _EGO_FIELDS], 1)
+    arrays["agents"] = np.stack([np.asarray(getattr(ag, f), dtype=float) for f in _AGENT_STEP_FIELDS])
+    arrays["agents_valid"] = np.asarray(ag.valid)
+    arrays["agents_kind"] = np.asarray(ag.kind)
+    arrays["agents_size"] = np.stack([np.asarray(ag.length, dtype=float),
+                                      np.asarray(ag.width, dtype=float)], 1)
+    s_count = len(rollout.ego)
+    arrays["info"] = (np.stack([np.asarray(rollout.planner_info[k], dtype=float) for k in info_keys])
+                      if info_keys else np.zeros((0, s_count)))
     arrays["answers_step"] = np.array([a[0] for a in answers], dtype=np.int64)
     arrays["answers_speed"] = np.array([a[1] for a in answers], dtype=float)
     arrays["answers_raw"] = np.array([a[2] for a in answers], dtype=str)
     path.parent.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(buf.getvalue())
+    tmp.write_bytes(_npz_bytes(arrays))
     os.replace(tmp, path)
     return path
+
+
+def _npz_bytes(arrays: Mapping[str, np.ndarray]) -> bytes:
+    """An ``.npz`` archive as ``np.savez_compressed`` writes it, but deflated at level 1: a
+    third of the CPU time for files some 20 % larger (saving must stay a small part of a job)."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=COMPRESS_LEVEL) as zf:
+        for name, arr in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(arr), allow_pickle=False)
+    return buf.getvalue()
 
 
 def discard(path: str | Path) -> None:
@@ -167,10 +187,15 @@ def load_rollout(path: str | Path) -> SavedRollout:
                           f"(this version reads {FORMAT_VERSION})")
     try:
         meta = json.loads(str(data["meta"]))
-        ego = EgoHistory(*(data[f"ego_{f}"] for f in _EGO_FIELDS))
-        agents = Tracks(ids=tuple(meta["agent_ids"]),
-                        **{f: data[f"agents_{f}"] for f in (*_AGENT_STEP_FIELDS, *_AGENT_FIELDS)})
-        info = {k: data[f"info_{i}"] for i, k in enumerate(meta["info_keys"])}
+        ego_cols = data["ego"]
+        ego = EgoHistory(*(np.ascontiguousarray(ego_cols[:, i]) for i in range(len(_EGO_FIELDS))))
+        ag = data["agents"]
+        agents = Tracks(ids=tuple(meta["agent_ids"]), kind=data["agents_kind"],
+                        **{f: np.ascontiguousarray(ag[i]) for i, f in enumerate(_AGENT_STEP_FIELDS)},
+                        length=np.ascontiguousarray(data["agents_size"][:, 0]),
+                        width=np.ascontiguousarray(data["agents_size"][:, 1]),
+                        valid=data["agents_valid"])
+        info = {k: np.ascontiguousarray(data["info"][i]) for i, k in enumerate(meta["info_keys"])}
         red = tuple(tuple(r) for r in meta["red_connectors"])
     except (KeyError, TypeError, ValueError) as exc:
         raise DualadError(f"{path}: damaged rollout file (missing or bad {exc})") from None
