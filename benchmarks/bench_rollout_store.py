@@ -5,7 +5,8 @@ registered planner on the built-in suite in both modes; here the first N scenari
 idm and log-replay (the fastest planners, so the largest relative cost), with and without the
 rules advisor, both modes. Each job is run twice through the runner's own job function, once
 saving its rollout and once not, alternating, and timed in process CPU time (``time.process_time``),
-which a busy shared machine disturbs far less than wall time; which of the two runs goes first
+which a busy shared machine disturbs less than wall time (it still does: the CPU time of the
+saves alone is printed too); which of the two runs goes first
 alternates. Also prints the mean file size.
 
 Run: ``python -m benchmarks.bench_rollout_store [--scenarios N] [--planners idm,log-replay]``.
@@ -19,6 +20,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from dualad_cli.experiment import rollout_store
 from dualad_cli.experiment.config import RunConfig
 from dualad_cli.experiment.rollout_store import rollout_path
 from dualad_cli.experiment.runner import plan_jobs, run_job, scan_scenarios
@@ -40,6 +42,18 @@ def main() -> None:
     jobs = plan_jobs(cfg, infos, cfg.planners)
     plain = saving = 0.0
     sizes = []
+    # The save itself, timed inside the saving runs: robust where whole-job A/B is noisy.
+    save_cpu = [0.0]
+    real_save = rollout_store.save_rollout
+
+    def timed_save(*a, **kw):
+        t = time.process_time()
+        try:
+            return real_save(*a, **kw)
+        finally:
+            save_cpu[0] += time.process_time() - t
+
+    rollout_store.save_rollout = timed_save
     with tempfile.TemporaryDirectory() as tmp:
         run_job(jobs[0], cfg)  # imports and caches out of the timing
         for i, job in enumerate(jobs):
@@ -59,7 +73,8 @@ def main() -> None:
     extra = saving / plain - 1.0
     print(f"{len(jobs)} jobs ({args.planners}; none, rules; nr, r): CPU {plain:.2f} s without "
           f"saving, {saving:.2f} s saving = {100 * extra:+.1f} % (target <= {100 * TARGET:.0f} %); "
-          f"mean file {sum(sizes) / len(sizes) / 1024:.1f} kB")
+          f"mean file {sum(sizes) / len(sizes) / 1024:.1f} kB; the saves alone: {save_cpu[0]:.2f} s "
+          f"= {100 * save_cpu[0] / plain:.1f} % of the jobs' CPU")
 
 
 if __name__ == "__main__":
