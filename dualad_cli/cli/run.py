@@ -165,6 +165,10 @@ def run(
     allow_outside_set_paths: bool = typer.Option(
         False, "--allow-outside-set-paths",
         help="Let set files name scenario files outside their own folder (absolute or ../ paths); only for set files you trust."),
+    save_rollouts: Optional[bool] = typer.Option(
+        None, "--save-rollouts/--no-save-rollouts",
+        help="Save each job's rollout under DIR/rollouts (for `dualad plot`). Default: on for "
+             "grids of at most 300 jobs, off beyond."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress on stderr (a bar on a terminal, plain lines in a log)."),
     allow_failures: bool = typer.Option(False, "--allow-failures", help="Exit 0 even when jobs failed."),
 ) -> None:
@@ -199,6 +203,7 @@ def run(
         seed=decoding("seed", seed, "decoding-int"),
         paper_settings=paper_settings, timeout_s=timeout_s, max_concurrency=max_concurrency,
         requests_per_minute=requests_per_minute, max_retries=max_retries,
+        save_rollouts=save_rollouts,
     )
     cfg = describe(base, cfg, from_file=config is not None)
     with job_progress(progress) as callbacks:
