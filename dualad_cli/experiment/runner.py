@@ -480,16 +480,20 @@ def run_experiment(cfg: RunConfig, *, progress: ProgressFn | None = None,
     after every finished job. Ctrl-C stops the run: finished rows and the summaries are written,
     and the result comes back with ``interrupted=True``.
     """
-    from dualad_cli.planners.base import planner_names
+    from dualad_cli.planners.base import canonical_planner_spec, planner_names
 
     out = Path(cfg.out) if cfg.out else default_out_dir()
     cfg = replace(cfg, out=str(out))
     registered = planner_names()
     planners = cfg.planners or registered
-    unknown = [p for p in planners if p not in registered]
+    unknown = [p for p in planners if p.split(":")[0].strip() not in registered]
     if unknown:
         raise DualadError(f"--planners: unknown planner(s) {', '.join(unknown)}; "
                           f"registered: {', '.join(registered)}")
+    try:  # planner specs with options (idm:extend_route=true) name their variant canonically
+        planners = tuple(dict.fromkeys(canonical_planner_spec(p) for p in planners))
+    except DualadError as exc:
+        raise DualadError(f"--planners: {exc}") from None
     old = _check_resume(out, cfg)
     resolved = resolve_scenarios(cfg.scenarios)
     scenarios, invalid = scan_scenarios(resolved)

@@ -30,14 +30,24 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import shapely
 
 from dualad_cli.geometry import Polyline, box_polygons, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
-from dualad_cli.planners.route import PathProjector, RoutePath, plan_route
+from dualad_cli.planners.route import (
+    PathProjector,
+    RoutePath,
+    chain_path,
+    discrete_path_xy,
+    extend_chain,
+    nuplan_bfs_chain,
+    nuplan_starting_lane,
+    search_route,
+    starting_lane,
+)
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import STATIC_KINDS, AgentKind, Scenario, VehicleParams
 from dualad_cli.sim.state import AgentsView, EgoState, Observation, Trajectory
@@ -77,6 +87,30 @@ class IDMPlannerConfig:
         return self.num_samples * self.sample_interval
 
 
+@dataclass(frozen=True, slots=True)
+class IDMOptions:
+    """Named options of ``idm`` (planner spec ``idm:key=value``). The defaults drive as nuPlan's
+    IDMPlanner; each option switches one of our improvements on (docs/planners.md)."""
+
+    extend_route: bool = field(default=False, metadata={
+        "help": "extend the route path along the straightest successors to cover the scenario "
+                "plus one horizon (nuPlan: the path ends with the route and the ego stops there)"})
+    route_search: str = field(default="nuplan", metadata={
+        "choices": ("nuplan", "lenient"),
+        "help": "nuplan: nuPlan's breadth-first search (found only at depth = route length, else "
+                "the last edge queued); lenient: any depth, first parent, deepest edge, start lane "
+                "by heading match"})
+    gap: str = field(default="polygon", metadata={
+        "choices": ("polygon", "corridor"),
+        "help": "polygon: the lead gap is the polygon distance between the boxes (nuPlan's "
+                "occupancy map); corridor: the arc length to the lead's part inside the corridor"})
+    lead_heading: str = field(default="ego", metadata={
+        "choices": ("ego", "path"),
+        "help": "project the lead's speed on the ego heading (nuPlan) or on the path heading"})
+    keep_last_vertex: bool = field(default=False, metadata={
+        "help": "keep the route's last baseline vertex (nuPlan's create_path_from_se2 drops it)"})
+
+
 @dataclass(slots=True)
 class CorridorObstacles:
     """Obstacles meeting the corridor strip, as plain Python lists for the Euler loop.
@@ -90,12 +124,17 @@ class CorridorObstacles:
     s_hi: list[float] = field(default_factory=list)
     speed: list[float] = field(default_factory=list)
     heading: list[float] = field(default_factory=list)
+    #: Frenet corners (s0, d0, .., s3, d3) of boxes whose polygon distance to the ego can be
+    #: shorter than the corridor gap (a corner outside the strip lies behind the strip part);
+    #: None where the corridor gap is the polygon distance (red lights, aligned boxes).
+    corners: list[tuple[float, ...] | None] = field(default_factory=list)
 
     def add(self, s_lo: float, s_hi: float, speed: float = 0.0, heading: float = 0.0) -> None:
         self.s_lo.append(s_lo)
         self.s_hi.append(s_hi)
         self.speed.append(speed)
         self.heading.append(heading)
+        self.corners.append(None)
 
 
 _NEXT_CORNER = np.array([1, 2, 3, 0])  # ring successor of each box corner
@@ -133,14 +172,16 @@ _IS_STATIC[[int(k) for k in STATIC_KINDS]] = True
 
 
 def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center: tuple[float, float],
-                           radius: float, half_width: float, out: CorridorObstacles) -> float:
+                           radius: float, half_width: float, out: CorridorObstacles,
+                           keep_corners: bool = False) -> float:
     """Project the ego centre and add the agents that meet the corridor strip; returns the ego's
     progress (m), or nan when the ego is outside the projector's band.
 
     One projector call serves the ego centre and the corners of every box whose centre lies
     within ``radius`` of it. A box with a corner outside the band cannot meet the strip (the band
     is wider than half the corridor plus any box diagonal), so it is dropped whole. A box whose
-    corners all lie on one side of the strip misses it and skips the clipping.
+    corners all lie on one side of the strip misses it and skips the clipping. ``keep_corners``
+    records the corners of the boxes whose polygon distance can differ from the corridor gap.
     """
     zc = complex(center[0], center[1])
     z = agents.x + 1j * agents.y
@@ -171,7 +212,46 @@ def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center:
     out.s_hi.extend(s_hi.tolist())
     out.speed.extend(speed.tolist())
     out.heading.extend(agents.heading[idx].tolist())
+    if not keep_corners:
+        out.corners.extend([None] * len(idx))
+        return p0
+    # A box whose nearest corner (in s) lies outside the strip may be nearer to the ego box than
+    # its part inside the strip: keep its corners for the polygon distance.
+    sm, dm = s[meets][hit], d[meets][hit]
+    tilted = sm.min(1) < s_lo - 1e-9
+    out.corners.extend(tuple(np.column_stack([sm[k], dm[k]]).ravel().tolist()) if tilted[k] else None
+                       for k in range(len(idx)))
     return p0
+
+
+def box_gap(front: float, back: float, half_width: float, c: tuple[float, ...]) -> float:
+    """Polygon distance (m) between the ego box [back, front] x [-w, w] in Frenet coordinates and
+    a box given by its Frenet corners ``c`` (s0, d0, .., s3, d3), which must not overlap it.
+
+    The minimum over the box corners' distances to the ego rectangle and the ego corners'
+    distances to the box edges (the two polygons' nearest features). Plain floats: called only for
+    the rare lead whose corner outside the corridor is nearer than its part inside."""
+    best = math.inf
+    for i in range(0, 8, 2):
+        s, d = c[i], c[i + 1]
+        dx = back - s if s < back else (s - front if s > front else 0.0)
+        dy = abs(d) - half_width
+        dd = dx * dx + (dy * dy if dy > 0.0 else 0.0)
+        if dd < best:
+            best = dd
+    for ps, pd in ((front, half_width), (front, -half_width), (back, half_width), (back, -half_width)):
+        for i in range(0, 8, 2):
+            k = (i + 2) % 8
+            a_s, a_d = c[i], c[i + 1]
+            es, ed = c[k] - a_s, c[k + 1] - a_d
+            l2 = es * es + ed * ed
+            t = ((ps - a_s) * es + (pd - a_d) * ed) / l2 if l2 > 0.0 else 0.0
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            qx, qy = a_s + t * es - ps, a_d + t * ed - pd
+            dd = qx * qx + qy * qy
+            if dd < best:
+                best = dd
+    return math.sqrt(best)
 
 
 def corridor_strip(path: Polyline, half_width: float) -> shapely.Geometry:
@@ -221,12 +301,20 @@ class IDMProfile:
 
 def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list[float],
                 path_heading: list[float], path_length: float, v_target: float,
-                speed_cap: float, half_length: float, cfg: IDMPlannerConfig) -> IDMProfile:
+                speed_cap: float, half_length: float, cfg: IDMPlannerConfig, *,
+                polygon_gap: bool = False, half_width: float = 0.0,
+                ego_heading0: float | None = None) -> IDMProfile:
     """Forward-Euler IDM along a path with a static occupancy (nuPlan's IDM planner loop).
 
     Plain floats: 16 steps over a handful of obstacles cost microseconds, while numpy's per-call
     overhead would dominate. ``path_s``/``path_heading`` are the path vertices' arc lengths and
-    headings, for the ego heading at each step (the lead speed is |v| cos(psi_obj - psi_ego)).
+    headings, for the ego heading at each step (the lead speed is |v| cos(psi_obj - psi_ego));
+    ``ego_heading0`` (rad) replaces it at the first step (nuPlan: the real ego's heading).
+
+    The lead is the first obstacle in the corridor by arc length (ties at gap 0: the slowest).
+    With ``polygon_gap`` it is the nearest by polygon distance to the ego box (nuPlan's
+    occupancy map): boxes with recorded corners get ``box_gap``, and the corridor reaches
+    ``half_width`` past its end (nuPlan buffers the path with square caps).
     """
     dt, s0, T = cfg.sample_interval, cfg.min_gap, cfg.headway
     a, b, delta = cfg.accel_max, cfg.decel_max, cfg.exponent
@@ -241,6 +329,11 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
     s_hi = [obstacles.s_hi[j] for j in order]
     spd = [obstacles.speed[j] for j in order]
     hdg = [obstacles.heading[j] for j in order]
+    corners = [obstacles.corners[j] for j in order] if polygon_gap else []
+    # How far a recorded box reaches behind its strip part: no later obstacle in s_lo order can be
+    # nearer than its s_lo minus this.
+    reach = max((s_lo[j] - min(c[0::2]) for j, c in enumerate(corners) if c is not None), default=0.0)
+    end_margin = half_width if polygon_gap else 0.0
     n_obs = len(order)
     p, v = p0, v0
     progress, speed = [p], [v]
@@ -250,26 +343,46 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
         end = p + lookahead
         if end > path_length:
             end = path_length
+        end += end_margin
         j_best = -1
-        for j in range(n_obs):
-            if s_hi[j] < back:
-                continue
-            if s_lo[j] <= end:
-                j_best = j
-                # Overlapping obstacles (gap 0) tie: the slowest is the lead.
-                while j + 1 < n_obs and s_lo[j + 1] <= front and s_lo[j + 1] <= end:
-                    j += 1
-                    if s_hi[j] >= back and spd[j] < spd[j_best]:
-                        j_best = j
-            break
+        gap = math.inf
+        if polygon_gap:
+            for j in range(n_obs):
+                if s_hi[j] < back:
+                    continue
+                g = s_lo[j] - front
+                if s_lo[j] > end or g - reach > gap:
+                    break
+                if g < 0.0:
+                    g = 0.0
+                elif corners[j] is not None:
+                    g = box_gap(front, back, half_width, corners[j])
+                if g < gap or (g == gap and spd[j] < spd[j_best]):
+                    gap, j_best = g, j
+        else:
+            for j in range(n_obs):
+                if s_hi[j] < back:
+                    continue
+                if s_lo[j] <= end:
+                    j_best = j
+                    # Overlapping obstacles (gap 0) tie: the slowest is the lead.
+                    while j + 1 < n_obs and s_lo[j + 1] <= front and s_lo[j + 1] <= end:
+                        j += 1
+                        if s_hi[j] >= back and spd[j] < spd[j_best]:
+                            j_best = j
+                    gap = s_lo[j_best] - front
+                    if gap < 0.0:
+                        gap = 0.0
+                break
         lead_v = 0.0
         if j_best >= 0:
-            gap = s_lo[j_best] - front
-            if gap < 0.0:
-                gap = 0.0
             if spd[j_best] > 0.0:
-                k = bisect_right(path_s, p) - 1
-                lead_v = spd[j_best] * math.cos(hdg[j_best] - path_heading[k if k >= 0 else 0])
+                if n == 0 and ego_heading0 is not None:
+                    ego_hd = ego_heading0
+                else:
+                    k = bisect_right(path_s, p) - 1
+                    ego_hd = path_heading[k if k >= 0 else 0]
+                lead_v = spd[j_best] * math.cos(hdg[j_best] - ego_hd)
             s_alpha = gap if gap > s0 else s0
         else:
             gap = path_length - p  # free road: the path end, l_rear = length / 2
@@ -313,8 +426,10 @@ class IDMPlanner:
 
     name = "idm"
 
-    def __init__(self, scenario: Scenario, map_index: MapIndex, cfg: IDMPlannerConfig | None = None):
+    def __init__(self, scenario: Scenario, map_index: MapIndex, cfg: IDMPlannerConfig | None = None,
+                 options: IDMOptions | None = None):
         self.cfg = cfg or IDMPlannerConfig()
+        self.options = options or IDMOptions()
         self._scenario = scenario
         self._map = map_index
         self._params = scenario.ego.params
@@ -322,20 +437,36 @@ class IDMPlanner:
         self.last_info: dict[str, float] = {}
 
     # ------------------------------------------------------------------------ initialisation
+    def _route(self, ego: EgoState, center: np.ndarray, footprint: shapely.Geometry) -> RoutePath:
+        """The lane chain and its path (see ``route``), as the options ask."""
+        opts, p, mi = self.options, self._params, self._map
+        rb_ids = self._scenario.route_roadblock_ids
+        if opts.route_search == "nuplan":
+            start = nuplan_starting_lane(mi, rb_ids, center, footprint)
+            chain, _found = nuplan_bfs_chain(mi, start, rb_ids)
+        else:
+            start = starting_lane(mi, rb_ids, center, ego.heading, footprint)
+            chain = search_route(mi, start, rb_ids)
+        if opts.extend_route:
+            duration = float(self._scenario.timestamps[-1] - self._scenario.timestamps[0])
+            # Cover the scenario plus one horizon at the larger of the likely target speeds.
+            speed_guess = max(self.cfg.target_velocity, ego.speed, self._max_route_limit())
+            chain = extend_chain(mi, chain, center, speed_guess * (duration + self.cfg.horizon) + p.length)
+        route = chain_path(mi, chain)
+        xy = discrete_path_xy(mi, chain, opts.keep_last_vertex)
+        return replace(route, path=Polyline.from_xy(xy))
+
     def _initialise(self, ego: EgoState) -> None:
         p = self._params
         cx, cy = ego.center(p)
         center = np.array([cx, cy])
         footprint = box_polygons(cx, cy, ego.heading, p.length, p.width)
-        duration = float(self._scenario.timestamps[-1] - self._scenario.timestamps[0])
-        # Cover the scenario plus one horizon at the larger of the likely target speeds.
-        speed_guess = max(self.cfg.target_velocity, ego.speed, self._max_route_limit())
-        route = plan_route(self._map, self._scenario.route_roadblock_ids, center, ego.heading,
-                           footprint, speed_guess * (duration + self.cfg.horizon) + p.length)
+        route = self._route(ego, center, footprint)
         first_limit = route.speed_limit
         limit = first_limit if first_limit is not None and first_limit > 0 else self.cfg.target_velocity
-        # nuPlan: the target is never below the current speed (no braking to the limit).
-        self.v_target = max(limit, ego.center_velocity(p)[0])
+        # nuPlan: the target is never below the current speed (no braking to the limit); the
+        # speed is the rear axle's |v| (idm_planner.py _initialize_ego_path).
+        self.v_target = max(limit, math.hypot(ego.vx, ego.vy))
         self.route = route
         self._path = Polyline.from_xy(resample_polyline(route.path.xy, self.cfg.path_spacing))
         agents = self._scenario.agents
@@ -361,9 +492,10 @@ class IDMPlanner:
             self._initialise(ego)
         cx, cy = ego.center(p)
         half_w, half_l = p.width / 2.0, p.length / 2.0
+        polygon = self.options.gap == "polygon"
         obstacles = CorridorObstacles()
         p0 = project_ego_and_agents(self._projector, obs.agents, (cx, cy),
-                                    self.cfg.occupancy_radius, half_w, obstacles)
+                                    self.cfg.occupancy_radius, half_w, obstacles, polygon)
         if math.isnan(p0):  # the ego left the projector's band: exact projection (slow, rare)
             p0 = float(self._path.project(np.array([[cx, cy]]))[0][0])
         for cid in obs.red_connectors:
@@ -372,7 +504,8 @@ class IDMPlanner:
                 obstacles.add(iv[0], iv[1])
         prof = idm_profile(p0, ego.center_velocity(p)[0], obstacles, self._path_s,
                            self._path_heading, self._path.length, self.v_target, speed_cap,
-                           half_l, self.cfg)
+                           half_l, self.cfg, polygon_gap=polygon, half_width=half_w,
+                           ego_heading0=ego.heading if self.options.lead_heading == "ego" else None)
         self.last_info = {
             "idm_progress": p0,
             "idm_lead_gap": prof.lead_gap,
@@ -387,6 +520,6 @@ class IDMPlanner:
         return None if self._path is None else self._poses
 
 
-@register("idm")
-def build_idm(ctx: PlannerContext) -> IDMPlanner:
-    return IDMPlanner(ctx.scenario, ctx.map_index)
+@register("idm", options=IDMOptions)
+def build_idm(ctx: PlannerContext, options: IDMOptions) -> IDMPlanner:
+    return IDMPlanner(ctx.scenario, ctx.map_index, options=options)

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import heapq
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import shapely
@@ -101,6 +101,24 @@ class PDMConfig:
     @property
     def num_proposals(self) -> int:
         return (1 + len(self.lateral_offsets)) * len(self.speed_limit_fractions)
+
+
+@dataclass(frozen=True, slots=True)
+class PDMOptions:
+    """Named options of ``pdm-closed`` (planner spec ``pdm-closed:key=value``). The defaults
+    drive as tuplan_garage's PDMClosedPlanner; each option switches one of ours on."""
+
+    extend_route: bool = field(default=False, metadata={
+        "help": "extend the centreline along the straightest successors to cover the scenario "
+                "plus one horizon (tuplan: it ends with the route and the ego stops there)"})
+    drivable_area: str = field(default="local", metadata={
+        "choices": ("local", "map"),
+        "help": "local: tuplan's per-step lanes of the roadblocks within a 50 m box; map: the "
+                "whole map's drivable-area union (road, intersections, car parks, lanes)"})
+    comfort: str = field(default="tuplan", metadata={
+        "choices": ("tuplan", "smooth"),
+        "help": "tuplan: pdm_comfort_metrics as it runs (yaw terms over 5 samples); smooth: "
+                "every signal over the whole 4 s horizon"})
 
 
 # ------------------------------------------------------------------------------ centreline
@@ -282,9 +300,12 @@ class PDMClosedPlanner:
 
     def __init__(self, scenario: Scenario, map_index: MapIndex, cfg: PDMConfig | None = None,
                  scorer_cfg: PDMScorerConfig | None = None,
-                 controller_cfg: ControllerConfig | None = None):
+                 controller_cfg: ControllerConfig | None = None, options: PDMOptions | None = None):
         self.cfg = cfg or PDMConfig()
-        self._scorer_cfg = scorer_cfg
+        self.options = options or PDMOptions()
+        self._scorer_cfg = replace(scorer_cfg or PDMScorerConfig(),
+                                   whole_map_area=self.options.drivable_area == "map",
+                                   smooth_comfort=self.options.comfort == "smooth")
         self._ctrl_cfg = controller_cfg or ControllerConfig()
         self._scenario = scenario
         self._map = map_index
@@ -306,14 +327,17 @@ class PDMClosedPlanner:
         rb_ids = self._scenario.route_roadblock_ids
         start = starting_lane(mi, rb_ids, np.array([ego.x, ego.y]), ego.heading, footprint)
         chain = dijkstra_chain(mi, start, rb_ids, c.dijkstra_window)
-        # Extend along the straightest successors so that the scenario plus one output horizon
-        # stays on the path (logs are cut short; tuplan's routes run to the mission's end).
-        duration = float(self._scenario.timestamps[-1] - self._scenario.timestamps[0])
-        lanes_lim = mi.speed_limits[mi.route_lanes(rb_ids)] if rb_ids else np.array([])
-        lanes_lim = lanes_lim[np.isfinite(lanes_lim)]
-        v_guess = max(c.fallback_speed_limit, ego.speed, float(lanes_lim.max()) if lanes_lim.size else 0.0)
-        need = v_guess * (duration + c.output_steps * c.dt) + p.length
-        route = chain_path(mi, extend_chain(mi, chain, np.array([ego.x, ego.y]), need))
+        if self.options.extend_route:
+            # Ours: extend along the straightest successors so that the scenario plus one output
+            # horizon stays on the path (logs are cut short; tuplan's path ends with the route).
+            duration = float(self._scenario.timestamps[-1] - self._scenario.timestamps[0])
+            lanes_lim = mi.speed_limits[mi.route_lanes(rb_ids)] if rb_ids else np.array([])
+            lanes_lim = lanes_lim[np.isfinite(lanes_lim)]
+            v_guess = max(c.fallback_speed_limit, ego.speed,
+                          float(lanes_lim.max()) if lanes_lim.size else 0.0)
+            need = v_guess * (duration + c.output_steps * c.dt) + p.length
+            chain = extend_chain(mi, chain, np.array([ego.x, ego.y]), need)
+        route = chain_path(mi, chain)
         center = Polyline.from_xy(resample_polyline(route.path.xy, c.path_spacing))
         paths = [center] + [offset_path(center, off) for off in c.lateral_offsets]
         agents = self._scenario.agents
@@ -372,7 +396,8 @@ class PDMClosedPlanner:
         progress, speed = self._unroll(ego, fc, obs.red_connectors, targets, cap)
         poses = self._poses_along(progress)  # (P, 81, 3) rear axle
         k = c.proposal_steps
-        states = simulate_proposals(ego, poses[:, :k + 1], c.dt, p, self._ctrl_cfg)
+        states = replace(simulate_proposals(ego, poses[:, :k + 1], c.dt, p, self._ctrl_cfg), ay0=ego.ay)
+        self._scorer.local_area((cx, cy))
         # The scorer reads forecast maps per simulation step: map index = step // resolution.
         steps = np.arange(k + 10)
         fc_steps = Forecast(fc.corners[np.minimum(steps // c.forecast_resolution, num_maps - 1)],
@@ -531,6 +556,6 @@ class PDMClosedPlanner:
         return None if self._paths is None else self._poses
 
 
-@register("pdm-closed")
-def build_pdm_closed(ctx: PlannerContext) -> PDMClosedPlanner:
-    return PDMClosedPlanner(ctx.scenario, ctx.map_index)
+@register("pdm-closed", options=PDMOptions)
+def build_pdm_closed(ctx: PlannerContext, options: PDMOptions) -> PDMClosedPlanner:
+    return PDMClosedPlanner(ctx.scenario, ctx.map_index, options=options)

@@ -13,10 +13,14 @@ Geometry is batched: every ego box of every proposal and state is tested against
 box of the same step with a separating-axis test in numpy, after a circle pre-filter, so the
 cost is a handful of array operations whatever P, T and the number of objects are.
 
-Deviations from tuplan, all because the inputs differ: the drivable-area test uses the map's
-drivable-area union (lanes, road surface, intersections, car parks) rather than the lanes within
-50 m; a TTC or collision hit with a token is classified at its first contact only (tuplan's
-ignore lists have the same effect in practice).
+The area flags use tuplan's drivable-area map, rebuilt at every planning call
+(``local_area``): the lane polygons of every roadblock whose polygon meets the 50 m box around
+the ego centre, plus the car parks meeting it; a corner outside all of them is off the drivable
+area, so a fast proposal reaching past the box is zeroed. ``PDMScorerConfig.whole_map_area``
+(``pdm-closed:drivable_area=map``) tests against the map's whole drivable-area union instead.
+Comfort is tuplan's ``pdm_comfort_metrics`` as it runs (``comfort_tuplan``); ``smooth_comfort``
+is our whole-horizon variant. A TTC or collision hit with a token is classified at its first
+contact only (tuplan's ignore lists have the same effect in practice).
 """
 
 from __future__ import annotations
@@ -26,8 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 from scipy.signal import savgol_filter
+from shapely import STRtree
 
-from dualad_cli.geometry import box_corners, unwrap_angle
+from dualad_cli.geometry import box_corners, ring_polygon, unwrap_angle
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
 
@@ -62,6 +67,16 @@ class PDMScorerConfig:
     max_abs_yaw_rate: float = 0.95
     max_abs_lon_jerk: float = 4.13
     max_abs_jerk: float = 8.37
+    #: tuplan pdm_comfort_metrics.py max_abs_lat_accel (m/s^2): only the first state, the ego's
+    #: own, can carry a lateral acceleration.
+    max_abs_lat_accel: float = 4.89
+    #: tuplan get_drivable_area_map: map_radius (m), half the side of the box around the ego.
+    drivable_radius: float = 50.0
+    #: Ours: the map's whole drivable-area union instead of tuplan's lanes near the ego.
+    whole_map_area: bool = False
+    #: Ours: every comfort signal over the whole horizon (tuplan: yaw terms over 5 samples, the
+    #: acceleration under the jerks smoothed over 8).
+    smooth_comfort: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,6 +89,8 @@ class ProposalStates:
     v: np.ndarray
     ax: np.ndarray
     dt: float
+    #: Lateral rear-axle acceleration (m/s^2) of the first state (the ego's); later states have 0.
+    ay0: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -175,30 +192,70 @@ class PDMScorer:
         self.route_lanes = np.zeros(len(map_index.lanes) + 1, bool)
         self.route_lanes[list(route_lane_ids)] = True
         self._intersection = map_index.intersection_area
-        self._drivable = map_index.drivable_area
+        self._drivable = map_index.drivable_area if self.cfg.whole_map_area else None
+        rb_ids = list(map_index.roadblock_polygons)
+        self._rb_lanes = [np.array(map_index.roadblock_lanes[rb]) for rb in rb_ids]
+        self._rb_tree = STRtree(np.array([map_index.roadblock_polygons[rb] for rb in rb_ids], dtype=object))
+        self._carparks = np.array([ring_polygon(r) for r in map_index.map.carpark_areas], dtype=object)
+        self._carpark_tree = STRtree(self._carparks) if len(self._carparks) else None
+        self._local_lanes = np.ones(len(map_index.lanes) + 1, bool)
+        # The whole-map variant tests lanes for the lane flags and the union for the area.
+        self._local_carparks = self._carparks if self._drivable is None else self._carparks[:0]
+
+    # -------------------------------------------------------------------- drivable-area map
+    def local_area(self, center: tuple[float, float]) -> None:
+        """tuplan's per-call drivable-area map: the lanes of the roadblocks (and connector
+        roadblocks) whose polygon meets the box of +-``drivable_radius`` around the ego centre,
+        and the car parks meeting it (nuPlan's get_proximal_map_objects)."""
+        if self._drivable is not None:
+            return
+        r = self.cfg.drivable_radius
+        box = shapely.box(center[0] - r, center[1] - r, center[0] + r, center[1] + r)
+        local = np.zeros(len(self.map.lanes) + 1, bool)
+        for k in self._rb_tree.query(box, predicate="intersects"):
+            local[self._rb_lanes[k]] = True
+        self._local_lanes = local
+        if self._carpark_tree is not None:
+            self._local_carparks = self._carparks[self._carpark_tree.query(box, predicate="intersects")]
 
     # -------------------------------------------------------------------- area flags
     def area_flags(self, corners: np.ndarray, center: np.ndarray, rear: np.ndarray):
         """Per-state flags (P, T): multiple_lanes, non_drivable, oncoming, in_intersection.
 
-        ``corners`` (P, T, 4, 2), ``center`` and ``rear`` (P, T, 2) rear axle."""
+        ``corners`` (P, T, 4, 2), ``center`` and ``rear`` (P, T, 2) rear axle. The polygons are
+        the drivable-area map's (``local_area``): lanes and car parks."""
         shape = center.shape[:2]
         n = int(np.prod(shape))
         pts = corners.reshape(n * 4, 2)
-        non_drivable = ~shapely.contains_xy(self._drivable, pts[:, 0], pts[:, 1]).reshape(n, 4).all(1)
-        # Lane containment of corners: (corner point, lane) pairs; count per (state, lane).
+        # Lane containment of corners: (corner point, lane) pairs; count per (state, polygon).
         hit_pt, hit_lane = self.map.lane_tree.query(shapely.points(pts), predicate="within")
-        state = hit_pt // 4
+        if self._drivable is None:
+            keep = self._local_lanes[hit_lane]
+            hit_pt, hit_lane = hit_pt[keep], hit_lane[keep]
         num_lanes = len(self.map.lanes)
-        key = state * num_lanes + hit_lane
+        num_poly = num_lanes + len(self._local_carparks)
+        if len(self._local_carparks):
+            inside = shapely.contains_xy(self._local_carparks[:, None], pts[None, :, 0], pts[None, :, 1])
+            c_poly, c_pt = np.nonzero(inside)
+            hit_pt = np.concatenate([hit_pt, c_pt])
+            hit_lane = np.concatenate([hit_lane, num_lanes + c_poly])
+        state = hit_pt // 4
+        key = state * num_poly + hit_lane
         uniq, counts = np.unique(key, return_counts=True)
-        u_state = uniq // num_lanes
+        u_state = uniq // num_poly
         lanes_touched = np.bincount(u_state, minlength=n)
         all_four = np.bincount(u_state[counts == 4], minlength=n) > 0
         multiple_lanes = (lanes_touched > 1) & ~all_four
+        if self._drivable is None:
+            covered = np.zeros(n * 4, bool)
+            covered[hit_pt] = True
+            non_drivable = ~covered.reshape(n, 4).all(1)
+        else:
+            non_drivable = ~shapely.contains_xy(self._drivable, pts[:, 0], pts[:, 1]).reshape(n, 4).all(1)
         c_pt, c_lane = self.map.lane_tree.query(shapely.points(center.reshape(n, 2)), predicate="within")
         on_route = np.zeros(n, bool)
-        on_route[c_pt[self.route_lanes[c_lane]]] = True
+        route = self.route_lanes[c_lane] & (self._local_lanes[c_lane] if self._drivable is None else True)
+        on_route[c_pt[route]] = True
         rr = rear.reshape(n, 2)
         in_inter = shapely.contains_xy(self._intersection, rr[:, 0], rr[:, 1])
         if self.map.is_connector.any():
@@ -341,22 +398,60 @@ class PDMScorer:
         return out
 
     def _comfort(self, states: ProposalStates) -> np.ndarray:
-        """Comfort (P,): 1 if the six nuPlan bounds hold at every state (Savitzky-Golay over the
-        whole horizon, as tuplan's pdm_comfort_metrics)."""
-        cfg = self.cfg
-        num_t = states.x.shape[1]
-        dt = states.dt
-        win = num_t if num_t % 2 == 1 else num_t - 1
-        if win < 5:
-            return np.ones(states.x.shape[0])
-        acc = savgol_filter(states.ax, win, 2, axis=1, mode="interp")
-        jerk = savgol_filter(acc, win, 2, deriv=1, delta=dt, axis=1, mode="interp")
-        # Jerk magnitude: the derivative of |a|; simulated lateral acceleration is 0 (bicycle).
-        jerk_mag = savgol_filter(np.abs(acc), win, 2, deriv=1, delta=dt, axis=1, mode="interp")
-        hd = np.apply_along_axis(unwrap_angle, 1, states.heading)
-        yaw_rate = savgol_filter(hd, win, 2, deriv=1, delta=dt, axis=1, mode="interp")
-        yaw_acc = savgol_filter(hd, win, 3, deriv=2, delta=dt, axis=1, mode="interp")
-        ok = ((acc > cfg.min_lon_accel) & (acc < cfg.max_lon_accel)
-              & (np.abs(yaw_acc) < cfg.max_abs_yaw_accel) & (np.abs(yaw_rate) < cfg.max_abs_yaw_rate)
-              & (np.abs(jerk) < cfg.max_abs_lon_jerk) & (np.abs(jerk_mag) < cfg.max_abs_jerk))
-        return ok.all(1).astype(float)
+        """Comfort (P,): 1 if the nuPlan bounds hold at every state."""
+        return smooth_comfort(states, self.cfg) if self.cfg.smooth_comfort else comfort_tuplan(states, self.cfg)
+
+
+def _savgol(y: np.ndarray, window: int, order: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
+    return savgol_filter(y, min(window, y.shape[-1]), order, deriv=deriv, delta=delta, axis=-1)
+
+
+def comfort_tuplan(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
+    """tuplan's ``ego_is_comfortable`` as its code runs it (pdm_comfort_metrics.py), (P,).
+
+    Savitzky-Golay over the T states, values rounded to 8 decimals, strict bounds at every state:
+    longitudinal and lateral acceleration over the whole horizon (order 2); the jerks are the
+    whole-horizon derivative (order 2) of the acceleration smoothed over 8 samples, because
+    ``_extract_ego_jerk`` calls ``_extract_ego_acceleration`` without its window; yaw rate
+    (order 2) and yaw acceleration (order 3) over 5 samples, because ``_extract_ego_yaw_rate``
+    does not forward its window to ``_approximate_derivatives`` (nuPlan's own quirk, spec F.3).
+    The short yaw windows see the LQR's steering transients that a 41-sample fit smooths away,
+    so fast proposals onto the offset paths are uncomfortable in tuplan.
+    """
+    num_t = states.x.shape[1]
+    dt = states.dt
+    ay = np.zeros_like(states.ax)
+    ay[:, 0] = states.ay0
+    r = lambda a: np.round(a, 8)  # noqa: E731
+    lon = r(_savgol(states.ax, num_t, 2))
+    lat = r(_savgol(ay, num_t, 2))
+    jerk_mag = r(_savgol(r(_savgol(np.hypot(states.ax, ay), 8, 2)), num_t, 2, 1, dt))
+    jerk_lon = r(_savgol(r(_savgol(states.ax, 8, 2)), num_t, 2, 1, dt))
+    hd = np.apply_along_axis(unwrap_angle, 1, states.heading)
+    yaw_rate = r(_savgol(hd, 5, 2, 1, dt))
+    yaw_acc = r(_savgol(hd, 5, 3, 2, dt))
+    ok = ((lon > cfg.min_lon_accel) & (lon < cfg.max_lon_accel)
+          & (np.abs(lat) < cfg.max_abs_lat_accel)
+          & (np.abs(jerk_mag) < cfg.max_abs_jerk) & (np.abs(jerk_lon) < cfg.max_abs_lon_jerk)
+          & (np.abs(yaw_acc) < cfg.max_abs_yaw_accel) & (np.abs(yaw_rate) < cfg.max_abs_yaw_rate))
+    return ok.all(1).astype(float)
+
+
+def smooth_comfort(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
+    """Our comfort check (P,): every signal fitted over the whole horizon (one window)."""
+    num_t = states.x.shape[1]
+    dt = states.dt
+    win = num_t if num_t % 2 == 1 else num_t - 1
+    if win < 5:
+        return np.ones(states.x.shape[0])
+    acc = savgol_filter(states.ax, win, 2, axis=1, mode="interp")
+    jerk = savgol_filter(acc, win, 2, deriv=1, delta=dt, axis=1, mode="interp")
+    # Jerk magnitude: the derivative of |a|; simulated lateral acceleration is 0 (bicycle).
+    jerk_mag = savgol_filter(np.abs(acc), win, 2, deriv=1, delta=dt, axis=1, mode="interp")
+    hd = np.apply_along_axis(unwrap_angle, 1, states.heading)
+    yaw_rate = savgol_filter(hd, win, 2, deriv=1, delta=dt, axis=1, mode="interp")
+    yaw_acc = savgol_filter(hd, win, 3, deriv=2, delta=dt, axis=1, mode="interp")
+    ok = ((acc > cfg.min_lon_accel) & (acc < cfg.max_lon_accel)
+          & (np.abs(yaw_acc) < cfg.max_abs_yaw_accel) & (np.abs(yaw_rate) < cfg.max_abs_yaw_rate)
+          & (np.abs(jerk) < cfg.max_abs_lon_jerk) & (np.abs(jerk_mag) < cfg.max_abs_jerk))
+    return ok.all(1).astype(float)

@@ -1,13 +1,17 @@
 """The route-following path: a chain of lanes through the route roadblocks, as one polyline.
 
-nuPlan's IDM planner plans its path once, at the first call (``abstract_idm_planner.py``,
-``breadth_first_search.py``): the starting edge is the first interior edge of route roadblocks 0
-and 1 that contains the ego centre (else the nearest one), a breadth-first search over outgoing
-edges restricted to the route's lanes reaches the last route roadblock (else the deepest edge
-found), and the path is the concatenation of the chain's baselines. The same path serves any
-planner that follows lanes (IDM, PDM-style proposals) and the DualAD text encoder.
+nuPlan's IDM planner plans its path once, at the first call (``idm_planner.py``,
+``breadth_first_search.py``), reproduced by ``nuplan_starting_lane`` and ``nuplan_bfs_chain``:
+the starting edge is the first interior edge of route roadblocks 0 and 1 that contains the ego
+centre (else the nearest one), and a breadth-first search over outgoing edges restricted to the
+route's lanes counts a route as found only when it reaches the last route roadblock at depth =
+the number of route roadblocks (one less when the start lies in roadblock 1); otherwise the
+chain ends at the last edge queued, and where an edge is queued twice at one depth the later
+parent wins. The path is the concatenation of the chain's baselines.
 
-Two additions, both because our scenarios are cut from logs whose route may end early:
+``plan_route`` is our lenient variant (any depth, first parent, deepest edge, heading-matched
+start), used by the Frenetix-style planner and by ``idm:route_search=lenient``. Two additions,
+both because our scenarios are cut from logs whose route may end early:
 the chain is extended along successors (straightest first) until it covers ``min_length`` metres
 beyond the ego, so an 8 s horizon never runs off the path; and when several lanes contain the ego
 centre (overlapping connectors in an intersection) the one whose heading matches the ego's wins
@@ -112,6 +116,90 @@ def search_route(map_index: MapIndex, start: int, route_roadblock_ids: tuple[str
     while parent[chain[-1]] >= 0:
         chain.append(parent[chain[-1]])
     return chain[::-1]
+
+
+def nuplan_starting_lane(map_index: MapIndex, route_roadblock_ids: tuple[str, ...],
+                         center: np.ndarray, footprint: shapely.Geometry) -> int:
+    """nuPlan's ``IDMPlanner._get_starting_edge``: over the lanes of route roadblocks 0 and 1 in
+    order, the first whose polygon contains the ego centre (2,), else the first of minimal
+    polygon distance to the ego footprint."""
+    cand = map_index.route_lanes(route_roadblock_ids[:2])
+    if not cand:
+        raise DualadError("the route names no roadblock of the map: the IDM planner has no path")
+    inside = set(map_index.lanes_containing(np.asarray(center, float)[None])[0])
+    for lane in cand:
+        if lane in inside:
+            return lane
+    dist = shapely.distance(map_index.lane_polygons[cand], footprint)
+    return cand[int(np.argmin(dist))]
+
+
+#: Edges queued before nuPlan's search is given up (its queue keeps duplicates, so a dense lane
+#: graph can grow it fast; real routes queue a few hundred).
+MAX_BFS_QUEUED = 200_000
+
+
+def nuplan_bfs_chain(map_index: MapIndex, start: int,
+                     route_roadblock_ids: tuple[str, ...]) -> tuple[list[int], bool]:
+    """nuPlan's ``BreadthFirstSearch.search`` from ``start``: (lane chain, found).
+
+    Level-order search over outgoing edges restricted to the lanes of the route roadblocks, with
+    nuPlan's queue (duplicates kept, a None marker between depths) and parents keyed by
+    (edge, depth), a later parent overwriting an earlier one. The goal is an edge of the last
+    route roadblock at depth = len(route) (len(route) - 1 when the start lies in roadblock 1).
+    Not found: the chain ends at the last edge queued.
+    """
+    lanes = map_index.lanes
+    candidates = set(map_index.route_lanes(route_roadblock_ids))
+    rbs = route_roadblock_ids
+    offset = 1 if len(rbs) > 1 and lanes[start].roadblock_id == rbs[1] else 0
+    target_depth = len(rbs[offset:])
+    goal_rb = rbs[-1] if rbs else None
+    queue: deque[int | None] = deque([start, None])
+    parent: dict[tuple[int, int], int | None] = {(start, 1): None}
+    end_edge, end_depth, depth, found = start, 1, 1, False
+    queued = 0
+    while queue:
+        cur = queue.popleft()
+        if depth > target_depth:
+            break
+        if cur is None:
+            depth += 1
+            queue.append(None)
+            if queue[0] is None:
+                break
+            continue
+        if lanes[cur].roadblock_id == goal_rb and depth == target_depth:
+            end_edge, end_depth, found = cur, depth, True
+            break
+        for nxt_id in map_index.outgoing[lanes[cur].id]:
+            nxt = map_index.index_of[nxt_id]
+            if nxt in candidates:
+                queue.append(nxt)
+                parent[(nxt, depth + 1)] = cur
+                end_edge, end_depth = nxt, depth + 1
+                queued += 1
+        if queued > MAX_BFS_QUEUED:
+            raise DualadError(f"route search: more than {MAX_BFS_QUEUED} lanes queued "
+                              f"({len(rbs)} route roadblocks); the lane graph loops")
+    chain = [end_edge]
+    d = end_depth
+    while parent[(chain[-1], d)] is not None:
+        chain.append(parent[(chain[-1], d)])
+        d -= 1
+    return chain[::-1], found
+
+
+def discrete_path_xy(map_index: MapIndex, chain: list[int], keep_last_vertex: bool) -> np.ndarray:
+    """The chain's baseline vertices concatenated (P, 2), as nuPlan's IDM path.
+
+    nuPlan's ``create_path_from_se2`` drops the last vertex (its repeated-state mask has one
+    entry fewer than the states and ``zip`` stops there), so the path, and the free-road lead at
+    its end, stop one baseline vertex short of the route's end; ``keep_last_vertex`` keeps it."""
+    xy = np.vstack([map_index.lanes[l].centerline for l in chain])
+    if not keep_last_vertex and len(xy) > 2:
+        xy = xy[:-1]
+    return xy
 
 
 def straightest_successor(map_index: MapIndex, lane: int, exclude: set[int]) -> int | None:

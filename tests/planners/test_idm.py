@@ -153,13 +153,34 @@ def test_a_box_blocks_only_if_it_overlaps_the_corridor(y, blocks):
     assert is_lead is blocks
 
 
-def test_a_rotated_box_uses_its_part_inside_the_corridor():
-    """A car at 45 deg beside the lane: only its corner enters the corridor; the gap is measured
-    to that corner, not to the box's rearmost point outside the corridor."""
+def _skewed_car_scene():
     half_diag = math.hypot(4.5, 2.0) / 2
-    scene = straight_road_scenario([AgentSpec("skew", 30.0, 1.1485 + half_diag * 0.9,
-                                              heading=math.pi / 4)])
+    return straight_road_scenario([AgentSpec("skew", 30.0, 1.1485 + half_diag * 0.9,
+                                             heading=math.pi / 4)]), half_diag
+
+
+def test_a_rotated_box_gap_is_nuplans_polygon_distance():
+    """A car at 45 deg beside the lane, one corner in the corridor: nuPlan's gap is the polygon
+    distance between the two boxes (occupancy map), here to a corner outside the corridor."""
+    import shapely
+
+    from dualad_cli.geometry import box_polygons
+
+    scene, _ = _skewed_car_scene()
     planner = idm(scene)
+    planner.plan(first_observation(scene))
+    e, a, p = initial_ego_state(scene), scene.agents, scene.ego.params
+    cx, cy = e.center(p)
+    ego_box = box_polygons(cx, cy, e.heading, p.length, p.width)
+    car = box_polygons(a.x[0, 0], a.y[0, 0], a.heading[0, 0], a.length[0], a.width[0])
+    assert planner.last_info["idm_lead_gap"] == pytest.approx(shapely.distance(ego_box, car), abs=1e-9)
+
+
+def test_corridor_gap_option_uses_the_part_inside_the_corridor():
+    """``idm:gap=corridor``: the gap is measured to the corner inside the corridor, not to the
+    box's rearmost point outside it."""
+    scene, half_diag = _skewed_car_scene()
+    planner = build_planner("idm:gap=corridor", PlannerContext(scene, MapIndex(scene.map)))
     planner.plan(first_observation(scene))
     gap = planner.last_info["idm_lead_gap"]
     rear_of_box = 30.0 - half_diag  # its rearmost corner, outside the corridor
@@ -196,14 +217,36 @@ def test_reference_path_is_the_followed_route():
     planner.plan(first_observation(scene))
     path = planner.reference_path()
     assert path.shape[1] == 3
-    assert path[0, 0] == pytest.approx(-50.0) and path[-1, 0] == pytest.approx(400.0)
+    # nuPlan's create_path_from_se2 drops the route's last baseline vertex.
+    second_last = [l for l in scene.map.lanes if l.id == "out"][0].centerline[-2, 0]
+    assert path[0, 0] == pytest.approx(-50.0) and path[-1, 0] == pytest.approx(second_last)
     assert planner.route.lane_ids == ("in", "c", "out")
+    keep = build_planner("idm:keep_last_vertex=true", PlannerContext(scene, MapIndex(scene.map)))
+    keep.plan(first_observation(scene))
+    assert keep.reference_path()[-1, 0] == pytest.approx(400.0)
 
 
 def test_registered_as_idm():
     scene = straight_road_scenario()
     planner = build_planner("idm", PlannerContext(scene, MapIndex(scene.map)))
     assert isinstance(planner, IDMPlanner) and planner.name == "idm"
+
+
+def test_options_are_named_by_the_canonical_spec():
+    """A planner spec names its variant; defaults are left out, so ``idm:gap=polygon`` is ``idm``."""
+    from dualad_cli.errors import DualadError
+    from dualad_cli.planners.base import canonical_planner_spec
+
+    scene = straight_road_scenario()
+    ctx = PlannerContext(scene, MapIndex(scene.map))
+    planner = build_planner("idm:route_search=lenient:extend_route=yes", ctx)
+    assert planner.name == "idm:extend_route=true:route_search=lenient"
+    assert planner.options.extend_route and planner.options.route_search == "lenient"
+    assert canonical_planner_spec("idm:gap=polygon") == "idm"
+    for bad, msg in (("idm:nope=1", "unknown option 'nope'"), ("idm:gap=box", "one of polygon"),
+                     ("idm:extend_route=maybe", "true or false"), ("log-replay:x=1", "no options")):
+        with pytest.raises(DualadError, match=msg):
+            build_planner(bad, ctx)
 
 
 def test_strip_extent_clips_boxes_to_the_corridor_strip():
