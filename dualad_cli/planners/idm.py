@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import shapely
 
-from dualad_cli.geometry import Polyline, box_polygons, resample_polyline
+from dualad_cli.geometry import Polyline, box_polygons, resample_polyline, wrap_angle
 from dualad_cli.planners.base import PlannerContext, register
 from dualad_cli.planners.route import (
     PathProjector,
@@ -109,6 +109,9 @@ class IDMOptions:
         "help": "project the lead's speed on the ego heading (nuPlan) or on the path heading"})
     keep_last_vertex: bool = field(default=False, metadata={
         "help": "keep the route's last baseline vertex (nuPlan's create_path_from_se2 drops it)"})
+    resample_path: bool = field(default=False, metadata={
+        "help": "plan poses on the path resampled every 1 m with segment headings (nuPlan: the "
+                "baseline vertices, headings interpolated between them)"})
 
 
 @dataclass(slots=True)
@@ -128,6 +131,9 @@ class CorridorObstacles:
     #: shorter than the corridor gap (a corner outside the strip lies behind the strip part);
     #: None where the corridor gap is the polygon distance (red lights, aligned boxes).
     corners: list[tuple[float, ...] | None] = field(default_factory=list)
+    #: World corners (x0, y0, .., x3, y3) of agent boxes (polygon gap only), for the Euclidean
+    #: distance where the path curves between the ego and the box; None for red lights.
+    world: list[tuple[float, ...] | None] = field(default_factory=list)
 
     def add(self, s_lo: float, s_hi: float, speed: float = 0.0, heading: float = 0.0) -> None:
         self.s_lo.append(s_lo)
@@ -135,6 +141,7 @@ class CorridorObstacles:
         self.speed.append(speed)
         self.heading.append(heading)
         self.corners.append(None)
+        self.world.append(None)
 
 
 _NEXT_CORNER = np.array([1, 2, 3, 0])  # ring successor of each box corner
@@ -214,7 +221,11 @@ def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center:
     out.heading.extend(agents.heading[idx].tolist())
     if not keep_corners:
         out.corners.extend([None] * len(idx))
+        out.world.extend([None] * len(idx))
         return p0
+    wc = corners[meets][hit]
+    out.world.extend(tuple(np.column_stack([wc[k].real, wc[k].imag]).ravel().tolist())
+                     for k in range(len(idx)))
     # A box whose nearest corner (in s) lies outside the strip may be nearer to the ego box than
     # its part inside the strip: keep its corners for the polygon distance.
     sm, dm = s[meets][hit], d[meets][hit]
@@ -222,6 +233,43 @@ def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center:
     out.corners.extend(tuple(np.column_stack([sm[k], dm[k]]).ravel().tolist()) if tilted[k] else None
                        for k in range(len(idx)))
     return p0
+
+
+def quad_distance(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    """Euclidean distance (m) between two convex quadrilaterals given by their corners
+    (x0, y0, .., x3, y3) that do not overlap: the nearest vertex-edge pair either way."""
+    best = math.inf
+    for p, q in ((a, b), (b, a)):
+        for i in range(0, 8, 2):
+            px, py = p[i], p[i + 1]
+            for j in range(0, 8, 2):
+                k = (j + 2) % 8
+                ax, ay = q[j], q[j + 1]
+                ex, ey = q[k] - ax, q[k + 1] - ay
+                l2 = ex * ex + ey * ey
+                t = ((px - ax) * ex + (py - ay) * ey) / l2 if l2 > 0.0 else 0.0
+                t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+                dx, dy = ax + t * ex - px, ay + t * ey - py
+                dd = dx * dx + dy * dy
+                if dd < best:
+                    best = dd
+    return math.sqrt(best)
+
+
+def ego_quad(x: float, y: float, heading: float, half_length: float,
+             half_width: float) -> tuple[float, ...]:
+    """Corners (FL, RL, RR, FR as x, y) of the ego box centred at (x, y)."""
+    c, s = math.cos(heading), math.sin(heading)
+    out = []
+    for lon, lat in ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)):
+        out += [x + lon * half_length * c - lat * half_width * s,
+                y + lon * half_length * s + lat * half_width * c]
+    return tuple(out)
+
+
+#: Heading change (rad) of the path between the ego and its lead above which the gap is the
+#: Euclidean box distance (nuPlan's) rather than the Frenet one, which equals it on straight paths.
+CURVED_GAP_RAD = 1e-3
 
 
 def box_gap(front: float, back: float, half_width: float, c: tuple[float, ...]) -> float:
@@ -303,7 +351,8 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
                 path_heading: list[float], path_length: float, v_target: float,
                 speed_cap: float, half_length: float, cfg: IDMPlannerConfig, *,
                 polygon_gap: bool = False, half_width: float = 0.0,
-                ego_heading0: float | None = None) -> IDMProfile:
+                ego_heading0: float | None = None, path_xy: tuple[list[float], list[float]] | None = None,
+                ego_box0: tuple[float, ...] | None = None) -> IDMProfile:
     """Forward-Euler IDM along a path with a static occupancy (nuPlan's IDM planner loop).
 
     Plain floats: 16 steps over a handful of obstacles cost microseconds, while numpy's per-call
@@ -314,7 +363,10 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
     The lead is the first obstacle in the corridor by arc length (ties at gap 0: the slowest).
     With ``polygon_gap`` it is the nearest by polygon distance to the ego box (nuPlan's
     occupancy map): boxes with recorded corners get ``box_gap``, and the corridor reaches
-    ``half_width`` past its end (nuPlan buffers the path with square caps).
+    ``half_width`` past its end (nuPlan buffers the path with square caps). Where the path turns
+    between the ego and the lead (``CURVED_GAP_RAD``) and ``path_xy`` (the vertices' x and y
+    lists) is given, the gap is the Euclidean distance between the lead's box and the ego box on
+    the path (``ego_box0``, the real ego's, at the first step), as nuPlan measures it.
     """
     dt, s0, T = cfg.sample_interval, cfg.min_gap, cfg.headway
     a, b, delta = cfg.accel_max, cfg.decel_max, cfg.exponent
@@ -330,6 +382,10 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
     spd = [obstacles.speed[j] for j in order]
     hdg = [obstacles.heading[j] for j in order]
     corners = [obstacles.corners[j] for j in order] if polygon_gap else []
+    world = [obstacles.world[j] for j in order] if polygon_gap and path_xy is not None else []
+    if world:
+        # Unwrapped vertex headings, for the turn between the ego and its lead.
+        turn = np.unwrap(np.asarray(path_heading)).tolist()
     # How far a recorded box reaches behind its strip part: no later obstacle in s_lo order can be
     # nearer than its s_lo minus this.
     reach = max((s_lo[j] - min(c[0::2]) for j, c in enumerate(corners) if c is not None), default=0.0)
@@ -359,6 +415,21 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
                     g = box_gap(front, back, half_width, corners[j])
                 if g < gap or (g == gap and spd[j] < spd[j_best]):
                     gap, j_best = g, j
+            if j_best >= 0 and gap > 0.0 and world and world[j_best] is not None:
+                k0 = bisect_right(path_s, p) - 1
+                k1 = bisect_right(path_s, s_lo[j_best]) - 1
+                k0, k1 = (k0 if k0 >= 0 else 0), (k1 if k1 >= 0 else 0)
+                if abs(turn[k1] - turn[k0]) > CURVED_GAP_RAD:
+                    if n == 0 and ego_box0 is not None:
+                        box = ego_box0
+                    else:
+                        xs, ys = path_xy
+                        kk = k0 if k0 < len(xs) - 1 else len(xs) - 2
+                        f = (p - path_s[kk]) / ((path_s[kk + 1] - path_s[kk]) or 1.0)
+                        f = 0.0 if f < 0.0 else (1.0 if f > 1.0 else f)
+                        box = ego_quad(xs[kk] + f * (xs[kk + 1] - xs[kk]), ys[kk] + f * (ys[kk + 1] - ys[kk]),
+                                       path_heading[kk], half_length, half_width)
+                    gap = quad_distance(box, world[j_best])
         else:
             for j in range(n_obs):
                 if s_hi[j] < back:
@@ -401,7 +472,8 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
 
 
 def trajectory_on_path(path: Polyline, t0: float, dt: float, progress: list[float],
-                       speed: list[float], speed_cap: float, params: VehicleParams) -> Trajectory:
+                       speed: list[float], speed_cap: float, params: VehicleParams,
+                       interpolate_heading: bool = False) -> Trajectory:
     """Rear-axle trajectory from centre progress along ``path``.
 
     The path poses are centre poses (the IDM state is the box centre); the rear axle lies
@@ -409,11 +481,15 @@ def trajectory_on_path(path: Polyline, t0: float, dt: float, progress: list[floa
     keeps the current speed over the first 0.5 s (DualAD), the contract keeps v <= cap. A log
     ego rolling back by millimetres per second starts the integration slightly below 0; the
     reported speed is floored at 0 like every later IDM state (v = max(0, min(v, cap))).
+    ``interpolate_heading``: the heading runs linearly between the vertices' headings (nuPlan's
+    InterpolatedPath), else it is the segment's.
     """
     q = np.minimum(np.maximum(np.asarray(progress), 0.0), path.length)
     i = np.minimum(np.searchsorted(path.s, q, side="right") - 1, len(path.s) - 2)
     f = (q - path.s[i]) / np.maximum(path.s[i + 1] - path.s[i], 1e-12)
     hd = path.heading[i]
+    if interpolate_heading:
+        hd = hd + f * wrap_angle(path.heading[i + 1] - hd)
     off = params.rear_axle_to_center
     x = path.xy[i, 0] + f * (path.xy[i + 1, 0] - path.xy[i, 0]) - off * np.cos(hd)
     y = path.xy[i, 1] + f * (path.xy[i + 1, 1] - path.xy[i, 1]) - off * np.sin(hd)
@@ -475,6 +551,7 @@ class IDMPlanner:
                                         p.width / 2.0 + max_diag + self.cfg.band_margin)
         self._path_s = self._path.s.tolist()
         self._path_heading = self._path.heading.tolist()
+        self._path_xy = (self._path.xy[:, 0].tolist(), self._path.xy[:, 1].tolist())
         self._red_intervals = connector_intervals(route, self._map, self._scenario.route_roadblock_ids,
                                                   self._path, p.width / 2.0)
         self._poses = np.column_stack([self._path.xy, self._path.heading])
@@ -505,15 +582,21 @@ class IDMPlanner:
         prof = idm_profile(p0, ego.center_velocity(p)[0], obstacles, self._path_s,
                            self._path_heading, self._path.length, self.v_target, speed_cap,
                            half_l, self.cfg, polygon_gap=polygon, half_width=half_w,
-                           ego_heading0=ego.heading if self.options.lead_heading == "ego" else None)
+                           ego_heading0=ego.heading if self.options.lead_heading == "ego" else None,
+                           path_xy=self._path_xy if polygon else None,
+                           ego_box0=ego_quad(cx, cy, ego.heading, half_l, half_w) if polygon else None)
         self.last_info = {
             "idm_progress": p0,
             "idm_lead_gap": prof.lead_gap,
             "idm_lead_speed": prof.lead_speed,
             "idm_target_velocity": self.v_target,
         }
-        return trajectory_on_path(self._path, obs.t, self.cfg.sample_interval, prof.progress,
-                                  prof.speed, speed_cap, p)
+        if self.options.resample_path:
+            return trajectory_on_path(self._path, obs.t, self.cfg.sample_interval, prof.progress,
+                                      prof.speed, speed_cap, p)
+        # nuPlan's poses: the route's own baseline vertices, headings interpolated between them.
+        return trajectory_on_path(self.route.path, obs.t, self.cfg.sample_interval, prof.progress,
+                                  prof.speed, speed_cap, p, interpolate_heading=True)
 
     def reference_path(self) -> np.ndarray | None:
         """The route path (P, 3) x, y, heading of the lane centrelines; None before the first plan."""
