@@ -223,15 +223,15 @@ def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center:
         out.corners.extend([None] * len(idx))
         out.world.extend([None] * len(idx))
         return p0
+    k = len(idx)
     wc = corners[meets][hit]
-    out.world.extend(tuple(np.column_stack([wc[k].real, wc[k].imag]).ravel().tolist())
-                     for k in range(len(idx)))
+    out.world.extend(map(tuple, np.stack([wc.real, wc.imag], -1).reshape(k, 8).tolist()))
     # A box whose nearest corner (in s) lies outside the strip may be nearer to the ego box than
     # its part inside the strip: keep its corners for the polygon distance.
     sm, dm = s[meets][hit], d[meets][hit]
-    tilted = sm.min(1) < s_lo - 1e-9
-    out.corners.extend(tuple(np.column_stack([sm[k], dm[k]]).ravel().tolist()) if tilted[k] else None
-                       for k in range(len(idx)))
+    frenet = np.stack([sm, dm], -1).reshape(k, 8).tolist()
+    tilted = (sm.min(1) < s_lo - 1e-9).tolist()
+    out.corners.extend(tuple(c) if t else None for c, t in zip(frenet, tilted))
     return p0
 
 
@@ -352,7 +352,8 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
                 speed_cap: float, half_length: float, cfg: IDMPlannerConfig, *,
                 polygon_gap: bool = False, half_width: float = 0.0,
                 ego_heading0: float | None = None, path_xy: tuple[list[float], list[float]] | None = None,
-                ego_box0: tuple[float, ...] | None = None) -> IDMProfile:
+                path_turn: list[float] | None = None,
+                ego_pose0: tuple[float, float, float] | None = None) -> IDMProfile:
     """Forward-Euler IDM along a path with a static occupancy (nuPlan's IDM planner loop).
 
     Plain floats: 16 steps over a handful of obstacles cost microseconds, while numpy's per-call
@@ -364,9 +365,10 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
     With ``polygon_gap`` it is the nearest by polygon distance to the ego box (nuPlan's
     occupancy map): boxes with recorded corners get ``box_gap``, and the corridor reaches
     ``half_width`` past its end (nuPlan buffers the path with square caps). Where the path turns
-    between the ego and the lead (``CURVED_GAP_RAD``) and ``path_xy`` (the vertices' x and y
-    lists) is given, the gap is the Euclidean distance between the lead's box and the ego box on
-    the path (``ego_box0``, the real ego's, at the first step), as nuPlan measures it.
+    between the ego and the lead (``CURVED_GAP_RAD``; ``path_turn``: the vertices' unwrapped
+    headings) and ``path_xy`` (the vertices' x and y lists) is given, the gap is the Euclidean
+    distance between the lead's box and the ego box on the path (at the first step the real
+    ego's, centre pose ``ego_pose0``), as nuPlan measures it.
     """
     dt, s0, T = cfg.sample_interval, cfg.min_gap, cfg.headway
     a, b, delta = cfg.accel_max, cfg.decel_max, cfg.exponent
@@ -383,9 +385,7 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
     hdg = [obstacles.heading[j] for j in order]
     corners = [obstacles.corners[j] for j in order] if polygon_gap else []
     world = [obstacles.world[j] for j in order] if polygon_gap and path_xy is not None else []
-    if world:
-        # Unwrapped vertex headings, for the turn between the ego and its lead.
-        turn = np.unwrap(np.asarray(path_heading)).tolist()
+    turn = path_turn
     # How far a recorded box reaches behind its strip part: no later obstacle in s_lo order can be
     # nearer than its s_lo minus this.
     reach = max((s_lo[j] - min(c[0::2]) for j, c in enumerate(corners) if c is not None), default=0.0)
@@ -420,8 +420,8 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
                 k1 = bisect_right(path_s, s_lo[j_best]) - 1
                 k0, k1 = (k0 if k0 >= 0 else 0), (k1 if k1 >= 0 else 0)
                 if abs(turn[k1] - turn[k0]) > CURVED_GAP_RAD:
-                    if n == 0 and ego_box0 is not None:
-                        box = ego_box0
+                    if n == 0 and ego_pose0 is not None:
+                        box = ego_quad(*ego_pose0, half_length, half_width)
                     else:
                         xs, ys = path_xy
                         kk = k0 if k0 < len(xs) - 1 else len(xs) - 2
@@ -552,6 +552,7 @@ class IDMPlanner:
         self._path_s = self._path.s.tolist()
         self._path_heading = self._path.heading.tolist()
         self._path_xy = (self._path.xy[:, 0].tolist(), self._path.xy[:, 1].tolist())
+        self._path_turn = np.unwrap(self._path.heading).tolist()
         self._red_intervals = connector_intervals(route, self._map, self._scenario.route_roadblock_ids,
                                                   self._path, p.width / 2.0)
         self._poses = np.column_stack([self._path.xy, self._path.heading])
@@ -583,8 +584,8 @@ class IDMPlanner:
                            self._path_heading, self._path.length, self.v_target, speed_cap,
                            half_l, self.cfg, polygon_gap=polygon, half_width=half_w,
                            ego_heading0=ego.heading if self.options.lead_heading == "ego" else None,
-                           path_xy=self._path_xy if polygon else None,
-                           ego_box0=ego_quad(cx, cy, ego.heading, half_l, half_w) if polygon else None)
+                           path_xy=self._path_xy if polygon else None, path_turn=self._path_turn,
+                           ego_pose0=(cx, cy, ego.heading))
         self.last_info = {
             "idm_progress": p0,
             "idm_lead_gap": prof.lead_gap,
