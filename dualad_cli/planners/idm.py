@@ -127,13 +127,27 @@ class CorridorObstacles:
     s_hi: list[float] = field(default_factory=list)
     speed: list[float] = field(default_factory=list)
     heading: list[float] = field(default_factory=list)
-    #: Frenet corners (s0, d0, .., s3, d3) of boxes whose polygon distance to the ego can be
-    #: shorter than the corridor gap (a corner outside the strip lies behind the strip part);
-    #: None where the corridor gap is the polygon distance (red lights, aligned boxes).
-    corners: list[tuple[float, ...] | None] = field(default_factory=list)
-    #: World corners (x0, y0, .., x3, y3) of agent boxes (polygon gap only), for the Euclidean
-    #: distance where the path curves between the ego and the box; None for red lights.
-    world: list[tuple[float, ...] | None] = field(default_factory=list)
+    #: Per obstacle, the row in ``frenet`` of a box whose polygon distance to the ego can be
+    #: shorter than the corridor gap (a corner outside the strip lies behind its strip part), and
+    #: the row in ``world`` of an agent box (for the Euclidean gap on curves); None otherwise (red
+    #: lights, aligned boxes). Rows are read lazily: most calls never need them.
+    corners: list[int | None] = field(default_factory=list)
+    world: list[int | None] = field(default_factory=list)
+    #: Frenet corners (s (K, 4), d (K, 4)) and world corners (K, 4) complex of the agent boxes.
+    frenet: tuple[np.ndarray, np.ndarray] | None = None
+    world_corners: np.ndarray | None = None
+    #: How far (m) any recorded box reaches behind its strip part (0 if none).
+    reach: float = 0.0
+
+    def frenet_tuple(self, row: int) -> tuple[float, ...]:
+        """(s0, d0, .., s3, d3) of a recorded box."""
+        s, d = self.frenet
+        return tuple(np.column_stack([s[row], d[row]]).ravel().tolist())
+
+    def world_tuple(self, row: int) -> tuple[float, ...]:
+        """(x0, y0, .., x3, y3) of a recorded agent box."""
+        c = self.world_corners[row]
+        return tuple(np.column_stack([c.real, c.imag]).ravel().tolist())
 
     def add(self, s_lo: float, s_hi: float, speed: float = 0.0, heading: float = 0.0) -> None:
         self.s_lo.append(s_lo)
@@ -224,14 +238,14 @@ def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center:
         out.world.extend([None] * len(idx))
         return p0
     k = len(idx)
-    wc = corners[meets][hit]
-    out.world.extend(map(tuple, np.stack([wc.real, wc.imag], -1).reshape(k, 8).tolist()))
-    # A box whose nearest corner (in s) lies outside the strip may be nearer to the ego box than
-    # its part inside the strip: keep its corners for the polygon distance.
-    sm, dm = s[meets][hit], d[meets][hit]
-    frenet = np.stack([sm, dm], -1).reshape(k, 8).tolist()
-    tilted = (sm.min(1) < s_lo - 1e-9).tolist()
-    out.corners.extend(tuple(c) if t else None for c, t in zip(frenet, tilted))
+    sm = s[meets][hit]
+    ext = s_lo - sm.min(1)
+    tilted = ext > 1e-9
+    out.frenet, out.world_corners = (sm, d[meets][hit]), corners[meets][hit]
+    out.corners.extend([i if t else None for i, t in enumerate(tilted.tolist())])
+    out.world.extend(range(k))
+    if tilted.any():
+        out.reach = float(ext[tilted].max())
     return p0
 
 
@@ -388,7 +402,7 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
     turn = path_turn
     # How far a recorded box reaches behind its strip part: no later obstacle in s_lo order can be
     # nearer than its s_lo minus this.
-    reach = max((s_lo[j] - min(c[0::2]) for j, c in enumerate(corners) if c is not None), default=0.0)
+    reach = obstacles.reach
     end_margin = half_width if polygon_gap else 0.0
     n_obs = len(order)
     p, v = p0, v0
@@ -412,7 +426,7 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
                 if g < 0.0:
                     g = 0.0
                 elif corners[j] is not None:
-                    g = box_gap(front, back, half_width, corners[j])
+                    g = box_gap(front, back, half_width, obstacles.frenet_tuple(corners[j]))
                 if g < gap or (g == gap and spd[j] < spd[j_best]):
                     gap, j_best = g, j
             if j_best >= 0 and gap > 0.0 and world and world[j_best] is not None:
@@ -429,7 +443,7 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
                         f = 0.0 if f < 0.0 else (1.0 if f > 1.0 else f)
                         box = ego_quad(xs[kk] + f * (xs[kk + 1] - xs[kk]), ys[kk] + f * (ys[kk + 1] - ys[kk]),
                                        path_heading[kk], half_length, half_width)
-                    gap = quad_distance(box, world[j_best])
+                    gap = quad_distance(box, obstacles.world_tuple(world[j_best]))
         else:
             for j in range(n_obs):
                 if s_hi[j] < back:
