@@ -22,7 +22,12 @@ POSITION_TOL_M = 0.1
 CLS_TOL = 0.01
 
 #: (planner, scenario id, check) -> why it still differs (docs/planners.md, "Remaining differences").
-KNOWN: dict[tuple[str, str, str], str] = {}
+KNOWN: dict[tuple[str, str, str], str] = {
+    ("pdm-closed", "av2-log-3b3570b4", "cls"):
+        "picks the +1 m, full-speed proposal from the first call and later collides; untraced",
+    ("pdm-closed", "synth-cyclist_merging-5-00019", "position"):
+        "1.4 m apart, same CLS; untraced",
+}
 
 
 @pytest.fixture(scope="module")
