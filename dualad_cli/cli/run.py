@@ -75,7 +75,9 @@ def run(
     scenarios: Optional[list[str]] = typer.Option(
         None, "--scenarios", "-s",
         help="Scenario file, folder or set file (*.yaml); repeat for several. Default: the built-in suite."),
-    planners: Optional[str] = typer.Option(None, help="Comma list of planners (default: all registered)."),
+    planners: Optional[str] = typer.Option(
+        None, help="Comma list of planners or planner specs such as idm:extend_route=true "
+                   "(docs/planners.md; default: all registered)."),
     modes: Optional[str] = typer.Option(None, help="Comma list of modes: nr (NR-CLS), r (R-CLS). Default: nr,r."),
     controller: Optional[str] = typer.Option(None, help="Ego controller: lqr (nuPlan's two-stage) or perfect."),
     workers: Optional[int] = typer.Option(None, help="Worker processes (default: one per CPU)."),
