@@ -126,3 +126,37 @@ def test_routable_roadblocks_keep_a_broken_route_whole():
     assert routable_roadblocks(mi, ("R0", "CSIDE", "R1")) == ("R0", "CSIDE", "R1")
     assert routable_roadblocks(mi, ("R0",)) == ("R0",)
     assert routable_roadblocks(mi, ()) == ()
+
+
+# ----------------------------------------------------------------------------- nuPlan's BFS
+def _graph_map(edges: dict[str, tuple[str, tuple[str, ...]]]):
+    """A MapIndex over straight 10 m lanes; ``edges``: lane id -> (roadblock id, successors)."""
+    from dualad_cli.scenario.map_index import MapIndex
+    from dualad_cli.scenario.model import Lane, MapData
+
+    lanes = []
+    for k, (lid, (rb, succ)) in enumerate(edges.items()):
+        c = np.array([[10.0 * k, 0.0], [10.0 * k + 10.0, 0.0]])
+        lanes.append(Lane(lid, c, c + [0.0, 1.75], c - [0.0, 1.75], rb, successors=succ))
+    return MapIndex(MapData(lanes=tuple(lanes)))
+
+
+def test_nuplan_bfs_finds_the_goal_only_at_the_route_depth():
+    """Route A, B, C: the goal must be reached at depth 3. a1 -> c1 skips B (depth 2), so it is
+    not a route; a1 -> b1 -> c2 is."""
+    from dualad_cli.planners.route import nuplan_bfs_chain
+
+    mi = _graph_map({"a1": ("A", ("c1", "b1")), "b1": ("B", ("c2",)), "c1": ("C", ()), "c2": ("C", ())})
+    chain, found = nuplan_bfs_chain(mi, mi.index_of["a1"], ("A", "B", "C"))
+    assert found and [mi.lanes[i].id for i in chain] == ["a1", "b1", "c2"]
+
+
+def test_nuplan_bfs_falls_back_to_the_last_edge_queued_and_later_parents_win():
+    """No edge of C at depth 3: the chain ends at the last edge queued (x2, queued after x1 at
+    depth 3), and x2's parent at depth 3 is the later of its two parents (b2)."""
+    from dualad_cli.planners.route import nuplan_bfs_chain
+
+    mi = _graph_map({"a1": ("A", ("b1", "b2")), "b1": ("B", ("x1", "x2")), "b2": ("B", ("x2",)),
+                     "x1": ("B", ()), "x2": ("B", ()), "c1": ("C", ())})
+    chain, found = nuplan_bfs_chain(mi, mi.index_of["a1"], ("A", "B", "C"))
+    assert not found and [mi.lanes[i].id for i in chain] == ["a1", "b2", "x2"]
