@@ -20,8 +20,9 @@ its part inside the corridor strip (+-width/2) gives an arc-length extent; the d
 ego box to an object is the arc-length gap from the ego's bumpers to that extent. On straight
 roads this equals tuplan's polygon distance for objects in the corridor; on curves it is the
 distance the ego drives. Deviations: speeds are kept >= 0 (tuplan's batch IDM may reverse along
-the path; a trajectory's speed may not be negative); a red light whose connector the ego has
-entered no longer holds it (tuplan drops it only once the ego lies fully inside).
+the path; a trajectory's speed may not be negative). A red connector stops holding the ego once
+its box lies fully inside the connector (tuplan); ``red_light_release=front`` releases it once the
+ego's front has entered (ours). Options: ``PDMOptions``.
 """
 
 from __future__ import annotations
@@ -115,6 +116,10 @@ class PDMOptions:
         "choices": ("local", "map"),
         "help": "local: tuplan's per-step lanes of the roadblocks within a 50 m box; map: the "
                 "whole map's drivable-area union (road, intersections, car parks, lanes)"})
+    red_light_release: str = field(default="inside", metadata={
+        "choices": ("inside", "front"),
+        "help": "inside: a red connector stops holding the ego once its box lies fully inside "
+                "the connector (tuplan); front: once the ego's front has entered it"})
     comfort: str = field(default="tuplan", metadata={
         "choices": ("tuplan", "smooth"),
         "help": "tuplan: pdm_comfort_metrics as it runs (yaw terms over 5 samples); smooth: "
@@ -420,8 +425,16 @@ class PDMClosedPlanner:
         return Trajectory(t=t, x=poses[best, :, 0], y=poses[best, :, 1], heading=poses[best, :, 2], v=v)
 
     def _update_collided(self, obs: Observation, center: tuple[float, float]) -> None:
-        """Objects whose box touches the ego footprint now are ignored from now on (tuplan)."""
+        """Objects whose box touches the ego footprint now are ignored from now on, and so are
+        red connectors whose polygon contains the whole ego box (tuplan)."""
         a, p = obs.agents, self._params
+        if obs.red_connectors and self.options.red_light_release == "inside":
+            ego_poly = box_polygons(center[0], center[1], obs.ego.heading, p.length, p.width)
+            for cid in obs.red_connectors:
+                k = self._map.index_of.get(cid)
+                if k is not None and cid not in self._collided_red \
+                        and shapely.contains(self._map.lane_polygons[k], ego_poly):
+                    self._collided_red.add(cid)
         if len(a):
             near = np.flatnonzero(np.hypot(a.x - center[0], a.y - center[1])
                                   < p.length + np.hypot(a.length, a.width))
@@ -472,8 +485,10 @@ class PDMClosedPlanner:
                 for r, cid in enumerate(red):
                     iv = paths.red[j].get(cid)
                     # A connector the ego's front has entered no longer stops it.
-                    if iv is None or cid in self._collided_red or p0[j] + p.front_length > iv[0]:
-                        if iv is not None and p0[j] + p.front_length > iv[0]:
+                    entered = self.options.red_light_release == "front" and iv is not None \
+                        and p0[j] + p.front_length > iv[0]
+                    if iv is None or cid in self._collided_red or entered:
+                        if entered:
                             self._collided_red.add(cid)
                         continue
                     lo_r[j, :, r], hi_r[j, :, r], c_r[j, :, r] = iv[0], iv[1], 0.5 * (iv[0] + iv[1])
