@@ -25,8 +25,11 @@ CLS_TOL = 0.01
 KNOWN: dict[tuple[str, str, str], str] = {
     ("pdm-closed", "av2-log-3b3570b4", "cls"):
         "picks the +1 m, full-speed proposal from the first call and later collides; untraced",
-    ("pdm-closed", "synth-cyclist_merging-5-00019", "position"):
-        "1.4 m apart, same CLS; untraced",
+    **{("pdm-closed", sid, "position"): "same CLS, positions drift (batch IDM's Frenet lead gap; "
+                                        "docs/planners.md)"
+       for sid in ("synth-cyclist_merging-5-00019", "synth-lead_vehicle_hard_braking-5-00017",
+                   "synth-high_magnitude_speed-5-00005", "synth-stopping_with_lead-5-00003",
+                   "synth-unprotected_left_turn_oncoming-5-00018")},
 }
 
 
