@@ -36,6 +36,7 @@ from dualad_cli.experiment import sets as set_names
 from dualad_cli.experiment.config import NO_LLM, RunConfig
 from dualad_cli.experiment.failures import is_failed
 from dualad_cli.experiment.preflight import check_settings
+from dualad_cli.reasoning.local import configure_workers
 from dualad_cli.experiment.scenario_sets import ResolvedScenarios, resolve_scenarios, suite_version
 from dualad_cli.sim.state import Mode
 
@@ -655,6 +656,8 @@ def _run_locked(cfg: RunConfig, out: Path, old: dict | None, resolved: ResolvedS
 
     interrupted = False
     workers = min(cfg.resolved_workers, max(1, len(todo)))
+    # The embedded model's llama.cpp threads: cores // workers, read by each worker (docs/llm.md).
+    configure_workers(workers)
     try:
         if workers == 1:
             _run_serial(todo, cfg, sink)
