@@ -29,7 +29,10 @@ KNOWN: dict[tuple[str, str, str], str] = {
                                         "docs/planners.md)"
        for sid in ("synth-cyclist_merging-5-00019", "synth-lead_vehicle_hard_braking-5-00017",
                    "synth-high_magnitude_speed-5-00005", "synth-stopping_with_lead-5-00003",
-                   "synth-unprotected_left_turn_oncoming-5-00018")},
+                   "synth-unprotected_left_turn_oncoming-5-00018", "synth-starting_left_turn-5-00000",
+                   "synth-starting_right_turn-5-00001")},
+    ("pdm-closed", "synth-starting_right_turn-5-00001", "cls"):
+        "1.000 vs 0.966 after a 4.7 m drift in the turn (same causes as the position drift)",
 }
 
 
