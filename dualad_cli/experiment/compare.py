@@ -12,8 +12,8 @@ scores on the 0-100 scale; jobs by (scenario, planner, llm, encoder, mode). The 
   purpose, like the repository's regression job);
 - ``ok``: everything within tolerance.
 
-Sets follow the results contract: a ``sets`` column holds the ``;``-separated names of the
-sets a scenario belongs to, and a row counts in each; a file without it is one set named "".
+Sets as every table reads them (``experiment.sets``): a row counts in each set of its ``sets``
+column; a file without the column is one set named "".
 """
 
 from __future__ import annotations
@@ -27,16 +27,15 @@ from typing import Any, Mapping, Sequence
 from dualad_cli.errors import DualadError
 from dualad_cli.experiment import tables
 from dualad_cli.experiment.failures import is_failed
+from dualad_cli.experiment.sets import SET_COLUMN
 from dualad_cli.experiment.runner import KEY_COLUMNS, RESULTS_FILE, load_results, row_key
 
 #: Exit codes of ``dualad compare``.
 EXIT_OK, EXIT_REGRESSION, EXIT_GRID = 0, 1, 2
 #: Score differences below this many points are float noise (a mean summed in another order).
 NOISE_POINTS = 1e-9
-SETS_COLUMN = "sets"
-#: The set column of a summary.csv written per set.
-SUMMARY_SET_COLUMN = "set"
-CELL_KEYS = ("set", "planner", "llm", "encoder", "mode", "scenario_type")
+#: (set, planner, llm, encoder, mode, scenario_type), as the run's own summary groups them.
+CELL_KEYS = tables.GROUP_KEYS
 CACHE_MISS = "LLMCacheMiss"
 
 CellKey = tuple[str, str, str, str, str, str]
@@ -71,17 +70,6 @@ class Side:
 # --------------------------------------------------------------------------- reading
 
 
-def expand_sets(rows: Sequence[Mapping[str, str]]) -> dict[str, list[Mapping[str, str]]]:
-    """Rows per set name: a row whose ``sets`` cell names several sets counts in each; no
-    column, or an empty cell, is the set ""."""
-    out: dict[str, list[Mapping[str, str]]] = {}
-    for r in rows:
-        names = [n.strip() for n in str(r.get(SETS_COLUMN) or "").split(";") if n.strip()] or [""]
-        for n in dict.fromkeys(names):
-            out.setdefault(n, []).append(r)
-    return out
-
-
 def _num(text: object) -> float:
     try:
         return float(text)  # type: ignore[arg-type]
@@ -92,11 +80,9 @@ def _num(text: object) -> float:
 def cells_from_rows(rows: Sequence[Mapping[str, str]]) -> dict[CellKey, Cell]:
     """Cells of results rows, aggregated as the run's own summary (``tables.summarize``)."""
     cells: dict[CellKey, Cell] = {}
-    for set_name, set_rows in expand_sets(rows).items():
-        long = tables.summarize(set_rows).long
-        for rec in long.to_dict("records"):
-            key = (set_name, *(str(rec[k]) for k in tables.GROUP_KEYS))
-            cells[key] = Cell(int(rec["scenarios"]), int(rec["failed"]), _num(rec["score"]))
+    for rec in tables.summarize(rows).long.to_dict("records"):
+        key = tuple(str(rec[k]) for k in CELL_KEYS)
+        cells[key] = Cell(int(rec["scenarios"]), int(rec["failed"]), _num(rec["score"]))  # type: ignore[index]
     return cells
 
 
@@ -106,7 +92,8 @@ def _read_summary(path: Path) -> dict[CellKey, Cell]:
     except OSError as exc:
         raise DualadError(f"{path}: cannot read ({exc.strerror})") from None
     reader = csv.DictReader(text.splitlines())
-    need = (*tables.GROUP_KEYS, "scenarios", "failed", "score")
+    # A summary.csv written before the set column existed is one set named "".
+    need = (*(k for k in CELL_KEYS if k != SET_COLUMN), "scenarios", "failed", "score")
     if reader.fieldnames is None or any(c not in reader.fieldnames for c in need):
         raise DualadError(f"{path}: header: not a dualad summary.csv (needs {', '.join(need)})")
     cells: dict[CellKey, Cell] = {}
@@ -115,7 +102,7 @@ def _read_summary(path: Path) -> dict[CellKey, Cell]:
             cell = Cell(int(r["scenarios"]), int(r["failed"]), _num(r["score"]))
         except (TypeError, ValueError):
             raise DualadError(f"{path}: line {i}: scenarios and failed must be integers") from None
-        key = (str(r.get(SUMMARY_SET_COLUMN) or ""), *(str(r[k]) for k in tables.GROUP_KEYS))
+        key = tuple(str(r.get(k) or "") for k in CELL_KEYS)
         cells[key] = cell  # type: ignore[index]
     return cells
 
@@ -164,8 +151,8 @@ class Change:
 
     def label(self) -> str:
         names = CELL_KEYS if self.what == "cell" else KEY_COLUMNS
-        parts = [f"set {v!r}" if n == "set" else v for n, v in zip(names, self.key)
-                 if not (n == "set" and v == "")]
+        parts = [f"set {v!r}" if n == SET_COLUMN else v for n, v in zip(names, self.key)
+                 if not (n == SET_COLUMN and v == "")]
         return " / ".join(parts)
 
 
