@@ -616,12 +616,13 @@ def run_experiment(cfg: RunConfig, *, progress: ProgressFn | None = None,
 
     out.mkdir(parents=True, exist_ok=True)
     with _results_lock(out):
-        return _run_locked(cfg, out, old, resolved, jobs, planners, invalid, progress, on_start,
-                           retry_failed)
+        return _run_locked(cfg, out, old, resolved, scenarios, digests, jobs, planners, invalid,
+                           save, progress, on_start, retry_failed)
 
 
 def _run_locked(cfg: RunConfig, out: Path, old: dict | None, resolved: ResolvedScenarios,
-                jobs: list[Job], planners: Sequence[str], invalid: list[str],
+                scenarios: Sequence[ScenarioInfo], digests: Mapping[str, str], jobs: list[Job],
+                planners: Sequence[str], invalid: list[str], save: bool,
                 progress: ProgressFn | None, on_start: Callable[[int, int], None] | None,
                 retry_failed: bool) -> RunResult:
     """The part of ``run_experiment`` that writes into ``out`` (under its lock)."""

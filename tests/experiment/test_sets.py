@@ -26,11 +26,13 @@ def write_set(path, *entries):
 
 @pytest.fixture
 def two_sets(two_scenes, tmp_path):
-    """hardA = {lead, empty}, hardB = {lead}: 'lead' is in both."""
-    a = write_set(tmp_path / "hardA.yaml", ("lead", str(two_scenes / "lead.json")),
-                  ("empty", str(two_scenes / "empty.json")))
-    b = write_set(tmp_path / "hardB.yaml", ("lead", str(two_scenes / "lead.json")))
-    return a, b
+    """hardA = {lead, empty}, hardB = {lead}: 'lead' is in both. The set files sit in the
+    scenes' folder: set files name files below their own folder (docs/cli.md)."""
+    a = write_set(two_scenes / "hardA.yaml", ("lead", "lead.json"), ("empty", "empty.json"))
+    b = write_set(two_scenes / "hardB.yaml", ("lead", "lead.json"))
+    yield a, b
+    a.unlink()
+    b.unlink()
 
 
 def test_expand_sets_gives_one_row_per_set_and_old_files_one_unnamed_set():
@@ -81,7 +83,7 @@ def test_a_scenario_in_two_sets_runs_once_and_counts_in_both(two_sets, tmp_path)
 def test_experiment_files_take_a_list_of_sets(two_sets, tmp_path):
     a, b = two_sets
     exp = tmp_path / "exp.yaml"
-    exp.write_text(f"scenarios: [{a.name}, {b.name}]\nplanners: [log-replay]\nmodes: [nr]\n")
+    exp.write_text(f"scenarios: [{a}, {b}]\nplanners: [log-replay]\nmodes: [nr]\n")
     cfg = load_experiment(exp)
     assert cfg.scenarios == (str(a.resolve()), str(b.resolve()))
 
