@@ -19,10 +19,8 @@ from dualad_cli.experiment.runner import KEY_COLUMNS, load_results
 
 REGRESSION = Path(__file__).resolve().parents[1] / "benchmarks" / "regression"
 SCENE = REGRESSION / "scenarios" / "reg-lead_vehicle_hard_braking.json.gz"
-#: The experiment's llms; the slice takes the bare planner and the last one (a model once
-#: `local` is in the grid, the rules advisor before).
-LLMS = yaml.safe_load((REGRESSION / "experiment.yaml").read_text())["llms"]
-SLICE_LLMS = ("none", LLMS[-1])
+#: The experiment's llms (none, rules, local): the slice runs every one of them.
+SLICE_LLMS = tuple(yaml.safe_load((REGRESSION / "experiment.yaml").read_text())["llms"])
 PLANNER = "lattice-idm"
 
 pytestmark = pytest.mark.skipif(not (REGRESSION / "baseline" / "results.csv").is_file(),
@@ -44,7 +42,7 @@ def base_slice(tmp_path_factory):
     """The baseline's rows of the slice, as a results folder."""
     d = tmp_path_factory.mktemp("base")
     rows = [r for r in load_results(REGRESSION / "baseline") if in_slice(r)]
-    assert len(rows) == 2
+    assert len(rows) == len(SLICE_LLMS)
     with open(d / "results.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -60,13 +58,24 @@ def cache(tmp_path_factory):
     return d
 
 
-def replay(out: Path, cache: Path) -> int:
-    res = invoke("run", "-s", SCENE, "--planners", PLANNER, "--llm", ",".join(SLICE_LLMS), "--modes", "nr",
-                 "--cache-mode", "only", "--cache-dir", cache, "--workers", 1, "--out", out,
-                 "--no-progress")
-    assert res.exit_code == 0, res.output  # every answer is in the committed cache
-    return invoke("compare", out.parent / "base", out, "--tol", 0, "--tol-scenario", 0,
-                  "--any-change").exit_code
+@pytest.fixture(scope="module")
+def slice_scenes(tmp_path_factory):
+    """The slice's scene in a folder named as the job's own (``scenarios``), so its rows
+    belong to the same set as the baseline's (docs/cli.md: a folder's set is its name)."""
+    d = tmp_path_factory.mktemp("slice") / REGRESSION.joinpath("scenarios").name
+    d.mkdir()
+    (d / SCENE.name).write_bytes(SCENE.read_bytes())
+    return d
+
+
+def replay(out: Path, cache: Path, scenes: Path) -> tuple[int, int]:
+    """(exit code of the offline run, exit code of the compare with the baseline slice)."""
+    run = invoke("run", "-s", scenes, "--planners", PLANNER, "--llm", ",".join(SLICE_LLMS),
+                 "--modes", "nr", "--cache-mode", "only", "--cache-dir", cache, "--workers", 1,
+                 "--out", out, "--no-progress")
+    compare = invoke("compare", out.parent / "base", out, "--tol", 0, "--tol-scenario", 0,
+                     "--any-change")
+    return run.exit_code, compare.exit_code
 
 
 @pytest.fixture
@@ -75,34 +84,37 @@ def work(tmp_path, base_slice):
     return tmp_path
 
 
-def test_the_committed_answers_replay_to_the_committed_baseline(work, cache):
-    assert replay(work / "new", cache) == 0
+def test_the_committed_answers_replay_to_the_committed_baseline(work, cache, slice_scenes):
+    assert replay(work / "new", cache, slice_scenes) == (0, 0)  # every answer is in the cache
     rows = load_results(work / "new")
     assert {r["llm"] for r in rows} == set(SLICE_LLMS)
-    advised = next(r for r in rows if r["llm"] != "none")
-    assert int(advised["llm_calls"]) > 0 and advised["llm_requests"] == "0"
-    if advised["llm"] == "local":  # answered from the committed cache only
-        assert advised["llm_calls"] == advised["llm_cache_hits"]
+    local = next(r for r in rows if r["llm"] == "local")
+    # every consultation of the model answered from the committed cache, no request sent
+    assert int(local["llm_calls"]) > 0 and local["llm_requests"] == "0"
+    assert local["llm_calls"] == local["llm_cache_hits"]
 
 
-def test_a_changed_metric_constant_fails_the_compare(work, cache, monkeypatch):
+def test_a_changed_metric_constant_fails_the_compare(work, cache, slice_scenes, monkeypatch):
     from dualad_cli.metrics import score
 
     cfg = score.score_rollout.__defaults__[-1]
     # the TTC weight of nuPlan's weighted average: 5 -> 4
     monkeypatch.setattr(score.score_rollout, "__defaults__",
                         (*score.score_rollout.__defaults__[:-1], replace(cfg, weight_ttc=4.0)))
-    assert replay(work / "new", cache) == 1
+    # the drive is the same (every answer still in the cache); the scores move
+    assert replay(work / "new", cache, slice_scenes) == (0, 1)
 
 
-def test_a_changed_planner_parameter_fails_the_compare(work, cache, monkeypatch):
+def test_a_changed_planner_parameter_fails_the_compare(work, cache, slice_scenes, monkeypatch):
     from dualad_cli.planners import lattice_idm
 
     original = lattice_idm.LatticeIDMConfig()
     # the IDM headway inside Lattice-IDM: 1.5 s -> 3 s
     monkeypatch.setattr(lattice_idm, "LatticeIDMConfig",
                         lambda: replace(original, idm=replace(original.idm, headway=3.0)))
-    assert replay(work / "new", cache) == 1
+    # the drive changes: the model sees other scenes (cache misses, the run exits 3) and the
+    # scores of the bare planner and the rules advisor move (compare exits 1)
+    assert replay(work / "new", cache, slice_scenes) == (3, 1)
 
 
 def test_the_baseline_covers_every_planner_model_and_mode_of_the_experiment():
@@ -110,7 +122,7 @@ def test_the_baseline_covers_every_planner_model_and_mode_of_the_experiment():
     from dualad_cli.planners.base import planner_names
 
     assert {r["planner"] for r in rows} == set(planner_names())
-    assert {r["llm"] for r in rows} == set(LLMS)
+    assert {r["llm"] for r in rows} == set(SLICE_LLMS)
     assert {r["mode"] for r in rows} == {"nr", "r"}
     assert all(r["status"] == "ok" for r in rows)
     assert len({tuple(r[k] for k in KEY_COLUMNS) for r in rows}) == len(rows)
