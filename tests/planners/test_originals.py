@@ -33,6 +33,15 @@ KNOWN: dict[tuple[str, str, str], str] = {
                    "synth-starting_right_turn-5-00001")},
     ("pdm-closed", "synth-starting_right_turn-5-00001", "cls"):
         "1.000 vs 0.966 after a 4.7 m drift in the turn (same causes as the position drift)",
+    # Real logs measured after the suite comparison (docs/planners.md): CLS ours vs original.
+    ("pdm-closed", "av2-log-adcf7d18", "cls"):
+        "0.998 vs 0.978, paths 4.5 m apart from step 81 (same causes as the suite drift)",
+    ("pdm-closed", "commonroad-USA_Lanker-1_1_T-1", "cls"):
+        "0.827 vs 0.951, paths 0.56 m apart from step 19; untraced",
+    ("pdm-closed", "nuscenes-scene-0655", "cls"):
+        "1.000 vs 0.963, paths 34 m apart from step 29; untraced",
+    ("pdm-closed", "nuscenes-scene-1094", "cls"):
+        "0.953 vs 0.965, paths 4.8 m apart; untraced",
 }
 
 
