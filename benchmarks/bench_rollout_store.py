@@ -14,7 +14,16 @@ Run: ``python -m benchmarks.bench_rollout_store [--scenarios N] [--planners idm,
 
 from __future__ import annotations
 
-import argparse
+import os
+
+# As in the runner's pool workers: one BLAS thread per process. With the default thread pool,
+# idle BLAS threads spinning after a call are billed to the process's CPU time and made the
+# saving runs look 40 % dearer than they are (the saves themselves cost 2 %). Set before numpy
+# loads its BLAS.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
 import tempfile
 import time
 from dataclasses import replace
