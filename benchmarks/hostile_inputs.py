@@ -233,7 +233,7 @@ def _leak_case(ctx, url_fn):
     srv = Server("ok")
     try:
         d = ctx.dir()
-        res = run_args(ctx, d / "out", "--llm", url_fn(srv.url), "--max-retries", "0")
+        res = run_args(ctx, d / "out", "--llm", url_fn(srv.url), "--llm-model", "m", "--max-retries", "0")
         files_text = "".join(p.read_text(errors="replace") for p in (d / "out").rglob("*")
                              if p.is_file()) if (d / "out").exists() else ""
         leaked = KEY in res[1] + res[2] + files_text
@@ -327,7 +327,7 @@ def _(ctx):
     try:
         d = ctx.dir()
         t0 = time.monotonic()
-        res = run_args(ctx, d / "out", "--llm", srv.url, "--timeout", "2", "--max-retries", "0",
+        res = run_args(ctx, d / "out", "--llm", srv.url, "--llm-model", "m", "--timeout", "2", "--max-retries", "0",
                        "--every-n-steps", "50", timeout=150)
         # 3 consultations of at most ~2 s each; without a total deadline each takes ~50 s
         # (the bound leaves room for the start-up of a loaded machine).
@@ -347,7 +347,7 @@ def _accounting(ctx, mode: str, parse: str):
     srv = Server(mode)
     try:
         d = ctx.dir()
-        res = run_args(ctx, d / "out", "--llm", srv.url, "--timeout", "1", "--max-retries", "2",
+        res = run_args(ctx, d / "out", "--llm", srv.url, "--llm-model", "m", "--timeout", "1", "--max-retries", "2",
                        "--parse", parse, "--every-n-steps", "50", timeout=300)
         rows = _rows(d / "out")
         if not rows:
@@ -380,7 +380,7 @@ def _(ctx):
 
     srv = Server("ok", on_request=lambda: delete() if srv.hits == 3 else None)
     try:
-        res = run_args(ctx, d / "out", "--llm", srv.url, "--cache-dir", cache, timeout=300)
+        res = run_args(ctx, d / "out", "--llm", srv.url, "--llm-model", "m", "--cache-dir", cache, timeout=300)
         said = "deleted or replaced" in res[1] + res[2] or any(
             "deleted or replaced" in r.get("failure_reason", "") for r in _rows(d / "out"))
         return res[0] != 0 or said
@@ -396,7 +396,7 @@ def _(ctx):
     try:
         d = ctx.dir()
         first = ctx.popen("run", "-s", ctx.scene(), "--planners", "idm", "--modes", "nr",
-                          "--workers", "1", "--out", d / "out", "--no-progress", "--llm", srv.url,
+                          "--workers", "1", "--out", d / "out", "--no-progress", "--llm", srv.url, "--llm-model", "m",
                           "--cache-mode", "off", "--timeout", "900")
         for _ in range(3000):
             if srv.hits:
@@ -442,7 +442,7 @@ def _orphan_case(ctx, sig) -> bool:
             doc["id"] = f"copy{i}"
             (scen / f"c{i}.json").write_text(json.dumps(doc))
         p = ctx.popen("run", "-s", scen, "--planners", "idm", "--modes", "nr", "--workers", "2",
-                      "--out", d / "out", "--no-progress", "--llm", srv.url, "--cache-mode", "off")
+                      "--out", d / "out", "--no-progress", "--llm", srv.url, "--llm-model", "m", "--cache-mode", "off")
         kids: list[int] = []
         for _ in range(300):
             kids = [k for k in _children(p.pid)]
