@@ -715,16 +715,10 @@ def t_unprotected_left_turn_oncoming_stream(rng):
     return sc
 
 
-def t_crossing_traffic_with_priority(rng):
-    """Straight across a junction without signals whose crossing road has priority (a minor
-    road meeting a major one, a car-park or driveway exit): cross traffic does not stop."""
-    net = _junction(rng)
-    k = int(rng.integers(0, net.num_lanes))
-    sc, path, st = _junction_scene(rng, net, k, 1, s_before=_u(rng, 12, 25), v0=_u(rng, 6.0, 10.0),
-                                   ns_green=(-10.0, 60.0))
-    sc.lights = TrafficLights.none(T_ALL)
-    sc.lines = None
-    s_line = float(chain_path(net.map, net.route(EGO_ARM, k, 1)[0][:1]).length)
+def _crossing_streams(rng, net: Intersection, sc: Scene, k: int, to_arm: int) -> Scene:
+    """Priority traffic on both cross arms, timed to reach the junction as the ego on lane
+    ``k`` (heading for ``to_arm``) does; the scene passes once the ego yielded to it."""
+    s_line = float(chain_path(net.map, net.route(EGO_ARM, k, to_arm)[0][:1]).length)
     t_arr = _arrival(sc.s0, s_line + net.half, sc.v0)
     v_x = net.speed_limit * _u(rng, 0.9, 1.0)
     for a in (0, 2):
@@ -736,6 +730,18 @@ def t_crossing_traffic_with_priority(rng):
         raise Redraw("the crossing traffic would start off the map")
     sc.check = lambda s, i: _ego_in_box(s, net) and _yielded(s, net, "cross")
     return sc
+
+
+def t_crossing_traffic_with_priority(rng):
+    """Straight across a junction without signals whose crossing road has priority (a minor
+    road meeting a major one, a car-park or driveway exit): cross traffic does not stop."""
+    net = _junction(rng)
+    k = int(rng.integers(0, net.num_lanes))
+    sc, path, st = _junction_scene(rng, net, k, 1, s_before=_u(rng, 12, 25), v0=_u(rng, 6.0, 10.0),
+                                   ns_green=(-10.0, 60.0))
+    sc.lights = TrafficLights.none(T_ALL)
+    sc.lines = None
+    return _crossing_streams(rng, net, sc, k, 1)
 
 
 def _minor_road_scene(rng, to_arm: int, v0: tuple[float, float]) -> tuple[Intersection, Scene, int]:
@@ -752,18 +758,7 @@ def _minor_road_scene(rng, to_arm: int, v0: tuple[float, float]) -> tuple[Inters
 def t_left_turn_from_minor_road(rng):
     """Left turn out of a minor road across both directions of a priority road, no signals."""
     net, sc, k = _minor_road_scene(rng, 2, (6.0, 8.5))
-    s_line = float(chain_path(net.map, net.route(EGO_ARM, k, 2)[0][:1]).length)
-    t_arr = _arrival(sc.s0, s_line + net.half, sc.v0)
-    v_x = net.speed_limit * _u(rng, 0.9, 1.0)
-    for a in (0, 2):
-        kk = int(rng.integers(0, net.num_lanes))
-        cross, c_line = _arm_path(net, a, kk, (a + 2) % 4)
-        _stream(rng, sc, cross, c_line + net.half, t_arr + _u(rng, -1.0, 0.5), v_x,
-                int(rng.integers(3, 5)), (1.5, 2.5), f"cross{a}-", 50 + a)
-    if not sc.agents.vehicles:
-        raise Redraw("the crossing traffic would start off the map")
-    sc.check = lambda s, i: _ego_in_box(s, net) and _yielded(s, net, "cross")
-    return sc
+    return _crossing_streams(rng, net, sc, k, 2)
 
 
 def t_merging_into_priority_stream(rng):
