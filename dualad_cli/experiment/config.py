@@ -25,6 +25,8 @@ from dualad_cli.sim.state import Mode
 
 #: Ego controllers the simulator offers (nuPlan's two_stage_controller = "lqr").
 CONTROLLERS = ("lqr", "perfect")
+#: Where the jobs of a run execute (docs/scale.md).
+EXECUTORS = ("local", "ray")
 #: Text encoders of the DualAD upper layer: the paper's Frenet/phrase encoder, or raw state (ablation).
 ENCODERS = ("paper", "raw")
 #: Answer parsers: "faithful" = DualAD's bare float(), "robust" = regex + clamp.
@@ -140,6 +142,13 @@ class RunConfig:
     #: Save every job's rollout under ``out/rollouts`` (``rollout_store``); None = only when the
     #: grid has at most ``rollout_store.AUTO_MAX_JOBS`` jobs. Never changes a score.
     save_rollouts: bool | None = None
+    #: Where jobs run: ``local`` (in-process or a process pool) or ``ray`` (docs/scale.md).
+    executor: str = "local"
+    #: With ``executor="ray"``: None or ``local`` = start a private Ray instance on this
+    #: machine, ``auto`` = join the running cluster, else a cluster address (``host:port``).
+    ray_address: str | None = None
+    #: ``I/N``: run only the jobs of shard I of N (``experiment.shards``); None = the grid.
+    shard: str | None = None
 
     def __post_init__(self) -> None:
         # Accept lists and mode strings from callers; store tuples of Mode (hashable, frozen).
@@ -148,6 +157,13 @@ class RunConfig:
         object.__setattr__(self, "modes", tuple(
             m if isinstance(m, Mode) else parse_mode(str(m)) for m in self.modes))
         check_choice(self.controller, CONTROLLERS, "controller")
+        check_choice(self.executor, EXECUTORS, "executor")
+        if self.ray_address is not None and not self.ray_address.strip():
+            raise DualadError("ray_address: empty; use local, auto or host:port")
+        if self.shard is not None:
+            from dualad_cli.experiment.shards import parse_shard
+
+            object.__setattr__(self, "shard", str(parse_shard(self.shard, "shard")))
         for e in self.encoders:
             check_choice(e, ENCODERS, "encoder")
         if self.reasoning.parse is not None:
@@ -213,6 +229,9 @@ class RunConfig:
             "out": self.out,
             "paper_settings": self.reasoning.paper,
             "save_rollouts": self.save_rollouts,
+            "executor": self.executor,
+            "ray_address": self.ray_address,
+            "shard": self.shard,
         }
         out.update({key: rs[field] for key, (field, _kind, _fp) in _REASONING_KEYS.items()
                     if key != "paper_settings"})
@@ -238,7 +257,7 @@ class RunConfig:
 
 
 _TOP_KEYS = ("description", "scenarios", "planners", "llms", "encoders", "modes", "controller",
-             "workers", "out", "save_rollouts")
+             "workers", "out", "save_rollouts", "executor", "ray_address", "shard")
 #: Experiment keys (and ``dualad run`` flags, with dashes) of the upper layer:
 #: key -> (ReasoningSettings field, value kind, part of the run fingerprint).
 #: Kinds: str, int, float, bool, and "decoding" (a number or ``provider``; YAML null = provider).
@@ -339,7 +358,7 @@ def config_from_mapping(data: Mapping[str, Any], where: str, base_dir: Path | No
     if "modes" in kw:
         kw["modes"] = [parse_mode(m, f"{where}: modes") for m in kw["modes"]]
     kinds = {"controller": "str", "description": "str", "out": "str", "workers": "int",
-             "save_rollouts": "bool",
+             "save_rollouts": "bool", "executor": "str", "ray_address": "str", "shard": "str",
              **{k: kind for k, (_f, kind, _fp) in _REASONING_KEYS.items()}}
     for key, kind in kinds.items():
         if key not in data:
@@ -412,7 +431,7 @@ def read_yaml(path: Path, what: str) -> Any:
 
 #: Keys only a run record (``DIR/run.yaml``) holds: what the run saw, not what it was asked.
 RUN_RECORD_KEYS = frozenset({"fingerprint", "scenario_files", "suite_version", "package_version",
-                             "python_version", "sets", "rollouts_saved"})
+                             "python_version", "sets", "rollouts_saved", "merged_from"})
 #: How a run record names the built-in suite among its scenario sources.
 DEFAULT_SUITE_SOURCE = "<default suite"
 

@@ -51,7 +51,7 @@ from dualad_cli.reasoning.llm import (
 )
 from dualad_cli.reasoning.parse import LLMFormatError, parse_reply
 from dualad_cli.reasoning.prompt import build_messages, retry_messages
-from dualad_cli.reasoning.ratelimit import RateLimiter
+from dualad_cli.reasoning import budget
 from dualad_cli.reasoning.rules import RulesAdvisor, conflict_mask
 from dualad_cli.scenario.model import VehicleParams
 from dualad_cli.sim.state import Observation, Trajectory
@@ -199,13 +199,19 @@ class LLMAdvisor:
     chat: ChatModel
     cache: ReplyCache
     cfg: ReasoningConfig
+    #: The run's single flight (``budget.for_run``); None = every miss is asked.
+    flight: object | None = None
 
     def _request(self, messages) -> ChatRequest:
         return ChatRequest(messages, self.cfg.temperature, self.cfg.max_tokens, self.cfg.seed,
                            "json" if self.cfg.prompt == "structured" else "number")
 
     def _ask(self, req: ChatRequest):
-        """(reply, from_cache, key); raises LLMCacheMiss in ``only`` mode, LLMError on failure."""
+        """(reply, from_cache, key); raises LLMCacheMiss in ``only`` mode, LLMError on failure.
+
+        A fresh reply is stored in the cache here. Under ``use`` the request goes through the
+        run's single flight (``budget``): a prompt another job is asking right now is waited
+        for and taken from its answer (a cache hit) instead of being sent twice."""
         key = cache_key(self.chat.provider, self.chat.model, req)
         hit = self.cache.get(key)
         if hit is not None:
@@ -215,7 +221,31 @@ class LLMAdvisor:
                 f"--cache-mode only: no cached answer of {self.chat.provider} model "
                 f"{self.chat.model!r} for this prompt (cache {self.cache.path}); run once with "
                 f"--cache-mode use to fill it")
-        return self.chat.complete(req), False, key
+        if self.flight is None or self.cache.mode != "use":
+            reply = self.chat.complete(req)
+            self._store(key, req, reply)
+            return reply, False, key
+        shared, handle = self.flight.begin(key)
+        if shared is not None:
+            return shared, True, key
+        reply = None
+        try:
+            hit = self.cache.get(key)  # answered while this job waited for the prompt
+            if hit is not None:
+                return hit.reply(), True, key
+            reply = self.chat.complete(req)
+            self._store(key, req, reply)
+            return reply, False, key
+        finally:
+            self.flight.end(key, handle, reply)
+
+    def _store(self, key: str, req: ChatRequest, reply) -> None:
+        """Cache a fresh reply with the speed parsed from it (None when it holds none)."""
+        try:
+            speed = parse_reply(reply.text, self.cfg.parse, self.cfg.prompt == "structured").speed
+        except LLMFormatError:
+            speed = None
+        self.cache.put(key, self.chat.provider, self.chat.model, req, reply, speed)
 
     def advise(self, agents: SelectedAgents) -> Advice:
         text = ENCODERS[self.cfg.encoder](agents, self.cfg.encoder_config())
@@ -250,12 +280,8 @@ class LLMAdvisor:
             try:
                 parsed = parse_reply(raw, self.cfg.parse, structured)
             except LLMFormatError as exc:
-                if not hit:
-                    self.cache.put(key, self.chat.provider, self.chat.model, req, reply, None)
                 exc.advice = Advice(None, raw, failure="format", **acc)
                 raise
-            if not hit:
-                self.cache.put(key, self.chat.provider, self.chat.model, req, reply, parsed.speed)
             if parsed.speed is not None:
                 return Advice(parsed.speed, raw, **acc)
             messages = retry_messages(messages, raw, self.cfg.prompt)
@@ -418,6 +444,7 @@ def build_advisor(cfg: ReasoningConfig) -> SpeedAdvisor | None:
     cache_dir = cfg.resolved_cache_dir()
     cache = _shared(("cache", str(cache_dir), cfg.cache_mode),
                     lambda: ReplyCache(cache_dir, cfg.cache_mode))
+    limiter, flight = budget.for_run(cache_dir, cfg.max_concurrency, cfg.requests_per_minute)
     if cfg.llm == "local":
         from dualad_cli.reasoning.local import LocalModel, gguf_path
 
@@ -426,13 +453,12 @@ def build_advisor(cfg: ReasoningConfig) -> SpeedAdvisor | None:
         chat: ChatModel = _shared(("local",), LocalModel)
     else:
         settings = HttpSettings(timeout_s=cfg.timeout_s, max_retries=cfg.max_retries)
-        limiter = RateLimiter(cache_dir / "ratelimit", cfg.max_concurrency, cfg.requests_per_minute)
         if cfg.cache_mode == "only":
             chat = _OfflineModel(*_identity(cfg.llm, cfg.model))
         else:
             chat = _shared(("http", cfg.llm, cfg.model, settings, limiter),
                            lambda: make_http_model(cfg.llm, cfg.model, settings, limiter))
-    return LLMAdvisor(chat, cache, cfg)
+    return LLMAdvisor(chat, cache, cfg, flight)
 
 
 def _identity(spec: str, model: str | None) -> tuple[str, str]:

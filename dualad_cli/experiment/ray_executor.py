@@ -1,0 +1,168 @@
+"""The Ray executor: the jobs of a run as Ray tasks, on this machine or on a cluster.
+
+Each task runs the same job function as the local pool (``runner.run_job``) and returns its row;
+the driver writes rows to results.csv as they arrive (``ray.wait``), so resume, Ctrl-C and the
+exit codes are those of the local executor. At most ``2 x`` the cluster's CPUs tasks are in
+flight: a Ctrl-C then waits for few jobs, and a killed driver loses no more than those.
+
+- ``ray_address`` None or ``local``: a private Ray instance on this machine with ``workers``
+  CPUs, bound to the loopback interface, shut down at the end; ``auto``: the running cluster
+  (``ray start --head`` on this node); anything else: that cluster address. A process that
+  already called ``ray.init`` keeps its instance.
+- Scenario files travel by path: every node must see them at the same path (a shared folder),
+  as it must see ``--out`` when rollouts are saved (docs/scale.md).
+- One ``BudgetActor`` (``reasoning.budget``) per run holds ``max_concurrency`` and
+  ``requests_per_minute`` for every worker on every node and shares the answers of identical
+  prompts; it runs on the driver's node and uses no CPU slot.
+
+Ray is an optional dependency (``pip install 'dualad[ray]'``), imported only here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import uuid
+from typing import Callable, Iterator, Sequence
+
+from dualad_cli.errors import DualadError
+
+#: Driver-side wait between two checks for finished tasks (s); only bounds Ctrl-C latency.
+WAIT_S = 0.5
+#: Times Ray re-runs a task whose worker or node died (a job is deterministic, so a rerun
+#: gives the same row); after that the run stops with an error and resumes on rerun.
+TASK_RETRIES = 2
+#: Object store of a private local instance (bytes): it only carries configs and rows.
+LOCAL_OBJECT_STORE_BYTES = 128 * 1024 * 1024
+#: Environment of the task workers: one thread per numerical library, as in the local pool.
+THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+MISSING_RAY = ("--executor ray needs Ray, which is not installed: "
+               "pip install 'dualad[ray]' (or pip install ray)")
+
+
+def import_ray():
+    """The ``ray`` module, or a DualadError with the one line saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise DualadError(MISSING_RAY) from None
+    return ray
+
+
+def ray_available() -> bool:
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def is_local(address: str | None) -> bool:
+    return address is None or address.strip().lower() == "local"
+
+
+@contextlib.contextmanager
+def ray_session(address: str | None, workers: int) -> Iterator[object]:
+    """Ray connected for the length of the block (see the module docstring); yields ``ray``."""
+    if is_local(address):
+        # Ray binds a local instance to the machine's network address unless told it is a
+        # single-machine instance; a private instance has no reason to listen beyond loopback.
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    ray = import_ray()
+    if ray.is_initialized():
+        yield ray
+        return
+    try:
+        if is_local(address):
+            ray.init(address="local", num_cpus=max(1, workers), include_dashboard=False,
+                     object_store_memory=LOCAL_OBJECT_STORE_BYTES, log_to_driver=False,
+                     configure_logging=False)
+        else:
+            ray.init(address=address.strip(), log_to_driver=False, configure_logging=False)
+    except (ConnectionError, ValueError, RuntimeError) as exc:
+        msg = " ".join(str(exc).split())[:300]
+        raise DualadError(f"--ray-address {address or 'local'}: cannot start or join Ray "
+                          f"({type(exc).__name__}: {msg})") from None
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def _task(job, cfg, budget_handle, fn):
+    """A Ray task: the run's budget for the advisors this process builds, then the job."""
+    from dualad_cli.reasoning import budget
+    from dualad_cli.reasoning.local import available_cores, configure_workers
+
+    budget.activate(budget_handle)
+    # Ray runs one task per CPU of a node: the embedded model gets one thread per task.
+    configure_workers(available_cores())
+    return fn(job, cfg)
+
+
+def start_budget(ray, cfg, namespace: str):
+    """The run's ``BudgetActor`` on the driver's node, and the handle workers find it by."""
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+    from dualad_cli.reasoning.budget import ACTOR_NAME, BudgetActor, RayBudget
+
+    rs = cfg.reasoning.resolved()
+    timeout = float(rs["timeout_s"])
+    lease_s = timeout + 30.0  # a slot is held for one HTTP request
+    flight_lease_s = (timeout + 60.0) * (int(rs["max_retries"]) + 1)  # a request with retries
+    node = ray.get_runtime_context().get_node_id()
+    actor = ray.remote(BudgetActor).options(
+        name=ACTOR_NAME, namespace=namespace, num_cpus=0, max_concurrency=1000,
+        scheduling_strategy=NodeAffinitySchedulingStrategy(node, soft=True),
+    ).remote(int(rs["max_concurrency"]), rs["requests_per_minute"], lease_s, flight_lease_s)
+    ray.get(actor.stats.remote())  # started (and named) before the first task asks for it
+    return actor, RayBudget(ACTOR_NAME, namespace)
+
+
+def run_ray(jobs: Sequence, cfg, sink: Callable[[dict[str, str]], None],
+            fn: Callable | None = None, on_budget: Callable[[dict], None] | None = None) -> None:
+    """Run ``jobs`` as Ray tasks of ``fn`` (default ``runner.run_job``); each row goes to
+    ``sink`` as it arrives. ``on_budget`` gets the budget actor's counters at the end."""
+    if fn is None:
+        from dualad_cli.experiment.runner import run_job as fn
+    with ray_session(cfg.ray_address, cfg.resolved_workers) as ray:
+        namespace = f"dualad-{uuid.uuid4().hex[:12]}"
+        actor, handle = start_budget(ray, cfg, namespace)
+        try:
+            _stream(ray, jobs, cfg, sink, fn, handle)
+        finally:
+            if on_budget is not None:
+                with contextlib.suppress(Exception):
+                    on_budget(ray.get(actor.stats.remote(), timeout=10))
+            with contextlib.suppress(Exception):
+                ray.kill(actor)
+
+
+def _stream(ray, jobs, cfg, sink, fn, handle) -> None:
+    cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+    task = ray.remote(_task).options(
+        num_cpus=1, max_retries=TASK_RETRIES,
+        runtime_env={"env_vars": {k: "1" for k in THREAD_ENV}})
+    cfg_ref = ray.put(cfg)
+    pending = list(reversed(jobs))
+    in_flight: list = []
+    try:
+        while pending or in_flight:
+            while pending and len(in_flight) < 2 * cpus:
+                in_flight.append(task.remote(pending.pop(), cfg_ref, handle, fn))
+            done, in_flight = ray.wait(in_flight, num_returns=1, timeout=WAIT_S)
+            for ref in done:
+                sink(ray.get(ref))
+    except KeyboardInterrupt:
+        # As the local pool: no new jobs, the ones handed out finish and their rows are kept.
+        for ref in in_flight:
+            with contextlib.suppress(Exception):
+                sink(ray.get(ref))
+        raise
+    except ray.exceptions.RayError as exc:
+        for ref in in_flight:
+            ray.cancel(ref, force=True)
+        msg = " ".join(str(exc).split())[:200]
+        raise DualadError(f"a Ray worker or node died ({type(exc).__name__}: {msg}); finished "
+                          "rows are kept, rerun with the same --out to resume") from None
