@@ -23,7 +23,7 @@ def _root() -> None:
 
 #: Command modules under dualad_cli.cli, in the order ``dualad --help`` lists them.
 COMMAND_MODULES = ("run", "select_hard", "generate", "import_", "validate", "cache", "report",
-                   "compare", "plot")
+                   "compare", "plot", "merge")
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"dualad_cli.cli.{_name}").register(app)

@@ -143,7 +143,10 @@ def run(
                    "(docs/planners.md; default: all registered)."),
     modes: Optional[str] = typer.Option(None, help="Comma list of modes: nr (NR-CLS), r (R-CLS). Default: nr,r."),
     controller: Optional[str] = typer.Option(None, help="Ego controller: lqr (nuPlan's two-stage) or perfect."),
-    workers: Optional[int] = typer.Option(None, help="Worker processes (default: one per CPU)."),
+    workers: Optional[int] = typer.Option(None, help="Worker processes (default: one per CPU); with --executor ray and a local instance, its CPUs."),
+    executor: Optional[str] = typer.Option(None, help="Where jobs run: local (a process pool) or ray (docs/scale.md)."),
+    ray_address: Optional[str] = typer.Option(None, help="With --executor ray: local (default, a private instance), auto (the running cluster) or host:port."),
+    shard: Optional[str] = typer.Option(None, help="Run only shard I of N of the grid (I/N, e.g. 2/3); combine the folders with dualad merge."),
     out_dir: Optional[Path] = typer.Option(None, "--out", help="Results folder (default: results/<timestamp>); an existing one is resumed."),
     config: Optional[Path] = typer.Option(None, help="Experiment YAML file; flags override its settings."),
     llm: Optional[str] = typer.Option(None, help="Comma list of language models: none, local, rules, openai:<m>, zhipu:<m>, http://host:port/v1."),
@@ -196,7 +199,8 @@ def run(
 
     cfg = base.with_overrides(
         scenarios=scenarios or None, planners=split_list(planners), modes=split_list(modes),
-        controller=controller, workers=workers, out=None if out_dir is None else str(out_dir),
+        controller=controller, workers=workers, executor=executor, ray_address=ray_address,
+        shard=shard, out=None if out_dir is None else str(out_dir),
         llms=split_list(llm), llm_model=llm_model, encoders=split_list(encoder), parse=parse,
         cache_mode=cache_mode, cache_dir=None if cache_dir is None else str(cache_dir),
         prompt=prompt, trigger=trigger, every_n_steps=every_n_steps,

@@ -31,7 +31,7 @@ import yaml
 
 import dualad_cli
 from dualad_cli.errors import DualadError
-from dualad_cli.experiment import rollout_store, tables
+from dualad_cli.experiment import rollout_store, shards, tables
 from dualad_cli.experiment import sets as set_names
 from dualad_cli.experiment.config import NO_LLM, RunConfig
 from dualad_cli.experiment.failures import is_failed
@@ -602,6 +602,10 @@ def run_experiment(cfg: RunConfig, *, progress: ProgressFn | None = None,
         raise DualadError(f"--planners: {exc}") from None
     old = _check_resume(out, cfg)
     check_settings(cfg)
+    if cfg.executor == "ray":
+        from dualad_cli.experiment.ray_executor import import_ray
+
+        import_ray()  # a missing Ray is reported before anything is written
     resolved = resolve_scenarios(cfg.scenarios, allow_outside=allow_outside_set_paths)
     digests = {n: set_names.members_digest(m) for n, m in resolved.set_members.items()
                if n != set_names.NO_SET}
@@ -609,7 +613,7 @@ def run_experiment(cfg: RunConfig, *, progress: ProgressFn | None = None,
     scenarios, invalid = scan_scenarios(resolved)
     if not scenarios:
         raise DualadError("no valid scenarios to run" + (f" ({len(invalid)} invalid)" if invalid else ""))
-    jobs = plan_jobs(cfg, scenarios, planners)
+    jobs = shards.select(plan_jobs(cfg, scenarios, planners), shards.parse_shard(cfg.shard))
     save = rollout_store.should_save(cfg.save_rollouts, len(jobs))
     if save:
         jobs = [replace(j, rollout_file=str(rollout_store.rollout_path(out, j.key))) for j in jobs]
@@ -660,7 +664,11 @@ def _run_locked(cfg: RunConfig, out: Path, old: dict | None, resolved: ResolvedS
     # The embedded model's llama.cpp threads: cores // workers, read by each worker (docs/llm.md).
     configure_workers(workers)
     try:
-        if workers == 1:
+        if cfg.executor == "ray" and todo:
+            from dualad_cli.experiment.ray_executor import run_ray
+
+            run_ray(todo, cfg, sink)
+        elif workers == 1:
             _run_serial(todo, cfg, sink)
         else:
             _run_pool(todo, cfg, workers, sink)
