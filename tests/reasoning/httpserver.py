@@ -23,6 +23,9 @@ class ChatServer:
     def __init__(self, script: list[dict]):
         self.script = list(script)
         self.requests: list[tuple[str, dict, dict]] = []
+        #: Requests being answered right now, and the most at once (for budget tests).
+        self.active = 0
+        self.peak = 0
         self._lock = threading.Lock()
         server = self
 
@@ -35,8 +38,14 @@ class ChatServer:
                 with server._lock:
                     server.requests.append((self.path, dict(self.headers), json.loads(raw)))
                     step = server.script.pop(0) if len(server.script) > 1 else server.script[0]
-                if step.get("delay"):
-                    time.sleep(step["delay"])
+                    server.active += 1
+                    server.peak = max(server.peak, server.active)
+                try:
+                    if step.get("delay"):
+                        time.sleep(step["delay"])
+                finally:  # counted as done before the answer leaves, so never over-counted
+                    with server._lock:
+                        server.active -= 1
                 if step.get("drop"):  # close the connection without an answer
                     self.close_connection = True
                     return
