@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from dualad_cli.cli.main import app
 from dualad_cli.errors import DualadError
 from dualad_cli.experiment.config import load_experiment
-from dualad_cli.experiment.runner import _results_lock
+from dualad_cli.experiment.results import results_lock
 from dualad_cli.experiment.scenario_sets import load_set_file, resolve_scenarios
 
 runner = CliRunner()
@@ -138,7 +138,7 @@ def test_a_second_run_on_a_locked_results_folder_is_refused(two_scenes, tmp_path
     out.mkdir()
     # The lock is per open file description: another process, or this one through
     # another open(), is refused while it is held.
-    with _results_lock(out):
+    with results_lock(out):
         res = invoke("run", "-s", two_scenes, "--planners", "idm", "--modes", "nr",
                      "--workers", 1, "--out", out, "--no-progress")
         assert res.exit_code == 1, res.output
@@ -176,7 +176,7 @@ def test_pool_workers_exit_when_the_main_process_dies(tmp_path, sig):
     script = tmp_path / "main.py"
     script.write_text(textwrap.dedent("""
         import time, sys
-        from dualad_cli.experiment import runner
+        from dualad_cli.experiment.executors import LocalPool, drain
         from dualad_cli.experiment.config import RunConfig
 
         def slow(job, cfg):
@@ -184,7 +184,7 @@ def test_pool_workers_exit_when_the_main_process_dies(tmp_path, sig):
             return {}
 
         if __name__ == "__main__":
-            runner._run_pool(list(range(4)), RunConfig(), 2, lambda row: None, fn=slow)
+            drain(LocalPool(2, fn=slow).run(list(range(4)), RunConfig()), lambda row: None)
     """))
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
     p = subprocess.Popen([sys.executable, str(script)], cwd=tmp_path, env=env,

@@ -9,7 +9,8 @@ import pytest
 from dualad_cli.errors import DualadError
 from dualad_cli.experiment.config import (FINGERPRINT_REASONING_KEYS, ReasoningSettings, RunConfig,
                                           load_experiment)
-from dualad_cli.experiment.runner import Job, _reasoning_config
+from dualad_cli.experiment.execute import reasoning_config
+from dualad_cli.experiment.grid import Job
 from dualad_cli.reasoning.advisor import ReasoningConfig
 from dualad_cli.sim.state import Mode
 
@@ -24,12 +25,12 @@ def job(llm="rules", encoder="raw"):
     return Job("/x.json", "x", "t", "idm", llm, encoder, Mode.REACTIVE)
 
 
-def test_every_model_setting_of_the_file_reaches_the_jobs_reasoning_config(tmp_path):
+def test_every_model_setting_of_the_file_reaches_the_jobsreasoning_config(tmp_path):
     p = write(tmp_path, "llm_model: qwen\nparse: faithful\nprompt: structured\ntrigger: danger\n"
                         "temperature: 0.7\nmax_tokens: 32\nseed: 11\nevery_n_steps: 5\n"
                         "timeout_s: 12.5\nmax_concurrency: 2\nrequests_per_minute: 30\n"
                         "max_retries: 1\ncache_mode: only\ncache_dir: cache\n")
-    rc = _reasoning_config(load_experiment(p), job())
+    rc = reasoning_config(load_experiment(p), job())
     assert (rc.llm, rc.encoder, rc.model, rc.parse, rc.prompt, rc.trigger) == (
         "rules", "raw", "qwen", "faithful", "structured", "danger")
     assert (rc.temperature, rc.max_tokens, rc.seed, rc.every_n_steps) == (0.7, 32, 11, 5)
@@ -39,24 +40,24 @@ def test_every_model_setting_of_the_file_reaches_the_jobs_reasoning_config(tmp_p
 
 
 def test_unset_settings_are_the_upper_layers_defaults():
-    rc = _reasoning_config(RunConfig(), job("openai:gpt-4o", "paper"))
+    rc = reasoning_config(RunConfig(), job("openai:gpt-4o", "paper"))
     default = ReasoningConfig(llm="openai:gpt-4o", encoder="paper")
     assert rc == default
 
 
 def test_paper_preset_is_faithful_parsing_and_provider_default_sampling(tmp_path):
     cfg = load_experiment(write(tmp_path, "paper_settings: true\n"))
-    rc = _reasoning_config(cfg, job("zhipu:glm-4-flash", "paper"))
+    rc = reasoning_config(cfg, job("zhipu:glm-4-flash", "paper"))
     assert rc == ReasoningConfig.paper("zhipu:glm-4-flash", encoder="paper")
     assert (rc.parse, rc.temperature, rc.seed) == ("faithful", None, None)
     # Explicit settings win over the preset.
     cfg = load_experiment(write(tmp_path, "paper_settings: true\ntemperature: 0.2\n"))
-    assert _reasoning_config(cfg, job()).temperature == 0.2
+    assert reasoning_config(cfg, job()).temperature == 0.2
 
 
 def test_null_or_provider_sends_no_decoding_setting(tmp_path):
     cfg = load_experiment(write(tmp_path, "temperature: null\nseed: provider\n"))
-    rc = _reasoning_config(cfg, job())
+    rc = reasoning_config(cfg, job())
     assert rc.temperature is None and rc.seed is None
     assert cfg.to_dict()["temperature"] is None
 

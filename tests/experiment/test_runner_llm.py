@@ -11,10 +11,12 @@ import yaml
 pytest.importorskip("dualad_cli.sim.engine")
 
 from dualad_cli.errors import DualadError  # noqa: E402
-from dualad_cli.experiment import runner  # noqa: E402
 from dualad_cli.experiment.config import ReasoningSettings, RunConfig  # noqa: E402
+from dualad_cli.experiment.executors import THREAD_ENV, LocalPool  # noqa: E402
+from dualad_cli.experiment.grid import Job  # noqa: E402
 from dualad_cli.experiment.runner import LLM_COLUMNS, RESULTS_FILE, load_results, run_experiment  # noqa: E402
 from dualad_cli.reasoning.advisor import STATS_KEYS  # noqa: E402
+from dualad_cli.sim.state import Mode  # noqa: E402
 from tests.experiment.conftest import NUM_STEPS  # noqa: E402
 
 #: N log steps give N - 1 planning steps; the model is asked at steps 0, 10, 20, ...
@@ -50,22 +52,21 @@ def report_thread_env(job, cfg):
     """A job function for the pool: the worker's thread settings as a results row."""
     row = {"scenario_id": job.scenario_id, "planner": job.planner, "llm": job.llm,
            "encoder": job.encoder, "mode": job.mode.value, "status": "ok"}
-    row.update({k: os.environ.get(k, "") for k in runner._THREAD_ENV})
+    row.update({k: os.environ.get(k, "") for k in THREAD_ENV})
     return row
 
 
 def test_pool_workers_start_with_one_thread_numerical_libraries(monkeypatch):
-    for k in runner._THREAD_ENV:
+    for k in THREAD_ENV:
         monkeypatch.setenv(k, "8")
-    jobs = [runner.Job("/x.json", f"s{i}", "t", "idm", "none", "none", runner.Mode.REACTIVE)
+    jobs = [Job("/x.json", f"s{i}", "t", "idm", "none", "none", Mode.REACTIVE)
             for i in range(4)]
-    rows: list[dict] = []
-    runner._run_pool(jobs, RunConfig(), 2, rows.append, fn=report_thread_env)
+    rows = list(LocalPool(2, fn=report_thread_env).run(jobs, RunConfig()))
     assert len(rows) == 4
     for r in rows:
-        assert {k: r[k] for k in runner._THREAD_ENV} == {k: "1" for k in runner._THREAD_ENV}
+        assert {k: r[k] for k in THREAD_ENV} == {k: "1" for k in THREAD_ENV}
     # The parent's environment is restored once the pool is gone.
-    assert {k: os.environ[k] for k in runner._THREAD_ENV} == {k: "8" for k in runner._THREAD_ENV}
+    assert {k: os.environ[k] for k in THREAD_ENV} == {k: "8" for k in THREAD_ENV}
 
 
 def _fresh_run(two_scenes, out, **reasoning):

@@ -1,0 +1,93 @@
+"""The job grid: the scenarios of a run, read and checked once, and the jobs built from them.
+
+One job = (scenario file, planner, llm, encoder, mode). ``plan_jobs`` lays the grid out
+scenario-major, so a partial run covers every variant of the early scenarios.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+from dualad_cli.errors import DualadError
+from dualad_cli.experiment.config import RunConfig
+from dualad_cli.experiment.results import Key
+from dualad_cli.experiment.scenario_sets import ResolvedScenarios
+from dualad_cli.sim.state import Mode
+
+
+@dataclass(frozen=True, slots=True)
+class ScenarioInfo:
+    """A scenario file that passed validation, with the id and type read from it."""
+
+    path: str
+    id: str
+    scenario_type: str
+    #: The sets this file came from (``experiment.sets``).
+    sets: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Job:
+    """One closed-loop job; picklable, so it can be shipped to a worker process."""
+
+    scenario_file: str
+    scenario_id: str
+    scenario_type: str
+    planner: str
+    llm: str
+    encoder: str
+    mode: Mode
+    #: The sets the scenario belongs to (the row's ``sets`` column; not part of the key).
+    sets: tuple[str, ...] = ()
+    #: Where to save the rollout (``rollout_store``); None = not saved.
+    rollout_file: str | None = None
+
+    @property
+    def key(self) -> Key:
+        return (self.scenario_id, self.planner, self.llm, self.encoder, self.mode.value)
+
+
+def scan_scenarios(resolved: ResolvedScenarios) -> tuple[list[ScenarioInfo], list[str]]:
+    """Load every file once; returns the valid scenarios and the problems of the invalid ones.
+
+    Two files holding the same scenario id are an error: results are keyed by id.
+    """
+    from dualad_cli.scenario.bounds import simulation_problems
+    from dualad_cli.scenario.io import ScenarioFormatError, load_scenario
+
+    infos: list[ScenarioInfo] = []
+    invalid: list[str] = []
+    by_id: dict[str, str] = {}
+    for f in resolved.files:
+        try:
+            sc = load_scenario(f)
+        except ScenarioFormatError as exc:
+            # str(Problem) is the line ``dualad validate`` prints: FILE: JSON_PATH: message.
+            invalid.extend(str(p) for p in exc.problems)
+            continue
+        unsteppable = simulation_problems(sc, str(f))
+        if unsteppable:
+            invalid.extend(str(p) for p in unsteppable)
+            continue
+        expected = resolved.expected_ids.get(f)
+        if expected is not None and expected != sc.id:
+            invalid.append(f"{f}: id: the set file names this file {expected!r} but it holds {sc.id!r}")
+            continue
+        if sc.id in by_id:
+            raise DualadError(f"{f}: id: scenario id {sc.id!r} is also used by {by_id[sc.id]}; "
+                              "results are keyed by id, so ids must be unique in a run")
+        by_id[sc.id] = str(f)
+        infos.append(ScenarioInfo(str(f), sc.id, sc.scenario_type, resolved.file_sets.get(f, ())))
+    return infos, invalid
+
+
+def plan_jobs(cfg: RunConfig, scenarios: Sequence[ScenarioInfo], planners: Sequence[str]) -> list[Job]:
+    """The full grid, scenario-major so a partial run covers every variant of early scenarios."""
+    return [
+        Job(s.path, s.id, s.scenario_type, p, llm, enc, mode, s.sets)
+        for s in scenarios
+        for p in planners
+        for llm, enc in cfg.variants()
+        for mode in cfg.modes
+    ]
