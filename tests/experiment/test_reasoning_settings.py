@@ -25,7 +25,7 @@ def job(llm="rules", encoder="raw"):
     return Job("/x.json", "x", "t", "idm", llm, encoder, Mode.REACTIVE)
 
 
-def test_every_model_setting_of_the_file_reaches_the_jobsreasoning_config(tmp_path):
+def test_every_model_setting_of_the_file_reaches_the_jobs_reasoning_config(tmp_path):
     p = write(tmp_path, "llm_model: qwen\nparse: faithful\nprompt: structured\ntrigger: danger\n"
                         "temperature: 0.7\nmax_tokens: 32\nseed: 11\nevery_n_steps: 5\n"
                         "timeout_s: 12.5\nmax_concurrency: 2\nrequests_per_minute: 30\n"
