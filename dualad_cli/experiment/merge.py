@@ -24,6 +24,8 @@ from dualad_cli.errors import DualadError
 from dualad_cli.experiment import rollout_store, tables
 from dualad_cli.experiment import runner
 from dualad_cli.experiment import sets as set_names
+from dualad_cli.experiment.results import results_lock
+from dualad_cli.experiment.resume import merge_run_record
 from dualad_cli.experiment.shards import parse_shard
 
 #: Columns that must agree for two rows of one job to count as the same result.
@@ -68,7 +70,7 @@ def _fingerprint_diffs(first: dict, other: dict) -> list[str]:
 def _merged_record(records: Sequence[dict], out: Path, folders: Sequence[Path]) -> dict:
     merged = dict(records[0])
     for rec in records[1:]:
-        merged = runner._merge_run_record(merged, rec)
+        merged = merge_run_record(merged, rec)
     merged.pop("shard", None)  # the union of the shards is the grid itself
     merged["out"] = str(out)
     merged["merged_from"] = [str(f) for f in folders]
@@ -139,7 +141,7 @@ def merge_runs(out: str | Path, folders: Sequence[str | Path]) -> MergeResult:
             source[key] = d
 
     out.mkdir(parents=True, exist_ok=True)
-    with runner._results_lock(out):
+    with results_lock(out):
         record = _merged_record(records, out, dirs)
         store = runner.ResultsStore(out / runner.RESULTS_FILE,
                                     first_columns=(set_names.SETS_COLUMN, *runner.metric_names()))

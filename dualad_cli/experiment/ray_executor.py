@@ -1,8 +1,8 @@
 """The Ray executor: the jobs of a run as Ray tasks, on this machine or on a cluster.
 
-Each task runs the same job function as the local pool (``runner.run_job``) and returns its row;
-the driver writes rows to results.csv as they arrive (``ray.wait``), so resume, Ctrl-C and the
-exit codes are those of the local executor. At most ``2 x`` the cluster's CPUs tasks are in
+Each task runs the same job function as the local pool (``execute.run_job``) and returns its
+row; ``RayExecutor.run`` yields rows as they arrive (``ray.wait``) and the runner writes each to
+results.csv at once, so resume, Ctrl-C and the exit codes are those of the local executor. At most ``2 x`` the cluster's CPUs tasks are in
 flight: a Ctrl-C then waits for few jobs, and a killed driver loses no more than those.
 
 - ``ray_address`` None or ``local``: a private Ray instance on this machine with ``workers``
@@ -23,9 +23,12 @@ from __future__ import annotations
 import contextlib
 import os
 import uuid
+from dataclasses import dataclass
 from typing import Callable, Iterator, Sequence
 
 from dualad_cli.errors import DualadError
+#: One thread per numerical library in the task workers, as in the local pool.
+from dualad_cli.experiment.executors import THREAD_ENV
 
 #: Driver-side wait between two checks for finished tasks (s); only bounds Ctrl-C latency.
 WAIT_S = 0.5
@@ -34,8 +37,6 @@ WAIT_S = 0.5
 TASK_RETRIES = 2
 #: Object store of a private local instance (bytes): it only carries configs and rows.
 LOCAL_OBJECT_STORE_BYTES = 128 * 1024 * 1024
-#: Environment of the task workers: one thread per numerical library, as in the local pool.
-THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 MISSING_RAY = ("--executor ray needs Ray, which is not installed: "
                "pip install 'dualad[ray]' (or pip install ray)")
@@ -120,26 +121,36 @@ def start_budget(ray, cfg, namespace: str):
     return actor, RayBudget(ACTOR_NAME, namespace)
 
 
-def run_ray(jobs: Sequence, cfg, sink: Callable[[dict[str, str]], None],
-            fn: Callable | None = None, on_budget: Callable[[dict], None] | None = None) -> None:
-    """Run ``jobs`` as Ray tasks of ``fn`` (default ``runner.run_job``); each row goes to
-    ``sink`` as it arrives. ``on_budget`` gets the budget actor's counters at the end."""
-    if fn is None:
-        from dualad_cli.experiment.runner import run_job as fn
-    with ray_session(cfg.ray_address, cfg.resolved_workers) as ray:
-        namespace = f"dualad-{uuid.uuid4().hex[:12]}"
-        actor, handle = start_budget(ray, cfg, namespace)
-        try:
-            _stream(ray, jobs, cfg, sink, fn, handle)
-        finally:
-            if on_budget is not None:
+@dataclass(frozen=True)
+class RayExecutor:
+    """Jobs as Ray tasks of ``fn`` (``execute.run_job`` unless a test passes another); a
+    sibling of ``executors.LocalPool`` with the same ``run``: each row is yielded as its task
+    finishes. ``on_budget`` gets the budget actor's counters at the end (for tests and logs).
+    """
+
+    address: str | None = None
+    workers: int = 1
+    fn: Callable | None = None
+    on_budget: Callable[[dict], None] | None = None
+
+    def run(self, jobs: Sequence, cfg) -> Iterator[dict[str, str]]:
+        fn = self.fn
+        if fn is None:
+            from dualad_cli.experiment.execute import run_job as fn
+        with ray_session(self.address, self.workers) as ray:
+            namespace = f"dualad-{uuid.uuid4().hex[:12]}"
+            actor, handle = start_budget(ray, cfg, namespace)
+            try:
+                yield from _stream(ray, jobs, cfg, fn, handle)
+            finally:
+                if self.on_budget is not None:
+                    with contextlib.suppress(Exception):
+                        self.on_budget(ray.get(actor.stats.remote(), timeout=10))
                 with contextlib.suppress(Exception):
-                    on_budget(ray.get(actor.stats.remote(), timeout=10))
-            with contextlib.suppress(Exception):
-                ray.kill(actor)
+                    ray.kill(actor)
 
 
-def _stream(ray, jobs, cfg, sink, fn, handle) -> None:
+def _stream(ray, jobs, cfg, fn, handle) -> Iterator[dict[str, str]]:
     cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
     task = ray.remote(_task).options(
         num_cpus=1, max_retries=TASK_RETRIES,
@@ -153,16 +164,25 @@ def _stream(ray, jobs, cfg, sink, fn, handle) -> None:
                 in_flight.append(task.remote(pending.pop(), cfg_ref, handle, fn))
             done, in_flight = ray.wait(in_flight, num_returns=1, timeout=WAIT_S)
             for ref in done:
-                sink(ray.get(ref))
-    except KeyboardInterrupt:
-        # As the local pool: no new jobs, the ones handed out finish and their rows are kept.
-        for ref in in_flight:
-            with contextlib.suppress(Exception):
-                sink(ray.get(ref))
-        raise
+                yield ray.get(ref)
     except ray.exceptions.RayError as exc:
         for ref in in_flight:
             ray.cancel(ref, force=True)
         msg = " ".join(str(exc).split())[:200]
         raise DualadError(f"a Ray worker or node died ({type(exc).__name__}: {msg}); finished "
                           "rows are kept, rerun with the same --out to resume") from None
+    except GeneratorExit:
+        # The consumer stopped listening: nobody would store more rows.
+        for ref in in_flight:
+            ray.cancel(ref, force=True)
+        raise
+    except BaseException:
+        # Ctrl-C or any error, as the local pool: no new jobs; the ones handed out finish and
+        # their rows are kept (at most 2 per CPU).
+        for ref in in_flight:
+            try:
+                row = ray.get(ref)
+            except Exception:  # noqa: BLE001  (a task lost now: rerun on resume)
+                continue
+            yield row
+        raise

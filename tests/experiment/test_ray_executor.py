@@ -111,9 +111,8 @@ def test_one_request_budget_holds_across_ray_workers_and_a_prompt_is_asked_once(
                                                     cache_dir=str(tmp_path / "cache")))
         infos, _ = scan_scenarios(resolve_scenarios(cfg.scenarios))
         jobs = plan_jobs(cfg, infos, cfg.planners)
-        rows: list[dict] = []
         budget: dict = {}
-        ray_executor.run_ray(jobs, cfg, rows.append, on_budget=budget.update)
+        rows = list(ray_executor.RayExecutor(workers=2, on_budget=budget.update).run(jobs, cfg))
     assert len(rows) == 4 and all(r["status"] == "ok" for r in rows), rows
     sent = len(server.requests)
     assert server.peak == 1
