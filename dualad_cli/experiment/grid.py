@@ -48,37 +48,31 @@ class Job:
         return (self.scenario_id, self.planner, self.llm, self.encoder, self.mode.value)
 
 
-def scan_scenarios(resolved: ResolvedScenarios) -> tuple[list[ScenarioInfo], list[str]]:
+def scan_scenarios(resolved: ResolvedScenarios, workers: int = 1
+                   ) -> tuple[list[ScenarioInfo], list[str]]:
     """Load every file once; returns the valid scenarios and the problems of the invalid ones.
+    Many files are checked in ``workers`` processes (``experiment.scan``), in file order.
 
     Two files holding the same scenario id are an error: results are keyed by id.
     """
-    from dualad_cli.scenario.bounds import simulation_problems
-    from dualad_cli.scenario.io import ScenarioFormatError, load_scenario
+    from dualad_cli.experiment.scan import check_files
 
     infos: list[ScenarioInfo] = []
     invalid: list[str] = []
     by_id: dict[str, str] = {}
-    for f in resolved.files:
-        try:
-            sc = load_scenario(f)
-        except ScenarioFormatError as exc:
-            # str(Problem) is the line ``dualad validate`` prints: FILE: JSON_PATH: message.
-            invalid.extend(str(p) for p in exc.problems)
-            continue
-        unsteppable = simulation_problems(sc, str(f))
-        if unsteppable:
-            invalid.extend(str(p) for p in unsteppable)
+    for f, check in zip(resolved.files, check_files(resolved.files, workers)):
+        if check.problems:
+            invalid.extend(check.problems)
             continue
         expected = resolved.expected_ids.get(f)
-        if expected is not None and expected != sc.id:
-            invalid.append(f"{f}: id: the set file names this file {expected!r} but it holds {sc.id!r}")
+        if expected is not None and expected != check.id:
+            invalid.append(f"{f}: id: the set file names this file {expected!r} but it holds {check.id!r}")
             continue
-        if sc.id in by_id:
-            raise DualadError(f"{f}: id: scenario id {sc.id!r} is also used by {by_id[sc.id]}; "
+        if check.id in by_id:
+            raise DualadError(f"{f}: id: scenario id {check.id!r} is also used by {by_id[check.id]}; "
                               "results are keyed by id, so ids must be unique in a run")
-        by_id[sc.id] = str(f)
-        infos.append(ScenarioInfo(str(f), sc.id, sc.scenario_type, resolved.file_sets.get(f, ())))
+        by_id[check.id] = str(f)
+        infos.append(ScenarioInfo(str(f), check.id, check.scenario_type, resolved.file_sets.get(f, ())))
     return infos, invalid
 
 

@@ -129,7 +129,7 @@ def run_experiment(cfg: RunConfig, *, progress: ProgressFn | None = None,
     digests = {n: set_names.members_digest(m) for n, m in resolved.set_members.items()
                if n != set_names.NO_SET}
     set_names.check_resume(old, digests, out / RUN_FILE)
-    scenarios, invalid = scan_scenarios(resolved)
+    scenarios, invalid = scan_scenarios(resolved, cfg.resolved_workers)
     if not scenarios:
         raise DualadError("no valid scenarios to run" + (f" ({len(invalid)} invalid)" if invalid else ""))
     jobs = shards.select(plan_jobs(cfg, scenarios, planners), shards.parse_shard(cfg.shard))
