@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import inspect
 import time
 from pathlib import Path
 from typing import Iterator, Mapping, Optional
@@ -13,8 +14,8 @@ from rich.progress import (BarColumn, MofNCompleteColumn, Progress, ProgressColu
 from rich.text import Text
 
 from dualad_cli.cli.common import cli_errors, err, print_table
-from dualad_cli.experiment.config import (PROVIDER_DEFAULT, RunConfig, coerce_setting,
-                                          load_experiment, split_list)
+from dualad_cli.cli.options import overrides, setting_parameters
+from dualad_cli.experiment.config import RunConfig, load_experiment
 from dualad_cli.experiment.failures import failure_lines
 from dualad_cli.experiment.runner import RunResult, run_experiment
 from dualad_cli.experiment.tables import rich_table
@@ -135,44 +136,15 @@ def describe(base: RunConfig, cfg: RunConfig, from_file: bool) -> RunConfig:
 
 
 def run(
-    scenarios: Optional[list[str]] = typer.Option(
-        None, "--scenarios", "-s",
-        help="Scenario file, folder or set file (*.yaml); repeat for several. Default: the built-in suite."),
-    planners: Optional[str] = typer.Option(
-        None, help="Comma list of planners or planner specs such as idm:extend_route=true "
-                   "(docs/planners.md; default: all registered)."),
-    modes: Optional[str] = typer.Option(None, help="Comma list of modes: nr (NR-CLS), r (R-CLS). Default: nr,r."),
-    controller: Optional[str] = typer.Option(None, help="Ego controller: lqr (nuPlan's two-stage) or perfect."),
-    workers: Optional[int] = typer.Option(None, help="Worker processes (default: one per CPU)."),
-    out_dir: Optional[Path] = typer.Option(None, "--out", help="Results folder (default: results/<timestamp>); an existing one is resumed."),
+    *,
     config: Optional[Path] = typer.Option(None, help="Experiment YAML file; flags override its settings."),
-    llm: Optional[str] = typer.Option(None, help="Comma list of language models: none, local, rules, openai:<m>, zhipu:<m>, http://host:port/v1."),
-    llm_model: Optional[str] = typer.Option(None, help="Model name passed to the provider."),
-    encoder: Optional[str] = typer.Option(None, help="Comma list of scene encoders: paper, raw (ablation)."),
-    parse: Optional[str] = typer.Option(None, help="Answer parser: faithful (DualAD's float()) or robust."),
-    cache_mode: Optional[str] = typer.Option(None, help="LLM answer cache: use, refresh, off, only."),
-    cache_dir: Optional[Path] = typer.Option(None, help="LLM answer cache folder."),
-    prompt: Optional[str] = typer.Option(None, help="Question to the model: faithful (a bare number) or structured (JSON with a reason)."),
-    trigger: Optional[str] = typer.Option(None, help="When to ask: always (every --every-n-steps) or danger (only with an agent in conflict)."),
-    every_n_steps: Optional[int] = typer.Option(None, help="Ask the model every N planning steps (default 10 = 1 Hz)."),
-    temperature: Optional[str] = typer.Option(None, help=f"Sampling temperature, or '{PROVIDER_DEFAULT}' to send none (default 0)."),
-    max_tokens: Optional[str] = typer.Option(None, help=f"Answer length limit in tokens, or '{PROVIDER_DEFAULT}' (default: none sent)."),
-    seed: Optional[str] = typer.Option(None, help=f"Sampling seed, or '{PROVIDER_DEFAULT}' to send none (default 0)."),
-    paper_settings: Optional[bool] = typer.Option(None, "--paper-settings/--no-paper-settings", help="The paper's set-up: faithful parsing, provider-default temperature and seed (explicit flags still win)."),
-    timeout_s: Optional[float] = typer.Option(None, "--timeout", help="Seconds per model request (default 60)."),
-    max_concurrency: Optional[int] = typer.Option(None, help="Model requests in flight at once, across workers (default 4)."),
-    requests_per_minute: Optional[float] = typer.Option(None, help="Model requests per minute, across workers (default unlimited)."),
-    max_retries: Optional[int] = typer.Option(None, help="Retries of a failed model request (default 3)."),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="On resume, run failed jobs again."),
     allow_outside_set_paths: bool = typer.Option(
         False, "--allow-outside-set-paths",
         help="Let set files name scenario files outside their own folder (absolute or ../ paths); only for set files you trust."),
-    save_rollouts: Optional[bool] = typer.Option(
-        None, "--save-rollouts/--no-save-rollouts",
-        help="Save each job's rollout under DIR/rollouts (for `dualad plot`). Default: on for "
-             "grids of at most 300 jobs, off beyond."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show progress on stderr (a bar on a terminal, plain lines in a log)."),
     allow_failures: bool = typer.Option(False, "--allow-failures", help="Exit 0 even when jobs failed."),
+    **settings: object,
 ) -> None:
     """Run closed-loop jobs (scenario x planner x llm x mode) and write the score tables.
 
@@ -185,28 +157,7 @@ def run(
     included (0 with --allow-failures); 130 interrupted (finished rows kept).
     """
     base = load_experiment(config) if config is not None else RunConfig()
-    for flag, text in (("--planners", planners), ("--modes", modes), ("--llm", llm),
-                       ("--encoder", encoder)):
-        if text is not None and not split_list(text):
-            raise typer.BadParameter("names nothing (leave the option out for the default)",
-                                     param_hint=flag)
-
-    def decoding(flag: str, text: Optional[str], kind: str):
-        return None if text is None else coerce_setting(flag.replace("-", "_"), text, kind, f"--{flag}")
-
-    cfg = base.with_overrides(
-        scenarios=scenarios or None, planners=split_list(planners), modes=split_list(modes),
-        controller=controller, workers=workers, out=None if out_dir is None else str(out_dir),
-        llms=split_list(llm), llm_model=llm_model, encoders=split_list(encoder), parse=parse,
-        cache_mode=cache_mode, cache_dir=None if cache_dir is None else str(cache_dir),
-        prompt=prompt, trigger=trigger, every_n_steps=every_n_steps,
-        temperature=decoding("temperature", temperature, "decoding-float"),
-        max_tokens=decoding("max-tokens", max_tokens, "decoding-int"),
-        seed=decoding("seed", seed, "decoding-int"),
-        paper_settings=paper_settings, timeout_s=timeout_s, max_concurrency=max_concurrency,
-        requests_per_minute=requests_per_minute, max_retries=max_retries,
-        save_rollouts=save_rollouts,
-    )
+    cfg = base.with_overrides(**overrides(settings))
     cfg = describe(base, cfg, from_file=config is not None)
     with job_progress(progress) as callbacks:
         result = run_experiment(cfg, retry_failed=retry_failed,
@@ -221,6 +172,13 @@ def run(
                   "jobs failed (--allow-failures exits 0)", markup=False, highlight=False,
                   soft_wrap=True)
         raise typer.Exit(EXIT_JOBS_FAILED)
+
+
+# The setting options (``--planners``, ``--llm``, ``--temperature``, ...) come from the settings
+# (``cli/options.py``); the options above are about this invocation, not the experiment.
+_fixed = list(inspect.signature(run, eval_str=True).parameters.values())
+run.__signature__ = inspect.Signature(  # type: ignore[attr-defined]
+    [_fixed[0], *setting_parameters(), *_fixed[1:-1]], return_annotation=None)
 
 
 def register(app: typer.Typer) -> None:

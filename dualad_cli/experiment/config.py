@@ -21,6 +21,7 @@ from typing import Any, Mapping
 import yaml
 
 from dualad_cli.errors import DualadError
+from dualad_cli.experiment.settings import setting, settings_of
 from dualad_cli.sim.state import Mode
 
 #: Ego controllers the simulator offers (nuPlan's two_stage_controller = "lqr").
@@ -69,53 +70,71 @@ class ReasoningSettings:
     of a job are grid axes and live on the job, not here. None means "not given": the upper
     layer's own default applies (or the paper preset's, with ``paper``), and ``resolved()``
     gives the values a job actually uses, as run.yaml records them. Decoding settings may also
-    be ``PROVIDER_DEFAULT`` (send nothing).
+    be ``PROVIDER_DEFAULT`` (send nothing). Each field's metadata (``experiment.settings``)
+    gives its experiment key, ``dualad run`` option, help and fingerprint membership.
     """
 
-    model: str | None = None
-    parse: str | None = None
-    prompt: str | None = None
-    trigger: str | None = None
-    temperature: float | str | None = None
-    max_tokens: int | str | None = None
-    seed: int | str | None = None
+    model: str | None = setting(None, kind="str", key="llm_model", fingerprint=True,
+                                cache_key=True, help="Model name passed to the provider.")
+    parse: str | None = setting(None, kind="str", choices=PARSERS, fingerprint=True,
+                                help="Answer parser: faithful (DualAD's float()) or robust.")
+    prompt: str | None = setting(
+        None, kind="str", fingerprint=True, cache_key=True,
+        help="Question to the model: faithful (a bare number) or structured (JSON with a reason).")
+    trigger: str | None = setting(
+        None, kind="str", fingerprint=True,
+        help="When to ask: always (every --every-n-steps) or danger (only with an agent in conflict).")
+    temperature: float | str | None = setting(
+        None, kind="decoding-float", fingerprint=True, cache_key=True,
+        help=f"Sampling temperature, or '{PROVIDER_DEFAULT}' to send none.")
+    max_tokens: int | str | None = setting(
+        None, kind="decoding-int", unit="tokens", fingerprint=True, cache_key=True,
+        default_text="none sent", help=f"Answer length limit in tokens, or '{PROVIDER_DEFAULT}'.")
+    seed: int | str | None = setting(
+        None, kind="decoding-int", fingerprint=True, cache_key=True,
+        help=f"Sampling seed, or '{PROVIDER_DEFAULT}' to send none.")
     #: DualAD: the language model is asked once per second = every 10 steps of 0.1 s.
-    every_n_steps: int = 10
+    every_n_steps: int = setting(10, kind="int", unit="planning steps", fingerprint=True,
+                                 help="Ask the model every N planning steps (10 = 1 Hz).")
     #: ``ReasoningConfig.paper``: faithful parsing, provider-default sampling; explicit
-    #: settings still win over the preset.
-    paper: bool = False
-    cache_mode: str = "use"
-    cache_dir: str | None = None
-    timeout_s: float | None = None
-    max_concurrency: int | None = None
-    requests_per_minute: float | None = None
-    max_retries: int | None = None
+    #: settings still win over the preset. Not in the fingerprint: its effect is in
+    #: parse / temperature / seed.
+    paper: bool = setting(False, kind="bool", key="paper_settings",
+                          help="The paper's set-up: faithful parsing, provider-default "
+                               "temperature and seed (explicit flags still win).")
+    cache_mode: str = setting("use", kind="str", choices=CACHE_MODES,
+                              help="LLM answer cache: use, refresh, off, only.")
+    cache_dir: str | None = setting(None, kind="str", path=True, default_text="the user cache folder",
+                                    help="LLM answer cache folder.")
+    timeout_s: float | None = setting(None, kind="float", unit="s", flag=("--timeout",),
+                                      help="Seconds per model request.")
+    max_concurrency: int | None = setting(
+        None, kind="int", help="Model requests in flight at once, across workers.")
+    requests_per_minute: float | None = setting(
+        None, kind="float", default_text="unlimited",
+        help="Model requests per minute, across workers.")
+    max_retries: int | None = setting(None, kind="int", help="Retries of a failed model request.")
 
     def resolved(self) -> dict[str, Any]:
         """The ``ReasoningConfig`` keyword arguments (all but llm and encoder) a job uses.
 
         Raises DualadError naming the setting when a value is out of range.
         """
+        # Imported here: the upper layer imports every planner, which the run's
+        # configuration (and a pool worker starting up) must not wait for.
         from dualad_cli.reasoning.advisor import ReasoningConfig
 
-        given = {f: getattr(self, f) for f in _CONFIG_FIELDS if getattr(self, f) is not None}
-        given["every_n_steps"] = self.every_n_steps
-        given["cache_mode"] = self.cache_mode
-        for k in _DECODING_FIELDS:
-            if given.get(k) == PROVIDER_DEFAULT:
-                given[k] = None
+        given = {e.name: getattr(self, e.name) for e in _REASONING
+                 if getattr(self, e.name) is not None and e.name != "paper"}
+        for e in _REASONING:
+            if e.meta.kind.startswith("decoding") and given.get(e.name) == PROVIDER_DEFAULT:
+                given[e.name] = None
+        given.pop("cache_dir", None)  # the folder is not the config's to resolve
         # llm "rules" builds no client: constructing the config only validates the values.
         rc = ReasoningConfig.paper("rules", **given) if self.paper else ReasoningConfig("rules", **given)
-        out = {f: getattr(rc, f) for f in _CONFIG_FIELDS}
+        out = {e.name: getattr(rc, e.name) for e in _REASONING if e.name not in ("paper", "cache_dir")}
         out["cache_dir"] = self.cache_dir  # None = the upper layer's default folder
-        out.update(every_n_steps=rc.every_n_steps, cache_mode=rc.cache_mode)
         return out
-
-
-#: ReasoningSettings fields passed to ReasoningConfig under the same name.
-_CONFIG_FIELDS = ("model", "parse", "prompt", "trigger", "temperature", "max_tokens", "seed",
-                  "timeout_s", "max_concurrency", "requests_per_minute", "max_retries")
-_DECODING_FIELDS = ("temperature", "max_tokens", "seed")
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,23 +142,43 @@ class RunConfig:
     """Everything ``run_experiment`` needs. Empty ``scenarios`` = the embedded default suite;
     empty ``planners`` = every registered planner.
 
-    ``out`` None means ``results/<timestamp>``; ``workers`` None means one per CPU.
+    ``out`` None means ``results/<timestamp>``; ``workers`` None means one per CPU. Each
+    field's metadata (``experiment.settings``) gives its experiment key, ``dualad run``
+    option, help and fingerprint membership; ``reasoning`` is the upper layer's own config.
     """
 
-    scenarios: tuple[str, ...] = ()
-    planners: tuple[str, ...] = ()
-    llms: tuple[str, ...] = (NO_LLM,)
-    encoders: tuple[str, ...] = ("paper",)
-    modes: tuple[Mode, ...] = (Mode.NON_REACTIVE, Mode.REACTIVE)
-    controller: str = "lqr"
-    workers: int | None = None
-    out: str | None = None
-    reasoning: ReasoningSettings = field(default_factory=ReasoningSettings)
     #: Free text copied into run.yaml (what the experiment reproduces).
-    description: str = ""
+    description: str = setting("", kind="str", cli=False,
+                               help="What the experiment reproduces (copied into run.yaml).")
+    scenarios: tuple[str, ...] = setting(
+        (), kind="paths", flag=("--scenarios", "-s"), path=True, default_text="the built-in suite",
+        help="Scenario file, folder or set file (*.yaml); repeat for several.")
+    planners: tuple[str, ...] = setting(
+        (), kind="list", default_text="all registered",
+        help="Comma list of planners or planner specs such as idm:extend_route=true "
+             "(docs/planners.md).")
+    llms: tuple[str, ...] = setting(
+        (NO_LLM,), kind="list", flag=("--llm",),
+        help="Comma list of language models: none, local, rules, openai:<m>, zhipu:<m>, "
+             "http://host:port/v1.")
+    encoders: tuple[str, ...] = setting(
+        ("paper",), kind="list", flag=("--encoder",),
+        help="Comma list of scene encoders: paper, raw (ablation).")
+    modes: tuple[Mode, ...] = setting(
+        (Mode.NON_REACTIVE, Mode.REACTIVE), kind="list",
+        help="Comma list of modes: nr (NR-CLS), r (R-CLS).")
+    controller: str = setting("lqr", kind="str", choices=CONTROLLERS, fingerprint=True,
+                              help="Ego controller: lqr (nuPlan's two-stage) or perfect.")
+    workers: int | None = setting(None, kind="int", default_text="one per CPU",
+                                  help="Worker processes.")
+    out: str | None = setting(None, kind="str", path=True, default_text="results/<timestamp>",
+                              help="Results folder; an existing one is resumed.")
     #: Save every job's rollout under ``out/rollouts`` (``rollout_store``); None = only when the
     #: grid has at most ``rollout_store.AUTO_MAX_JOBS`` jobs. Never changes a score.
-    save_rollouts: bool | None = None
+    save_rollouts: bool | None = setting(
+        None, kind="bool", default_text="on for grids of at most 300 jobs, off beyond",
+        help="Save each job's rollout under DIR/rollouts (for `dualad plot`).")
+    reasoning: ReasoningSettings = field(default_factory=ReasoningSettings)
 
     def __post_init__(self) -> None:
         # Accept lists and mode strings from callers; store tuples of Mode (hashable, frozen).
@@ -147,12 +186,15 @@ class RunConfig:
             object.__setattr__(self, name, tuple(str(v) for v in getattr(self, name)))
         object.__setattr__(self, "modes", tuple(
             m if isinstance(m, Mode) else parse_mode(str(m)) for m in self.modes))
-        check_choice(self.controller, CONTROLLERS, "controller")
-        for e in self.encoders:
-            check_choice(e, ENCODERS, "encoder")
-        if self.reasoning.parse is not None:
-            check_choice(self.reasoning.parse, PARSERS, "parse")
-        check_choice(self.reasoning.cache_mode, CACHE_MODES, "cache_mode")
+        for e in _RUN:
+            if e.meta.choices:
+                check_choice(getattr(self, e.name), e.meta.choices, e.key)
+        for enc in self.encoders:
+            check_choice(enc, ENCODERS, "encoder")
+        for e in _REASONING:
+            value = getattr(self.reasoning, e.name)
+            if e.meta.choices and value is not None:
+                check_choice(value, e.meta.choices, e.key)
         if self.workers is not None and self.workers < 1:
             raise DualadError(f"workers: must be >= 1, got {self.workers}")
         if not self.llms:
@@ -190,32 +232,22 @@ class RunConfig:
         return tuple(out)
 
     def fingerprint(self) -> dict[str, Any]:
-        """The settings that change what a job computes. A resumed run must agree on these;
-        the grid axes (scenarios, planners, llms, modes) may grow between invocations, and
-        transport settings (timeouts, limits, cache folder) may change."""
+        """The settings that change what a job computes (``fingerprint=True`` in their
+        metadata). A resumed run must agree on these; the grid axes (scenarios, planners, llms,
+        modes) may grow between invocations, and transport settings (timeouts, limits, cache
+        folder) may change."""
         rs = self.reasoning.resolved()
-        fp: dict[str, Any] = {"controller": self.controller}
-        fp.update({key: rs[_REASONING_KEYS[key][0]] for key in FINGERPRINT_REASONING_KEYS})
+        fp: dict[str, Any] = {e.key: _plain(getattr(self, e.name)) for e in _RUN if e.meta.fingerprint}
+        fp.update({e.key: rs[e.name] for e in _REASONING if e.meta.fingerprint})
         return fp
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain YAML-able form with the resolved model settings (as recorded in run.yaml)."""
+        """Plain YAML-able form with the resolved model settings (as recorded in run.yaml):
+        every setting under its key."""
         rs = self.reasoning.resolved()
-        out: dict[str, Any] = {
-            "description": self.description,
-            "scenarios": list(self.scenarios),
-            "planners": list(self.planners),
-            "llms": list(self.llms),
-            "encoders": list(self.encoders),
-            "modes": [m.value for m in self.modes],
-            "controller": self.controller,
-            "workers": self.workers,
-            "out": self.out,
-            "paper_settings": self.reasoning.paper,
-            "save_rollouts": self.save_rollouts,
-        }
-        out.update({key: rs[field] for key, (field, _kind, _fp) in _REASONING_KEYS.items()
-                    if key != "paper_settings"})
+        out: dict[str, Any] = {e.key: _plain(getattr(self, e.name)) for e in _RUN}
+        out.update({e.key: self.reasoning.paper if e.name == "paper" else rs[e.name]
+                    for e in _REASONING})
         return out
 
     def with_overrides(self, **overrides: Any) -> "RunConfig":
@@ -223,59 +255,43 @@ class RunConfig:
 
         Keys are those of ``to_dict``; reasoning keys are routed to ``ReasoningSettings``.
         """
-        top = {k: v for k, v in overrides.items() if v is not None and k in _TOP_KEYS}
-        rs = {_REASONING_KEYS[k][0]: v for k, v in overrides.items()
-              if v is not None and k in _REASONING_KEYS}
-        unknown = set(overrides) - set(_TOP_KEYS) - set(_REASONING_KEYS)
+        top = {_RUN_BY_KEY[k].name: v for k, v in overrides.items() if v is not None and k in _RUN_BY_KEY}
+        rs = {_REASONING_BY_KEY[k].name: v for k, v in overrides.items()
+              if v is not None and k in _REASONING_BY_KEY}
+        unknown = set(overrides) - set(_RUN_BY_KEY) - set(_REASONING_BY_KEY)
         if unknown:
             raise DualadError(f"unknown setting(s): {', '.join(sorted(unknown))}")
         if "modes" in top:
             top["modes"] = tuple(m if isinstance(m, Mode) else parse_mode(m) for m in top["modes"])
-        for k in ("scenarios", "planners", "llms", "encoders"):
-            if k in top:
-                top[k] = tuple(top[k])
+        for e in _RUN:
+            if e.meta.kind in ("list", "paths") and e.name in top:
+                top[e.name] = tuple(top[e.name])
         return replace(self, reasoning=replace(self.reasoning, **rs), **top)
 
 
-_TOP_KEYS = ("description", "scenarios", "planners", "llms", "encoders", "modes", "controller",
-             "workers", "out", "save_rollouts")
-#: Experiment keys (and ``dualad run`` flags, with dashes) of the upper layer:
-#: key -> (ReasoningSettings field, value kind, part of the run fingerprint).
-#: Kinds: str, int, float, bool, and "decoding" (a number or ``provider``; YAML null = provider).
-_REASONING_KEYS: dict[str, tuple[str, str, bool]] = {
-    "llm_model": ("model", "str", True),
-    "parse": ("parse", "str", True),
-    "prompt": ("prompt", "str", True),
-    "trigger": ("trigger", "str", True),
-    "temperature": ("temperature", "decoding-float", True),
-    "max_tokens": ("max_tokens", "decoding-int", True),
-    "seed": ("seed", "decoding-int", True),
-    "every_n_steps": ("every_n_steps", "int", True),
-    "paper_settings": ("paper", "bool", False),  # its effect is in parse/temperature/seed
-    "cache_mode": ("cache_mode", "str", False),
-    "cache_dir": ("cache_dir", "str", False),
-    "timeout_s": ("timeout_s", "float", False),
-    "max_concurrency": ("max_concurrency", "int", False),
-    "requests_per_minute": ("requests_per_minute", "float", False),
-    "max_retries": ("max_retries", "int", False),
-}
-FINGERPRINT_REASONING_KEYS = tuple(k for k, (_f, _k, fp) in _REASONING_KEYS.items() if fp)
-REASONING_KEYS = tuple(_REASONING_KEYS)
-ALLOWED_KEYS = frozenset(_TOP_KEYS) | frozenset(_REASONING_KEYS)
+def _plain(value: Any) -> Any:
+    """A setting's value as YAML holds it: tuples as lists, modes by their value."""
+    if isinstance(value, tuple):
+        return [getattr(v, "value", v) for v in value]
+    return value
 
 
-def default_parse() -> str | None:
-    """The answer parser the upper layer uses when none is chosen (None while unavailable)."""
-    try:
-        from dualad_cli.reasoning.advisor import ReasoningConfig
-    except ImportError:
-        return None
-    return str(ReasoningConfig().parse)
+#: The settings of each concern (``experiment.settings``), by field order and by key.
+_RUN = settings_of(RunConfig)
+_REASONING = settings_of(ReasoningSettings)
+_RUN_BY_KEY = {e.key: e for e in _RUN}
+_REASONING_BY_KEY = {e.key: e for e in _REASONING}
+#: Every setting, run settings first: what an experiment file may set, what run.yaml records.
+SETTINGS = _RUN + _REASONING
+FINGERPRINT_REASONING_KEYS = tuple(e.key for e in _REASONING if e.meta.fingerprint)
+REASONING_KEYS = tuple(_REASONING_BY_KEY)
+ALLOWED_KEYS = frozenset(_RUN_BY_KEY) | frozenset(_REASONING_BY_KEY)
 
 
 def coerce_setting(key: str, value: Any, kind: str, where: str) -> Any:
     """Check one setting's type (YAML value or flag text) and return it; errors name ``where``."""
-    if kind.startswith("decoding"):
+    decoding = kind.startswith("decoding")
+    if decoding:
         if isinstance(value, str) and value.strip().lower() in (PROVIDER_DEFAULT, "none", "null"):
             return PROVIDER_DEFAULT
         kind = kind.split("-", 1)[1]
@@ -294,7 +310,7 @@ def coerce_setting(key: str, value: Any, kind: str, where: str) -> Any:
             pass
     ok = (isinstance(value, int) if kind == "int" else isinstance(value, (int, float)))
     if isinstance(value, bool) or not ok:
-        extra = f" or {PROVIDER_DEFAULT}" if key in _DECODING_FIELDS else ""
+        extra = f" or {PROVIDER_DEFAULT}" if decoding else ""
         noun = "an integer" if kind == "int" else "a number"
         raise DualadError(f"{where}: {key}: expected {noun}{extra}, got {value!r}")
     return float(value) if kind == "float" else value
@@ -331,27 +347,22 @@ def config_from_mapping(data: Mapping[str, Any], where: str, base_dir: Path | No
         return str((base_dir / p).resolve())
 
     kw: dict[str, Any] = {}
-    for key in ("scenarios", "planners", "llms", "encoders", "modes"):
-        if key in data and data[key] is not None:
-            kw[key] = _as_list(data[key], key, where)
-    if "scenarios" in kw:
-        kw["scenarios"] = [rel(p) for p in kw["scenarios"]]
-    if "modes" in kw:
-        kw["modes"] = [parse_mode(m, f"{where}: modes") for m in kw["modes"]]
-    kinds = {"controller": "str", "description": "str", "out": "str", "workers": "int",
-             "save_rollouts": "bool",
-             **{k: kind for k, (_f, kind, _fp) in _REASONING_KEYS.items()}}
-    for key, kind in kinds.items():
+    for e in SETTINGS:
+        key, kind = e.key, e.meta.kind
         if key not in data:
             continue
         if data[key] is None:
             if kind.startswith("decoding"):
                 kw[key] = PROVIDER_DEFAULT  # null = send nothing, as the reference
             continue
-        kw[key] = coerce_setting(key, data[key], kind, where)
-    for key in ("out", "cache_dir"):
-        if key in kw:
-            kw[key] = rel(kw[key])
+        if kind in ("list", "paths"):
+            kw[key] = _as_list(data[key], key, where)
+            if key == "modes":
+                kw[key] = [parse_mode(m, f"{where}: modes") for m in kw[key]]
+        else:
+            kw[key] = coerce_setting(key, data[key], kind, where)
+        if e.meta.path:
+            kw[key] = [rel(p) for p in kw[key]] if kind == "paths" else rel(kw[key])
     try:
         return RunConfig().with_overrides(**kw)
     except DualadError as exc:
