@@ -122,3 +122,30 @@ def test_one_request_budget_holds_across_ray_workers_and_a_prompt_is_asked_once(
     asked = sum(int(r["llm_calls"]) for r in rows)
     assert sum(int(r["llm_requests"]) for r in rows) == sent
     assert sum(int(r["llm_cache_hits"]) for r in rows) == asked - sent > 0
+
+
+def test_ctrl_c_under_ray_keeps_finished_rows_and_exits_130(cluster, two_scenes, tmp_path):
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-c", "from dualad_cli.cli.main import app; app()", "run",
+           "-s", str(two_scenes), "--planners", "idm,log-replay", "--modes", "nr,r",
+           "--llm", "none,rules", "--executor", "ray", "--ray-address", cluster,
+           "--out", str(out), "--no-progress"]
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and p.poll() is None:
+            path = out / RESULTS_FILE
+            if path.is_file() and path.read_text().count("\n") >= 2:
+                break
+            time.sleep(0.02)
+        assert p.poll() is None, "the run ended before it could be interrupted"
+        p.send_signal(signal.SIGINT)
+        _, stderr = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130, stderr
+    assert "interrupted: finished rows kept" in stderr
+    kept = load_results(out)
+    assert 1 <= len(kept) < 16 and all(r["status"] == "ok" for r in kept)
+    assert (out / "summary.csv").is_file()
