@@ -13,7 +13,8 @@ flight: a Ctrl-C then waits for few jobs, and a killed driver loses no more than
   as it must see ``--out`` when rollouts are saved (docs/scale.md).
 - One ``BudgetActor`` (``reasoning.budget``) per run holds ``max_concurrency`` and
   ``requests_per_minute`` for every worker on every node and shares the answers of identical
-  prompts; it runs on the driver's node and uses no CPU slot.
+  prompts; it runs on the driver's node and uses no CPU slot. At the end of the run the driver
+  writes the fresh answers it collected into its own cache (``store_answers``).
 
 Ray is an optional dependency (``pip install 'dualad[ray]'``), imported only here.
 """
@@ -121,6 +122,30 @@ def start_budget(ray, cfg, namespace: str):
     return actor, RayBudget(ACTOR_NAME, namespace)
 
 
+def store_answers(ray, actor, cfg) -> int:
+    """Write the run's fresh model answers (asked on any node) into the driver's cache under
+    ``--cache-mode use``; returns how many. Each node's workers wrote them into their own
+    node's cache already; this makes the driver's cache complete for an offline replay."""
+    from pathlib import Path
+
+    from dualad_cli.reasoning.cache import ReplyCache, default_cache_dir
+
+    rs = cfg.reasoning.resolved()
+    if rs["cache_mode"] != "use":
+        return 0
+    entries = ray.get(actor.entries.remote(), timeout=60)
+    if not entries:
+        return 0
+    cache = ReplyCache(Path(rs["cache_dir"]) if rs["cache_dir"] else default_cache_dir(), "use")
+    try:
+        for key, provider, model, request, reply, speed in entries:
+            if cache.get(key) is None:
+                cache.put(key, provider, model, request, reply, speed)
+    finally:
+        cache.close()
+    return len(entries)
+
+
 @dataclass(frozen=True)
 class RayExecutor:
     """Jobs as Ray tasks of ``fn`` (``execute.run_job`` unless a test passes another); a
@@ -143,6 +168,8 @@ class RayExecutor:
             try:
                 yield from _stream(ray, jobs, cfg, fn, handle)
             finally:
+                with contextlib.suppress(Exception):
+                    store_answers(ray, actor, cfg)
                 if self.on_budget is not None:
                     with contextlib.suppress(Exception):
                         self.on_budget(ray.get(actor.stats.remote(), timeout=10))

@@ -228,24 +228,27 @@ class LLMAdvisor:
         shared, handle = self.flight.begin(key)
         if shared is not None:
             return shared, True, key
-        reply = None
+        reply, entry = None, None
         try:
             hit = self.cache.get(key)  # answered while this job waited for the prompt
             if hit is not None:
                 return hit.reply(), True, key
             reply = self.chat.complete(req)
-            self._store(key, req, reply)
+            speed = self._store(key, req, reply)
+            entry = (self.chat.provider, self.chat.model, req, speed)
             return reply, False, key
         finally:
-            self.flight.end(key, handle, reply)
+            self.flight.end(key, handle, reply, entry)
 
-    def _store(self, key: str, req: ChatRequest, reply) -> None:
-        """Cache a fresh reply with the speed parsed from it (None when it holds none)."""
+    def _store(self, key: str, req: ChatRequest, reply) -> float | None:
+        """Cache a fresh reply with the speed parsed from it (None when it holds none);
+        returns that speed."""
         try:
             speed = parse_reply(reply.text, self.cfg.parse, self.cfg.prompt == "structured").speed
         except LLMFormatError:
             speed = None
         self.cache.put(key, self.chat.provider, self.chat.model, req, reply, speed)
+        return speed
 
     def advise(self, agents: SelectedAgents) -> Advice:
         text = ENCODERS[self.cfg.encoder](agents, self.cfg.encoder_config())

@@ -11,7 +11,8 @@ Two pieces, each with a one-machine form and a cluster form:
   request. On one machine (``FileFlight``) the first asker holds a lock on the prompt's stripe
   while it asks and stores the answer in the cache; the second waits for the lock and then finds
   the answer there. Under Ray the actor hands the first asker's reply to the others (the nodes'
-  cache folders need not be shared). A prompt answered by another job counts as a cache hit of
+  cache folders need not be shared), and at the end of the run the driver writes every fresh
+  answer into its own cache, so a later offline replay there finds them all. A prompt answered by another job counts as a cache hit of
   the job that waited (``llm_cache_hits``, no ``llm_requests``). Only ``--cache-mode use``
   shares answers: ``off`` and ``refresh`` ask every time, as they always did.
 
@@ -58,7 +59,8 @@ class FileFlight:
         fcntl.flock(fd, fcntl.LOCK_EX)
         return None, fd
 
-    def end(self, key: str, handle, reply) -> None:
+    def end(self, key: str, handle, reply, entry=None) -> None:
+        """Release the stripe (the answer is in this machine's cache already)."""
         fcntl.flock(handle, fcntl.LOCK_UN)
         os.close(handle)
 
@@ -82,6 +84,9 @@ class BudgetActor:
         self._starts: deque[float] = deque()
         self._next = 0
         self._replies: dict[str, object] = {}
+        #: key -> (provider, model, request, reply, speed): the run's fresh answers, for the
+        #: driver's cache.
+        self._entries: dict[str, tuple] = {}
         self._asking: dict[str, float] = {}
         self.peak = 0
         self.granted = 0
@@ -124,10 +129,17 @@ class BudgetActor:
                 return None
             await asyncio.sleep(POLL_S)
 
-    async def end(self, key: str, reply) -> None:
+    async def end(self, key: str, reply, entry=None) -> None:
         self._asking.pop(key, None)
         if reply is not None:
             self._replies[key] = reply
+            if entry is not None:
+                provider, model, request, speed = entry
+                self._entries[key] = (provider, model, request, reply, speed)
+
+    async def entries(self) -> list[tuple]:
+        """Every fresh answer of the run: (key, provider, model, request, reply, speed)."""
+        return [(k, *v) for k, v in self._entries.items()]
 
     async def stats(self) -> dict[str, int]:
         """Slots granted, the most held at once, prompts answered from another worker's reply."""
@@ -170,10 +182,10 @@ class RayBudget:
 
         return ray.get(_actor(self.name, self.namespace).begin.remote(key)), None
 
-    def end(self, key: str, handle, reply) -> None:
+    def end(self, key: str, handle, reply, entry=None) -> None:
         import ray
 
-        ray.get(_actor(self.name, self.namespace).end.remote(key, reply))
+        ray.get(_actor(self.name, self.namespace).end.remote(key, reply, entry))
 
 
 #: The Ray budget of the run this worker serves (set by the Ray executor's task), else None.

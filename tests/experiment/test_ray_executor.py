@@ -27,6 +27,7 @@ from dualad_cli.experiment.config import ReasoningSettings, RunConfig  # noqa: E
 from dualad_cli.experiment.runner import (RESULTS_FILE, load_results, plan_jobs, row_key,  # noqa: E402
                                           run_experiment, scan_scenarios)
 from dualad_cli.experiment.scenario_sets import resolve_scenarios  # noqa: E402
+from dualad_cli.reasoning.cache import ReplyCache  # noqa: E402
 from tests.reasoning.httpserver import ChatServer, ok  # noqa: E402
 
 #: Wall times differ between two runs of one job.
@@ -38,10 +39,23 @@ def _by_key(rows):
 
 
 @pytest.fixture(scope="module")
-def cluster():
+def worker_cache(tmp_path_factory):
+    """The default model-answer cache of the Ray workers: set before the instance starts, so
+    the workers' processes have it, while a test's driver may use another (two "nodes")."""
+    return tmp_path_factory.mktemp("worker-cache")
+
+
+@pytest.fixture(scope="module")
+def cluster(worker_cache):
     """A Ray instance with 2 CPUs on 127.0.0.1; yields its address for other drivers."""
+    saved = os.environ.get("DUALAD_CACHE_DIR")
+    os.environ["DUALAD_CACHE_DIR"] = str(worker_cache)
     ray.init(address="local", num_cpus=2, include_dashboard=False,
              object_store_memory=ray_executor.LOCAL_OBJECT_STORE_BYTES, log_to_driver=False)
+    if saved is None:
+        os.environ.pop("DUALAD_CACHE_DIR")
+    else:
+        os.environ["DUALAD_CACHE_DIR"] = saved
     address = ray.get_runtime_context().gcs_address
     assert address.startswith("127.0.0.1:"), address
     yield address
@@ -100,15 +114,17 @@ def test_a_killed_ray_run_resumes_under_ray(cluster, two_scenes, tmp_path, local
 
 
 def test_one_request_budget_holds_across_ray_workers_and_a_prompt_is_asked_once(
-        cluster, two_scenes, tmp_path):
+        cluster, worker_cache, two_scenes, tmp_path, monkeypatch):
     """Two workers, max_concurrency 1: a loopback chat server never sees two requests at once,
     every request went through the run's budget actor, and the NR and R jobs of a scenario,
-    which start together and share their first prompt, send it once."""
+    which start together and share their first prompt, send it once. The workers cache the
+    answers in their own folder; the driver's, another one, gets every answer too."""
+    driver_cache = tmp_path / "driver-cache"
+    monkeypatch.setenv("DUALAD_CACHE_DIR", str(driver_cache))
     with ChatServer([{**ok("8"), "delay": 0.2}]) as server:
         cfg = RunConfig(scenarios=(str(two_scenes),), planners=("idm",), modes=("nr", "r"),
                         llms=(server.url,), workers=2, executor="ray", out=str(tmp_path),
-                        reasoning=ReasoningSettings(model="m", max_concurrency=1,
-                                                    cache_dir=str(tmp_path / "cache")))
+                        reasoning=ReasoningSettings(model="m", max_concurrency=1))
         infos, _ = scan_scenarios(resolve_scenarios(cfg.scenarios))
         jobs = plan_jobs(cfg, infos, cfg.planners)
         budget: dict = {}
@@ -122,6 +138,8 @@ def test_one_request_budget_holds_across_ray_workers_and_a_prompt_is_asked_once(
     asked = sum(int(r["llm_calls"]) for r in rows)
     assert sum(int(r["llm_requests"]) for r in rows) == sent
     assert sum(int(r["llm_cache_hits"]) for r in rows) == asked - sent > 0
+    for folder in (worker_cache, driver_cache):
+        assert ReplyCache(folder).stats()["entries"] == sent, folder
 
 
 def test_ctrl_c_under_ray_keeps_finished_rows_and_exits_130(cluster, two_scenes, tmp_path):
