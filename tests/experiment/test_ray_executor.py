@@ -20,7 +20,9 @@ import pytest
 # A single-machine instance: Ray then binds loopback, not the machine's network address.
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'dualad[ray]')")
-pytestmark = pytest.mark.slow  # starts a Ray instance (seconds); make test runs it
+# Starts a Ray instance (seconds): slow (make test runs it), and one xdist worker runs the
+# whole module, so the instance starts once (make test uses --dist loadgroup).
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]
 
 from dualad_cli.experiment import ray_executor  # noqa: E402
 from dualad_cli.experiment.config import ReasoningSettings, RunConfig  # noqa: E402
