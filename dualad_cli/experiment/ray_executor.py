@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 import uuid
 from dataclasses import dataclass
 from typing import Callable, Iterator, Sequence
@@ -75,6 +76,11 @@ def ray_session(address: str | None, workers: int) -> Iterator[object]:
     if ray.is_initialized():
         yield ray
         return
+    # Starting an instance takes seconds (about 20 on a loaded 2-core machine): say so, since
+    # the progress line's clock is already running.
+    where = (f"starting a local Ray instance with {max(1, workers)} CPUs" if is_local(address)
+             else f"joining the Ray cluster at {address.strip()}")
+    print(f"ray: {where}", file=sys.stderr, flush=True)
     try:
         if is_local(address):
             ray.init(address="local", num_cpus=max(1, workers), include_dashboard=False,
