@@ -13,7 +13,7 @@ from dualad_cli.experiment.tables import rich_table
 
 def merge(
     out_dir: Path = typer.Argument(..., metavar="OUT", help="New results folder for the merged run."),
-    folders: list[Path] = typer.Argument(..., metavar="DIR...", help="Results folders to merge (shards, batch jobs)."),
+    folders: list[Path] = typer.Argument(..., metavar="DIR", help="Results folders to merge (shards, batch jobs)."),
 ) -> None:
     """Merge results folders of one experiment (e.g. the shards of --shard I/N) into OUT.
 
