@@ -48,10 +48,11 @@ class Job:
         return (self.scenario_id, self.planner, self.llm, self.encoder, self.mode.value)
 
 
-def scan_scenarios(resolved: ResolvedScenarios, workers: int = 1
+def scan_scenarios(resolved: ResolvedScenarios, workers: int = 1, memo=None
                    ) -> tuple[list[ScenarioInfo], list[str]]:
     """Load every file once; returns the valid scenarios and the problems of the invalid ones.
-    Many files are checked in ``workers`` processes (``experiment.scan``), in file order.
+    Many files are checked in ``workers`` processes (``experiment.scan``), in file order;
+    files an ``experiment.scan.ScanMemo`` holds unchanged are not checked again.
 
     Two files holding the same scenario id are an error: results are keyed by id.
     """
@@ -60,7 +61,7 @@ def scan_scenarios(resolved: ResolvedScenarios, workers: int = 1
     infos: list[ScenarioInfo] = []
     invalid: list[str] = []
     by_id: dict[str, str] = {}
-    for f, check in zip(resolved.files, check_files(resolved.files, workers)):
+    for f, check in zip(resolved.files, check_files(resolved.files, workers, memo)):
         if check.problems:
             invalid.extend(check.problems)
             continue

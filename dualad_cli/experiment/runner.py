@@ -38,6 +38,7 @@ from dualad_cli.experiment.preflight import check_settings
 from dualad_cli.experiment.results import (BASE_COLUMNS, KEY_COLUMNS, LLM_COLUMNS, RESULTS_FILE,
                                            TAIL_COLUMNS, Key, ResultsStore, load_results,
                                            results_lock, row_key)
+from dualad_cli.experiment.scan import MEMO_FILE, ScanMemo
 from dualad_cli.experiment.resume import RUN_FILE, check_resume, merge_run_record, run_record
 from dualad_cli.experiment.scenario_sets import ResolvedScenarios, resolve_scenarios
 from dualad_cli.reasoning.local import configure_workers
@@ -129,7 +130,8 @@ def run_experiment(cfg: RunConfig, *, progress: ProgressFn | None = None,
     digests = {n: set_names.members_digest(m) for n, m in resolved.set_members.items()
                if n != set_names.NO_SET}
     set_names.check_resume(old, digests, out / RUN_FILE)
-    scenarios, invalid = scan_scenarios(resolved, cfg.resolved_workers)
+    memo = ScanMemo(out / MEMO_FILE)  # a rerun into out checks only changed files
+    scenarios, invalid = scan_scenarios(resolved, cfg.resolved_workers, memo)
     if not scenarios:
         raise DualadError("no valid scenarios to run" + (f" ({len(invalid)} invalid)" if invalid else ""))
     jobs = shards.select(plan_jobs(cfg, scenarios, planners), shards.parse_shard(cfg.shard))
@@ -138,6 +140,7 @@ def run_experiment(cfg: RunConfig, *, progress: ProgressFn | None = None,
         jobs = [replace(j, rollout_file=str(rollout_store.rollout_path(out, j.key))) for j in jobs]
 
     out.mkdir(parents=True, exist_ok=True)
+    memo.save()
     with results_lock(out):
         return _run_locked(cfg, out, old, resolved, scenarios, digests, jobs, planners, invalid,
                            save, progress, on_start, retry_failed)
