@@ -40,21 +40,13 @@ from dualad_cli.experiment.results import (BASE_COLUMNS, KEY_COLUMNS, LLM_COLUMN
                                            results_lock, row_key)
 from dualad_cli.experiment.resume import RUN_FILE, check_resume, merge_run_record, run_record
 from dualad_cli.experiment.scenario_sets import ResolvedScenarios, resolve_scenarios
+from dualad_cli.metrics.score import METRIC_NAMES
 from dualad_cli.reasoning.local import configure_workers
 
 __all__ = ["BASE_COLUMNS", "KEY_COLUMNS", "LLM_COLUMNS", "RESULTS_FILE", "RUN_FILE", "TAIL_COLUMNS",
            "Job", "Key", "ProgressFn", "ResultsStore", "RunResult", "ScenarioInfo",
-           "default_out_dir", "job_meta", "load_results", "metric_names", "plan_jobs", "row_key",
+           "default_out_dir", "job_meta", "load_results", "plan_jobs", "row_key",
            "run_experiment", "run_job", "scan_scenarios"]
-
-
-def metric_names() -> tuple[str, ...]:
-    """nuPlan metric names of the score module (empty until it is importable)."""
-    try:
-        from dualad_cli.metrics.score import METRIC_NAMES
-    except ImportError:
-        return ()
-    return tuple(METRIC_NAMES)
 
 
 # --------------------------------------------------------------------------- the run
@@ -145,7 +137,7 @@ def _run_locked(cfg: RunConfig, out: Path, old: dict | None, resolved: ResolvedS
     record["rollouts_saved"] = save
     (out / RUN_FILE).write_text(yaml.safe_dump(record, sort_keys=False), encoding="utf-8")
 
-    store = ResultsStore(out / RESULTS_FILE, first_columns=(set_names.SETS_COLUMN, *metric_names()))
+    store = ResultsStore(out / RESULTS_FILE, first_columns=(set_names.SETS_COLUMN, *METRIC_NAMES))
     # Rows of earlier invocations gain the sets of this one that hold their scenario.
     store.update_column(set_names.SETS_COLUMN, set_names.relabel(
         store.rows, {s.id: s.sets for s in scenarios}, record["sets"]))

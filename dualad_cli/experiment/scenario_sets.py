@@ -20,6 +20,7 @@ import yaml
 from dualad_cli.errors import DualadError
 from dualad_cli.experiment import sets as set_names
 from dualad_cli.experiment.config import read_yaml
+from dualad_cli.scenario import synth
 
 #: Format tag and version written at the top of every set file.
 SET_FORMAT_KEY = "dualad_scenario_set"
@@ -85,39 +86,21 @@ class ResolvedScenarios:
     set_members: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
 
-def default_suite_dir() -> Path | None:
-    """The embedded default suite (generated on demand), or None while it is unavailable."""
-    try:
-        from dualad_cli.scenario import synth
-    except ImportError:
-        return None
+def default_suite_dir() -> Path:
+    """The embedded default suite (generated on demand)."""
     return Path(synth.ensure_default_suite())
 
 
-def suite_version() -> str | None:
-    try:
-        from dualad_cli.scenario import synth
-    except ImportError:
-        return None
-    v = getattr(synth, "SUITE_VERSION", None)
-    return None if v is None else str(v)
+def suite_version() -> str:
+    return str(synth.SUITE_VERSION)
 
 
-def suite_seed() -> int | None:
-    try:
-        from dualad_cli.scenario import synth
-    except ImportError:
-        return None
-    seed = getattr(getattr(synth, "SUITE_CFG", None), "default_seed", None)
-    return None if seed is None else int(seed)
+def suite_seed() -> int:
+    return int(synth.SUITE_CFG.default_seed)
 
 
-def _suite_root() -> Path | None:
+def _suite_root() -> Path:
     """The cache folder that holds every generated built-in suite (one sub-folder each)."""
-    try:
-        from dualad_cli.scenario import synth
-    except ImportError:
-        return None
     return Path(synth.default_suite_dir(0, 1)).parent
 
 
@@ -125,14 +108,12 @@ def entry_path(target: Path, set_file: Path) -> str:
     """How a set file names a scenario file: relative to the built-in suite folder when the
     file is a generated suite scenario (the cache folder differs between machines), else
     relative to the set file."""
-    root = _suite_root()
-    if root is not None:
-        try:
-            parts = target.resolve().relative_to(root.resolve()).parts
-        except ValueError:
-            parts = ()
-        if len(parts) >= 2:
-            return Path(*parts[1:]).as_posix()
+    try:
+        parts = target.resolve().relative_to(_suite_root().resolve()).parts
+    except ValueError:
+        parts = ()
+    if len(parts) >= 2:
+        return Path(*parts[1:]).as_posix()
     return relative_path(target, set_file)
 
 
@@ -287,12 +268,8 @@ def resolve_scenarios(specs: Sequence[str | Path], *, allow_outside: bool = Fals
     sources = tuple(str(s) for s in specs)
     builtin = not specs
     if not specs:
-        suite = default_suite_dir()
-        if suite is None:
-            raise DualadError("no --scenarios given and the built-in suite is not available; "
-                              "pass scenario files, directories or a set file")
-        specs = [suite]
-        sources = (f"<default suite {suite_version() or ''}>".replace(" >", ">"),)
+        specs = [default_suite_dir()]
+        sources = (f"<default suite {suite_version()}>",)
     files: list[Path] = []
     expected: dict[Path, str] = {}
     missing: list[str] = []

@@ -8,10 +8,8 @@ import struct
 import pytest
 from typer.testing import CliRunner
 
-pytest.importorskip("dualad_cli.sim.engine")
-
-from dualad_cli.cli.main import app  # noqa: E402
-from dualad_cli.experiment.figures import MIN_WIDTH_PX  # noqa: E402
+from dualad_cli.cli.main import app
+from dualad_cli.experiment.figures import MIN_WIDTH_PX
 
 runner = CliRunner()
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -8,11 +8,9 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-pytest.importorskip("dualad_cli.sim.engine")
-
-from dualad_cli.cli.main import app  # noqa: E402
-from dualad_cli.experiment.runner import load_results  # noqa: E402
-from dualad_cli.experiment.scenario_sets import load_set_file  # noqa: E402
+from dualad_cli.cli.main import app
+from dualad_cli.experiment.runner import load_results
+from dualad_cli.experiment.scenario_sets import load_set_file
 
 runner = CliRunner()
 

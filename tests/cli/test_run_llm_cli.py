@@ -7,11 +7,9 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-pytest.importorskip("dualad_cli.sim.engine")
-
-from dualad_cli.cli.main import app  # noqa: E402
-from dualad_cli.experiment.runner import LLM_COLUMNS, load_results  # noqa: E402
-from tests.reasoning.httpserver import ChatServer, ok  # noqa: E402
+from dualad_cli.cli.main import app
+from dualad_cli.experiment.runner import LLM_COLUMNS, load_results
+from tests.reasoning.httpserver import ChatServer, ok
 
 runner = CliRunner()
 PROMPT_TOKENS, COMPLETION_TOKENS = 50, 2

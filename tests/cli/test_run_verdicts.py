@@ -11,12 +11,10 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-pytest.importorskip("dualad_cli.sim.engine")
-
-from dualad_cli.cli.main import app  # noqa: E402
-from dualad_cli.cli.run import EXIT_JOBS_FAILED, PlainProgress  # noqa: E402
-from dualad_cli.experiment.runner import load_results  # noqa: E402
-from tests.reasoning.httpserver import ChatServer, ok  # noqa: E402
+from dualad_cli.cli.main import app
+from dualad_cli.cli.run import EXIT_JOBS_FAILED, PlainProgress
+from dualad_cli.experiment.runner import load_results
+from tests.reasoning.httpserver import ChatServer, ok
 
 runner = CliRunner()
 

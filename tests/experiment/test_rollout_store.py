@@ -6,19 +6,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytest.importorskip("dualad_cli.sim.engine")
-
-from dualad_cli.errors import DualadError  # noqa: E402
-from dualad_cli.experiment.config import RunConfig  # noqa: E402
-from dualad_cli.experiment.rollout_store import (AUTO_MAX_JOBS, load_rollout, rollout_path,  # noqa: E402
+from dualad_cli.errors import DualadError
+from dualad_cli.experiment.config import RunConfig
+from dualad_cli.experiment.rollout_store import (AUTO_MAX_JOBS, load_rollout, rollout_path,
                                                  save_rollout, should_save)
-from dualad_cli.experiment.runner import load_results, row_key, run_experiment  # noqa: E402
-from dualad_cli.planners.base import PlannerContext, build_planner  # noqa: E402
-from dualad_cli.reasoning.advisor import ReasoningConfig, wrap_planner  # noqa: E402
-from dualad_cli.scenario.io import load_scenario  # noqa: E402
-from dualad_cli.scenario.map_index import MapIndex  # noqa: E402
-from dualad_cli.sim.engine import rollout  # noqa: E402
-from dualad_cli.sim.state import Mode  # noqa: E402
+from dualad_cli.experiment.runner import load_results, row_key, run_experiment
+from dualad_cli.planners.base import PlannerContext, build_planner
+from dualad_cli.reasoning.advisor import ReasoningConfig, wrap_planner
+from dualad_cli.scenario.io import load_scenario
+from dualad_cli.scenario.map_index import MapIndex
+from dualad_cli.sim.engine import rollout
+from dualad_cli.sim.state import Mode
 
 
 def assert_rollouts_equal(a, b):

@@ -7,12 +7,10 @@ import math
 
 import pytest
 
-pytest.importorskip("dualad_cli.sim.engine")
-
-from dualad_cli.errors import DualadError  # noqa: E402
-from dualad_cli.experiment.config import RunConfig  # noqa: E402
-from dualad_cli.experiment.runner import RESULTS_FILE, load_results, run_experiment  # noqa: E402
-from dualad_cli.metrics.score import METRIC_NAMES  # noqa: E402
+from dualad_cli.errors import DualadError
+from dualad_cli.experiment.config import RunConfig
+from dualad_cli.experiment.runner import RESULTS_FILE, load_results, run_experiment
+from dualad_cli.metrics.score import METRIC_NAMES
 
 VOLATILE = ("runtime_s",)
 

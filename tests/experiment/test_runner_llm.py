@@ -8,16 +8,14 @@ import os
 import pytest
 import yaml
 
-pytest.importorskip("dualad_cli.sim.engine")
-
-from dualad_cli.errors import DualadError  # noqa: E402
-from dualad_cli.experiment.config import ReasoningSettings, RunConfig  # noqa: E402
-from dualad_cli.experiment.executors import THREAD_ENV, LocalPool  # noqa: E402
-from dualad_cli.experiment.grid import Job  # noqa: E402
-from dualad_cli.experiment.runner import LLM_COLUMNS, RESULTS_FILE, load_results, run_experiment  # noqa: E402
-from dualad_cli.reasoning.advisor import STATS_KEYS  # noqa: E402
-from dualad_cli.sim.state import Mode  # noqa: E402
-from tests.experiment.conftest import NUM_STEPS  # noqa: E402
+from dualad_cli.errors import DualadError
+from dualad_cli.experiment.config import ReasoningSettings, RunConfig
+from dualad_cli.experiment.executors import THREAD_ENV, LocalPool
+from dualad_cli.experiment.grid import Job
+from dualad_cli.experiment.runner import LLM_COLUMNS, RESULTS_FILE, load_results, run_experiment
+from dualad_cli.reasoning.advisor import STATS_KEYS
+from dualad_cli.sim.state import Mode
+from tests.experiment.conftest import NUM_STEPS
 
 #: N log steps give N - 1 planning steps; the model is asked at steps 0, 10, 20, ...
 PLANNING_STEPS = NUM_STEPS - 1

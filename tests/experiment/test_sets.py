@@ -8,14 +8,12 @@ import pandas as pd
 import pytest
 import yaml
 
-pytest.importorskip("dualad_cli.sim.engine")
-
-from dualad_cli.errors import DualadError  # noqa: E402
-from dualad_cli.experiment.config import RunConfig, load_experiment  # noqa: E402
-from dualad_cli.experiment.runner import load_results, run_experiment  # noqa: E402
-from dualad_cli.experiment.scenario_sets import resolve_scenarios  # noqa: E402
-from dualad_cli.experiment.sets import expand_sets, relabel, split_sets  # noqa: E402
-from dualad_cli.experiment.tables import summarize  # noqa: E402
+from dualad_cli.errors import DualadError
+from dualad_cli.experiment.config import RunConfig, load_experiment
+from dualad_cli.experiment.runner import load_results, run_experiment
+from dualad_cli.experiment.scenario_sets import resolve_scenarios
+from dualad_cli.experiment.sets import expand_sets, relabel, split_sets
+from dualad_cli.experiment.tables import summarize
 
 
 def write_set(path, *entries):

@@ -13,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-pytest.importorskip("llama_cpp")
+pytest.importorskip("llama_cpp", reason="the embedded model needs llama-cpp-python (`make install` builds it)")
 
 from dualad_cli.planners.base import PlannerContext, build_planner  # noqa: E402
 from dualad_cli.reasoning.advisor import ReasoningConfig, wrap_planner  # noqa: E402

@@ -157,7 +157,7 @@ def test_gzip_files_round_trip_and_are_compressed(tmp_path):
 
 @pytest.mark.parametrize("name", list(scenes()))
 def test_written_files_conform_to_the_published_json_schema(tmp_path, name):
-    jsonschema = pytest.importorskip("jsonschema")
+    jsonschema = pytest.importorskip("jsonschema", reason="jsonschema (a [test] extra) checks the published schema")
     schema = json.loads(SCHEMA.read_text())
     jsonschema.Draft202012Validator.check_schema(schema)
     doc = json.loads(save_scenario(scenes()[name], tmp_path / "s.json").read_text())
@@ -166,7 +166,7 @@ def test_written_files_conform_to_the_published_json_schema(tmp_path, name):
 
 def test_the_schema_rejects_what_the_structure_forbids():
     """The schema is a real contract: an unknown kind and a missing key fail it too."""
-    jsonschema = pytest.importorskip("jsonschema")
+    jsonschema = pytest.importorskip("jsonschema", reason="jsonschema (a [test] extra) checks the published schema")
     validator = jsonschema.Draft202012Validator(json.loads(SCHEMA.read_text()))
     doc = scenario_to_dict(intersection_scenario())
     doc["agents"][0]["kind"] = "truck"

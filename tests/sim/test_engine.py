@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from dualad_cli.errors import DualadError
+from dualad_cli.planners.base import PlannerContext, build_planner
+from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import AgentKind, LightStatus, TrafficLights
 from dualad_cli.sim.engine import rollout
 from dualad_cli.sim.state import Mode
@@ -68,14 +70,8 @@ def test_log_replay_with_perfect_tracking_reproduces_the_log_exactly():
 
 
 def test_registered_log_replay_planner_with_perfect_tracking_reproduces_the_log():
-    base = pytest.importorskip("dualad_cli.planners.base")
-    from dualad_cli.scenario.map_index import MapIndex
-
     sc = curved_log_scenario()
-    try:
-        planner = base.build_planner("log-replay", base.PlannerContext(sc, MapIndex(sc.map)))
-    except DualadError:
-        pytest.skip("log-replay planner not registered")
+    planner = build_planner("log-replay", PlannerContext(sc, MapIndex(sc.map)))
     r = rollout(sc, planner, mode=Mode.NON_REACTIVE, controller="perfect")
     np.testing.assert_allclose(r.ego.x, sc.ego.x[:-1], atol=1e-9)
     np.testing.assert_allclose(r.ego.y, sc.ego.y[:-1], atol=1e-9)
