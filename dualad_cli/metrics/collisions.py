@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
@@ -16,9 +17,12 @@ import shapely
 from dualad_cli.geometry import box_corners
 from dualad_cli.metrics.boxes import circles_may_touch
 from dualad_cli.metrics.config import ScoreConfig
-from dualad_cli.metrics.context import EgoGeometry, MetricContext, MetricResult
+from dualad_cli.metrics.base import EgoGeometry, MetricResult
 from dualad_cli.scenario.model import AGENT_KINDS, STATIC_KINDS, VEHICLE_KINDS, VRU_KINDS
 from dualad_cli.sim.state import Rollout
+
+if TYPE_CHECKING:  # the context is built from this module: a type-only import
+    from dualad_cli.metrics.context import MetricContext
 
 NAME = "no_ego_at_fault_collisions"
 

@@ -10,6 +10,7 @@ is a cheap loop over poses because it is stateful (nuPlan).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
@@ -17,8 +18,11 @@ import shapely
 from dualad_cli.geometry import Polyline
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.metrics.config import ScoreConfig
-from dualad_cli.metrics.context import MetricContext, MetricResult
+from dualad_cli.metrics.base import MetricResult
 from dualad_cli.metrics.lanes import LaneGraph, route_entries, simplify_route
+
+if TYPE_CHECKING:  # the context is built from this module: a type-only import
+    from dualad_cli.metrics.context import MetricContext
 
 NAME = "ego_progress_along_expert_route"
 MAKING_PROGRESS = "ego_is_making_progress"
