@@ -8,7 +8,7 @@ WHEEL_CACHE ?= $(HOME)/.cache/dualad/wheels
 LLAMA_VERSION ?= 0.3.36
 LLAMA_CMAKE_ARGS := -DGGML_NATIVE=OFF -DGGML_AVX2=ON -DGGML_AVX512=OFF -DGGML_AMX_INT8=OFF -DGGML_LLAMAFILE=OFF
 
-.PHONY: install test test-fast bench run baseline regression clean
+.PHONY: install test test-fast lint bench run baseline regression clean
 
 install: $(BIN)/dualad
 
@@ -32,6 +32,10 @@ test: install
 
 test-fast: install
 	$(BIN)/python -m pytest -n 2 -q -m "not slow"
+
+# ruff with the rule set of pyproject.toml ([tool.ruff]); CI runs it.
+lint: install
+	$(BIN)/ruff check dualad_cli tests benchmarks
 
 bench: install
 	$(BIN)/python -m benchmarks

@@ -347,7 +347,7 @@ def _accounting(ctx, mode: str, parse: str):
     srv = Server(mode)
     try:
         d = ctx.dir()
-        res = run_args(ctx, d / "out", "--llm", srv.url, "--llm-model", "m", "--timeout", "1", "--max-retries", "2",
+        run_args(ctx, d / "out", "--llm", srv.url, "--llm-model", "m", "--timeout", "1", "--max-retries", "2",
                        "--parse", parse, "--every-n-steps", "50", timeout=300)
         rows = _rows(d / "out")
         if not rows:

@@ -11,7 +11,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from dualad_cli.scenario.model import Lane, LightStatus, MapData, Scenario, TrafficLights
+from dualad_cli.scenario.model import LightStatus, MapData, Scenario, TrafficLights
 from dualad_cli.sim.state import Observation, Trajectory
 from tests.factories import AgentSpec, straight_lane, straight_road_scenario
 

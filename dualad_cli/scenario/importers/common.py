@@ -33,7 +33,6 @@ from dualad_cli.scenario.model import (
     MapData,
     Scenario,
     Tracks,
-    TrafficLights,
     VehicleParams,
 )
 
