@@ -15,8 +15,8 @@ from dualad_cli.reasoning.cache import ReplyCache, default_cache_dir
 cache_app = typer.Typer(help="Inspect, move and clear the language-model answer cache.",
                         no_args_is_help=True)
 
-CacheDir = typer.Option(None, "--cache-dir", help="Cache folder (default: DUALAD_CACHE_DIR or "
-                        "the user's cache folder, dualad/llm).", show_default=False)
+CacheDir = typer.Option(None, "--cache-dir", help="Cache folder (default: llm/ under $DUALAD_CACHE_DIR, "
+                        "else under $XDG_CACHE_HOME/dualad or ~/.cache/dualad).", show_default=False)
 
 
 def _cache(cache_dir: Optional[Path]) -> ReplyCache:

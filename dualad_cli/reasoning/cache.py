@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Iterator, Literal
 
 from dualad_cli.errors import DualadError
+from dualad_cli.paths import llm_cache_dir
 from dualad_cli.reasoning.llm import ChatReply, ChatRequest
 
 CacheMode = Literal["use", "refresh", "off", "only"]
@@ -60,12 +61,8 @@ class LLMCacheMiss(DualadError):
 
 
 def default_cache_dir() -> Path:
-    """DUALAD_CACHE_DIR, else the user's cache folder (XDG_CACHE_HOME or ~/.cache)/dualad/llm."""
-    env = os.environ.get("DUALAD_CACHE_DIR")
-    if env:
-        return Path(env).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base).expanduser() / "dualad" / "llm"
+    """The default answer folder: ``llm/`` under the cache root (``dualad_cli.paths``)."""
+    return llm_cache_dir()
 
 
 def request_payload(provider: str, model: str, req: ChatRequest) -> dict:

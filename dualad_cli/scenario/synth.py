@@ -22,6 +22,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from dualad_cli.errors import DualadError
+from dualad_cli.paths import suite_cache_dir
 from dualad_cli.scenario.future import split_future
 from dualad_cli.scenario.model import (
     AgentKind, LightStatus, Scenario, Source, TrafficLights, VehicleParams,
@@ -1013,9 +1014,7 @@ def generate_suite(out_dir: str | os.PathLike, count: int, seed: int = 0,
 
 
 def default_suite_dir(seed: int, count: int) -> Path:
-    base = os.environ.get("DUALAD_CACHE_DIR")
-    root = Path(base) if base else Path.home() / ".cache" / "dualad"
-    return root / "suite" / f"{SUITE_VERSION}-{seed}-{count}"
+    return suite_cache_dir() / f"{SUITE_VERSION}-{seed}-{count}"
 
 
 def ensure_default_suite(seed: int = SUITE_CFG.default_seed, count: int | None = None,

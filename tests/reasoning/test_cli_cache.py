@@ -23,15 +23,15 @@ def test_stats_export_import_clear(tmp_path, monkeypatch):
     r = runner.invoke(app, ["cache", "export", str(dump), "--cache-dir", str(src)])
     assert r.exit_code == 0 and len(dump.read_text().splitlines()) == 3
 
-    monkeypatch.setenv("DUALAD_CACHE_DIR", str(tmp_path / "dst"))  # the default folder
+    monkeypatch.setenv("DUALAD_CACHE_DIR", str(tmp_path / "dst"))  # the default root: dst/llm
     r = runner.invoke(app, ["cache", "import", str(dump)])
     assert r.exit_code == 0 and "imported 3" in r.output
-    assert ReplyCache(tmp_path / "dst").stats()["entries"] == 3
+    assert ReplyCache(tmp_path / "dst" / "llm").stats()["entries"] == 3
 
     r = runner.invoke(app, ["cache", "clear"], input="n\n")
-    assert r.exit_code == 1 and ReplyCache(tmp_path / "dst").stats()["entries"] == 3
+    assert r.exit_code == 1 and ReplyCache(tmp_path / "dst" / "llm").stats()["entries"] == 3
     r = runner.invoke(app, ["cache", "clear", "--yes"])
-    assert r.exit_code == 0 and ReplyCache(tmp_path / "dst").stats()["entries"] == 0
+    assert r.exit_code == 0 and ReplyCache(tmp_path / "dst" / "llm").stats()["entries"] == 0
 
 
 def test_importing_a_bad_file_is_a_clean_error(tmp_path):
