@@ -20,7 +20,6 @@ import yaml
 from dualad_cli.errors import DualadError
 from dualad_cli.experiment import sets as set_names
 from dualad_cli.experiment.config import read_yaml
-from dualad_cli.scenario import synth
 
 #: Format tag and version written at the top of every set file.
 SET_FORMAT_KEY = "dualad_scenario_set"
@@ -86,21 +85,33 @@ class ResolvedScenarios:
     set_members: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
 
+# The generator is imported where it is used: it pulls in scipy, and every pool worker imports
+# this module (through the job grid) before its first job.
+
+
 def default_suite_dir() -> Path:
     """The embedded default suite (generated on demand)."""
+    from dualad_cli.scenario import synth
+
     return Path(synth.ensure_default_suite())
 
 
 def suite_version() -> str:
+    from dualad_cli.scenario import synth
+
     return str(synth.SUITE_VERSION)
 
 
 def suite_seed() -> int:
+    from dualad_cli.scenario import synth
+
     return int(synth.SUITE_CFG.default_seed)
 
 
 def _suite_root() -> Path:
     """The cache folder that holds every generated built-in suite (one sub-folder each)."""
+    from dualad_cli.scenario import synth
+
     return Path(synth.default_suite_dir(0, 1)).parent
 
 
