@@ -7,35 +7,10 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-import yaml
 
 from dualad_cli.cli.common import cli_errors, err
 from dualad_cli.cli.run import job_progress
-from dualad_cli.errors import DualadError
-from dualad_cli.experiment.config import NO_LLM, RunConfig
-from dualad_cli.experiment.runner import (RESULTS_FILE, RUN_FILE, load_results, run_experiment,
-                                          scan_scenarios)
-from dualad_cli.experiment.scenario_sets import (read_id_list, resolve_scenarios, suite_seed,
-                                                 suite_version, write_set_file)
-from dualad_cli.experiment.select import hard_set, score_mode, set_from_ids
-
-
-def _run_record(results_dir: Path) -> dict:
-    path = results_dir / RUN_FILE
-    if not path.is_file():
-        return {}
-    try:
-        rec = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-    except yaml.YAMLError:
-        return {}
-    return rec if isinstance(rec, dict) else {}
-
-
-def _seed(default_suite: bool, given: int | None) -> int | None:
-    """The seed of the candidate suite: given, or the built-in suite's when that was used."""
-    if given is not None:
-        return given
-    return suite_seed() if default_suite else None
+from dualad_cli.experiment.select import select_hardest, select_listed
 
 
 def select_hard(
@@ -62,51 +37,23 @@ def select_hard(
     instead. `dualad run -s SET.yaml` runs exactly that set.
     """
     if from_ids is not None:
-        ids = read_id_list(from_ids)
-        resolved = resolve_scenarios(scenarios or [])
-        infos, invalid = scan_scenarios(resolved)
-        for msg in invalid:
+        sel = select_listed(from_ids, set_out, scenarios=scenarios or (), name=name, seed=seed)
+        for msg in sel.skipped:
             err.print(f"skipped: {msg}", markup=False, highlight=False, soft_wrap=True)
-        sset = set_from_ids(ids, {s.id: s.path for s in infos}, set_path=set_out, name=name,
-                            source=str(from_ids), suite_version=suite_version(),
-                            seed=_seed(not scenarios, seed))
-        write_set_file(sset, set_out)
-        if sset.missing:
-            err.print(f"warning: {len(sset.missing)} of {len(ids)} ids are not among the available "
-                      "scenarios (import them first); listed under 'missing'", highlight=False)
-        err.print(f"wrote {set_out}: {len(sset.entries)} scenarios", markup=False, highlight=False)
-        return
-
-    mode = score_mode(score)
-    reuse = results is not None and not scenarios and (results / RESULTS_FILE).is_file()
-    if reuse:
-        rows = load_results(results)
-        results_dir = results
-        rec = _run_record(results)
-        version = None if rec.get("suite_version") is None else str(rec["suite_version"])
-        default_suite = any(str(s).startswith("<default suite") for s in rec.get("scenarios") or [])
+        if sel.sset.missing:
+            err.print(f"warning: {len(sel.sset.missing)} of {sel.requested} ids are not among the "
+                      "available scenarios (import them first); listed under 'missing'", highlight=False)
     else:
-        if results is not None and not scenarios and not (results / RESULTS_FILE).exists():
-            raise DualadError(f"{results / RESULTS_FILE}: no such results file; pass --scenarios "
-                              "to run the selecting planner into that folder")
-        cfg = RunConfig(scenarios=tuple(scenarios or ()), planners=(planner,), llms=(NO_LLM,),
-                        modes=(mode,), controller=controller, workers=workers,
-                        out=None if results is None else str(results))
         with job_progress(progress) as callbacks:
-            result = run_experiment(cfg, **callbacks)
-        if result.interrupted:
-            raise DualadError(f"interrupted; rerun with --results {result.out_dir} to resume")
-        for msg in result.invalid:
+            sel = select_hardest(set_out, planner=planner, score=score, count=count,
+                                 scenarios=scenarios or (), results=results, name=name, seed=seed,
+                                 controller=controller, workers=workers, callbacks=callbacks)
+        for msg in sel.skipped:
             err.print(f"skipped: {msg}", markup=False, highlight=False, soft_wrap=True)
-        rows, results_dir, version = result.rows, result.out_dir, suite_version()
-        default_suite = not scenarios
-    sset = hard_set(rows, planner=planner, score=score, count=count, set_path=set_out, name=name,
-                    suite_version=version, seed=_seed(default_suite, seed), results_dir=results_dir)
-    write_set_file(sset, set_out)
-    if len(sset.entries) < count:
-        err.print(f"warning: only {len(sset.entries)} candidate scenarios, fewer than --count {count}",
-                  highlight=False)
-    err.print(f"wrote {set_out}: {len(sset.entries)} scenarios", markup=False, highlight=False)
+        if len(sel.sset.entries) < count:
+            err.print(f"warning: only {len(sel.sset.entries)} candidate scenarios, fewer than "
+                      f"--count {count}", highlight=False)
+    err.print(f"wrote {set_out}: {len(sel.sset.entries)} scenarios", markup=False, highlight=False)
 
 
 def register(app: typer.Typer) -> None:

@@ -423,7 +423,7 @@ def read_yaml(path: Path, what: str) -> Any:
 
 #: Keys only a run record (``DIR/run.yaml``) holds: what the run saw, not what it was asked.
 RUN_RECORD_KEYS = frozenset({"fingerprint", "scenario_files", "suite_version", "package_version",
-                             "python_version", "sets", "rollouts_saved"})
+                             "python_version", "sets", "rollouts_saved", "default_suite"})
 #: How a run record names the built-in suite among its scenario sources.
 DEFAULT_SUITE_SOURCE = "<default suite"
 

@@ -11,11 +11,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 from dualad_cli.errors import DualadError
-from dualad_cli.experiment.config import NO_LLM, parse_mode
-from dualad_cli.experiment.scenario_sets import ScenarioSet, SetEntry, entry_path, relative_path
+from dualad_cli.experiment.config import NO_LLM, RunConfig, parse_mode
+from dualad_cli.experiment.grid import scan_scenarios
+from dualad_cli.experiment.results import RESULTS_FILE, load_results
+from dualad_cli.experiment.resume import ran_default_suite, read_run_record
+from dualad_cli.experiment.scenario_sets import (ScenarioSet, SetEntry, entry_path, read_id_list,
+                                                 relative_path, resolve_scenarios, suite_seed,
+                                                 suite_version, write_set_file)
 from dualad_cli.experiment.tables import STATUS_OK
 from dualad_cli.sim.state import Mode
 
@@ -119,3 +124,74 @@ def set_from_ids(ids: Sequence[str], available: Mapping[str, str | Path], *, set
         seed=seed,
         selection=selection,
     )
+
+
+# --------------------------------------------------------------------------- select-hard
+
+
+@dataclass(frozen=True, slots=True)
+class Selection:
+    """A written set file: its content and the candidate files skipped as invalid."""
+
+    sset: ScenarioSet
+    skipped: tuple[str, ...] = ()
+    requested: int | None = None
+
+
+def _seed(default_suite: bool, given: int | None) -> int | None:
+    """The seed of the candidate suite: given, or the built-in suite's when that was used."""
+    if given is not None:
+        return given
+    return suite_seed() if default_suite else None
+
+
+def select_listed(ids_file: Path, set_out: Path, *, scenarios: Sequence[str] = (),
+                  name: str | None = None, seed: int | None = None) -> Selection:
+    """``select-hard --from-ids``: a set of the listed ids among the candidate scenarios
+    (default: the built-in suite), written to ``set_out``."""
+    ids = read_id_list(ids_file)
+    infos, invalid = scan_scenarios(resolve_scenarios(list(scenarios)))
+    sset = set_from_ids(ids, {s.id: s.path for s in infos}, set_path=set_out, name=name,
+                        source=str(ids_file), suite_version=suite_version(),
+                        seed=_seed(not scenarios, seed))
+    write_set_file(sset, set_out)
+    return Selection(sset, tuple(invalid), len(ids))
+
+
+def select_hardest(set_out: Path, *, planner: str, score: str, count: int,
+                   scenarios: Sequence[str] = (), results: Path | None = None,
+                   name: str | None = None, seed: int | None = None, controller: str = "lqr",
+                   workers: int | None = None, callbacks: Mapping[str, Any] | None = None
+                   ) -> Selection:
+    """``select-hard``: the ``count`` worst scenarios of ``planner`` as a set file.
+
+    Reuses the rows of ``results`` when it holds a results file and no ``scenarios`` are
+    given; otherwise runs the planner (into ``results`` when given, resuming it). Whether the
+    candidates are the built-in suite comes from the run's ``run.yaml``.
+    """
+    from dualad_cli.experiment.runner import run_experiment
+
+    mode = score_mode(score)
+    skipped: tuple[str, ...] = ()
+    if results is not None and not scenarios and (results / RESULTS_FILE).is_file():
+        rows, results_dir = load_results(results), results
+        rec = read_run_record(results) or {}
+        version = None if rec.get("suite_version") is None else str(rec["suite_version"])
+        default_suite = ran_default_suite(rec)
+    else:
+        if results is not None and not scenarios:
+            raise DualadError(f"{results / RESULTS_FILE}: no such results file; pass --scenarios "
+                              "to run the selecting planner into that folder")
+        cfg = RunConfig(scenarios=tuple(scenarios), planners=(planner,), llms=(NO_LLM,),
+                        modes=(mode,), controller=controller, workers=workers,
+                        out=None if results is None else str(results))
+        result = run_experiment(cfg, **dict(callbacks or {}))
+        if result.interrupted:
+            raise DualadError(f"interrupted; rerun with --results {result.out_dir} to resume")
+        skipped = tuple(result.invalid)
+        rows, results_dir, version = result.rows, result.out_dir, suite_version()
+        default_suite = not scenarios
+    sset = hard_set(rows, planner=planner, score=score, count=count, set_path=set_out, name=name,
+                    suite_version=version, seed=_seed(default_suite, seed), results_dir=results_dir)
+    write_set_file(sset, set_out)
+    return Selection(sset, skipped)

@@ -148,4 +148,8 @@ def test_no_scenarios_means_the_built_in_suite(two_scenes, tmp_path, monkeypatch
 
     record = yaml.safe_load((tmp_path / "o" / "run.yaml").read_text())
     assert record["scenarios"][0].startswith("<default suite")
+    assert record["default_suite"] is True  # recorded, not read back from the label
     assert record["package_version"] and record["fingerprint"]["controller"] == "lqr"
+    given = run_experiment(RunConfig(scenarios=(str(two_scenes),), planners=("log-replay",),
+                                     modes=("nr",), workers=1, out=str(tmp_path / "g")))
+    assert yaml.safe_load((given.out_dir / "run.yaml").read_text())["default_suite"] is False
