@@ -11,17 +11,15 @@ from rich.markup import escape
 from rich.table import Table
 
 from dualad_cli.cli.common import cli_errors, err, print_table
+from dualad_cli.scenario.importers.registry import IMPORTERS
 
-
-class Format(str, Enum):
-    av2 = "av2"
-    scenarionet = "scenarionet"
-    commonroad = "commonroad"
+#: The FORMAT choices: every registered importer.
+Format = Enum("Format", {name: name for name in IMPORTERS}, type=str)  # type: ignore[misc]
 
 
 @cli_errors
 def import_cmd(
-    fmt: Format = typer.Argument(..., metavar="FORMAT", help="av2 | scenarionet | commonroad"),
+    fmt: Format = typer.Argument(..., metavar="FORMAT", help="; ".join(f"{n}: {i.description}" for n, i in IMPORTERS.items())),
     src: Path = typer.Argument(..., help="A scenario file or folder (searched recursively)."),
     out_dir: Path = typer.Option(..., "--out", "-o", help="Folder for the JSON logs."),
     max_seconds: Optional[float] = typer.Option(
@@ -31,7 +29,7 @@ def import_cmd(
         "(default: the longest track near the planning problem's start)."),
     plot: bool = typer.Option(False, "--plot", help="Also write <id>.png next to each log."),
 ) -> None:
-    """Import Argoverse 2, ScenarioNet or CommonRoad logs; exit 1 if any input failed."""
+    """Import real driving logs into JSON logs; exit 1 if any input failed."""
     from dualad_cli.scenario.importers.batch import import_source
     from dualad_cli.scenario.importers.common import ImportConfig
 

@@ -43,7 +43,7 @@ def probe(base_url: str, timeout_s: float) -> str | None:
 
 def llm_problems(cfg: RunConfig) -> list[str]:
     """One message per ``--llm`` entry that cannot work with these settings (empty = fine)."""
-    from dualad_cli.reasoning.llm import ENDPOINTS, public_url, split_spec
+    from dualad_cli.reasoning.llm import ENDPOINTS, provider_choices, public_url, split_spec
 
     offline = cfg.reasoning.cache_mode == "only"
     problems: list[str] = []
@@ -83,8 +83,7 @@ def llm_problems(cfg: RunConfig) -> list[str]:
                                 "with --cache-mode only")
             continue
         if name not in ENDPOINTS:
-            problems.append(f"--llm {spec!r}: unknown provider {name!r}; use none, local, rules, "
-                            "openai:<model>, zhipu:<model> or an http(s):// base URL")
+            problems.append(f"--llm {spec!r}: unknown provider {name!r}; use {provider_choices()}")
             continue
         key_env = ENDPOINTS[name].key_env
         if not offline and ENDPOINTS[name].key_required and not os.environ.get(key_env or ""):

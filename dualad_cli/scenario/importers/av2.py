@@ -22,6 +22,7 @@ import shapely
 
 from dualad_cli.errors import DualadError
 from dualad_cli.scenario.importers.common import (
+    FunctionImporter,
     BOX_DEFAULTS,
     EGO_DEFAULTS,
     ImportConfig,
@@ -327,3 +328,7 @@ def import_folder(folder: Path, cfg: ImportConfig = ImportConfig()) -> Scenario:
 
 __all__ = ["LICENSE", "discover", "import_folder", "import_motion_forecasting",
            "import_sensor_log", "load_map"]
+
+
+IMPORTER = FunctionImporter("av2", "Argoverse 2 motion-forecasting or sensor logs (a folder per log)",
+                            discover, lambda p, cfg, ego_id: import_folder(p, cfg))

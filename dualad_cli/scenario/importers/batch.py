@@ -14,17 +14,14 @@ from pathlib import Path
 from typing import Callable
 
 from dualad_cli.errors import DualadError
-from dualad_cli.scenario.importers import av2, commonroad, scenarionet
 from dualad_cli.scenario.importers.common import ImportConfig
+from dualad_cli.scenario.importers.registry import IMPORTERS
 from dualad_cli.scenario.model import Scenario
 
-#: Format name -> (discover(src) -> inputs, import(input, cfg, ego_id) -> Scenario).
+#: Format name -> (discover(src) -> inputs, import(input, cfg, ego_id) -> Scenario): the
+#: registry's importers as pairs, for the callers that unpack them.
 FORMATS: dict[str, tuple[Callable[[Path], list[Path]], Callable[..., Scenario]]] = {
-    "av2": (av2.discover, lambda p, cfg, ego_id: av2.import_folder(p, cfg)),
-    "scenarionet": (scenarionet.discover, lambda p, cfg, ego_id: scenarionet.import_file(p, cfg)),
-    "commonroad": (commonroad.discover,
-                   lambda p, cfg, ego_id: commonroad.import_file(p, cfg, ego_id=ego_id)),
-}
+    name: (imp.discover, imp.convert) for name, imp in IMPORTERS.items()}
 
 
 @dataclass
@@ -52,12 +49,12 @@ def import_source(fmt: str, src: Path, out: Path, cfg: ImportConfig = ImportConf
     from dualad_cli.scenario.io import ScenarioFormatError, save_scenario
     from dualad_cli.scenario.naming import scenario_path
 
-    if fmt not in FORMATS:
-        raise DualadError(f"unknown import format {fmt!r}; formats: {', '.join(FORMATS)}")
+    if fmt not in IMPORTERS:
+        raise DualadError(f"unknown import format {fmt!r}; formats: {', '.join(IMPORTERS)}")
     src = Path(src)
     if not src.exists():
         raise DualadError(f"{src}: no such file or folder")
-    discover, convert = FORMATS[fmt]
+    discover, convert = IMPORTERS[fmt].discover, IMPORTERS[fmt].convert
     inputs = discover(src)
     if not inputs:
         raise DualadError(f"{src}: no {fmt} scenarios found")

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable, Protocol
 
 import numpy as np
 import shapely
@@ -584,3 +586,29 @@ __all__ = [
     "lane_from_boundaries", "lane_from_centerline", "make_tracks", "resample_ring",
     "resample_times", "route_from_ego_path", "savgol_derivative", "smooth_series", "truncate",
 ]
+
+
+# --------------------------------------------------------------------------- the importer protocol
+
+
+class Importer(Protocol):
+    name: str
+    description: str
+
+    def discover(self, src: Path) -> list[Path]:
+        """The inputs (files or folders) of this format found at ``src``, sorted."""
+        ...
+
+    def convert(self, item: Path, cfg: ImportConfig, ego_id: str | None) -> Scenario:
+        """One input as a Scenario; raises DualadError (or ScenarioFormatError) when it cannot."""
+        ...
+
+
+@dataclass(frozen=True, slots=True)
+class FunctionImporter:
+    """An ``Importer`` made of a module's two functions."""
+
+    name: str
+    description: str
+    discover: Callable[[Path], list[Path]]
+    convert: Callable[[Path, ImportConfig, str | None], Scenario]

@@ -27,6 +27,7 @@ from defusedxml.ElementTree import parse as safe_parse
 
 from dualad_cli.errors import DualadError
 from dualad_cli.scenario.importers.common import (
+    FunctionImporter,
     EGO_DEFAULTS,
     ImportConfig,
     complete_map,
@@ -315,3 +316,7 @@ def discover(src: Path) -> list[Path]:
 
 
 __all__ = ["EGO_SEARCH_RADIUS", "discover", "import_file"]
+
+
+IMPORTER = FunctionImporter("commonroad", "CommonRoad XML scenarios (NGSIM), ego chosen by --ego-id",
+                            discover, lambda p, cfg, ego_id: import_file(p, cfg, ego_id=ego_id))

@@ -25,6 +25,7 @@ import numpy as np
 
 from dualad_cli.errors import DualadError
 from dualad_cli.scenario.importers.common import (
+    FunctionImporter,
     EGO_DEFAULTS,
     ImportConfig,
     complete_map,
@@ -385,3 +386,7 @@ def discover(src: Path) -> list[Path]:
 
 
 __all__ = ["SafeUnpickler", "discover", "import_file", "safe_load"]
+
+
+IMPORTER = FunctionImporter("scenarionet", "ScenarioNet pickles (nuScenes, Waymo, ...)",
+                            discover, lambda p, cfg, ego_id: import_file(p, cfg))
