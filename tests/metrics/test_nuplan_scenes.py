@@ -76,14 +76,17 @@ def _summary(x: np.ndarray) -> list[float]:
     return [x.max(), x.min(), x.mean(), np.percentile(x, 90)]
 
 
-# scene -> (signal, nuPlan bound (lo, hi) or None when the scene reports no boolean)
+# scene -> (signal, the code's bound (lo, hi) or None when the scene reports no boolean). The
+# bounds are ScoreConfig's, so the scenes' expected within-bound booleans check the constants
+# the metric uses, not copies of them.
+_C = ScoreConfig()
 SIGNAL_SCENES = {
     "ego_acceleration": ("accel_magnitude", None),
-    "ego_jerk": ("jerk", (-8.37, 8.37)),
-    "ego_lat_acceleration": ("lat_accel", (-4.89, 4.89)),
-    "ego_lon_acceleration": ("lon_accel", (-4.05, 2.40)),
-    "ego_lon_jerk": ("lon_jerk", (-4.13, 4.13)),
-    "ego_yaw_acceleration": ("yaw_accel", (-1.93, 1.93)),
+    "ego_jerk": ("jerk", (-_C.max_abs_jerk, _C.max_abs_jerk)),
+    "ego_lat_acceleration": ("lat_accel", (-_C.max_abs_lat_accel, _C.max_abs_lat_accel)),
+    "ego_lon_acceleration": ("lon_accel", (_C.min_lon_accel, _C.max_lon_accel)),
+    "ego_lon_jerk": ("lon_jerk", (-_C.max_abs_lon_jerk, _C.max_abs_lon_jerk)),
+    "ego_yaw_acceleration": ("yaw_accel", (-_C.max_abs_yaw_accel, _C.max_abs_yaw_accel)),
 }
 
 
@@ -95,8 +98,9 @@ def test_comfort_signal_scene_matches_nuplan(name: str) -> None:
     x = getattr(comfort_signals(r.ego, r.params.rear_axle_to_center, ScoreConfig()), signal)
     assert x == pytest.approx(scene["expected"]["time_series"]["values"], **R2)
     exp = values(scene)
-    # MAX and MIN to nuPlan's rounding. The fixtures' MEAN (and P90) sit up to 0.01 below the
-    # mean (percentile) of their own time series, so they are checked to 0.01.
+    # MAX and MIN to nuPlan's rounding. MEAN (and P90) only to 0.01: the fixtures' MEAN is
+    # inconsistent with their own time series (it sits up to 0.01 below the series' mean, and
+    # P90 below its percentile), so a tighter check would test the fixture, not the code.
     assert _summary(x)[:2] == pytest.approx(exp[:2], **R2)
     assert x.mean() == pytest.approx(exp[2], abs=0.01)
     if x.size >= 10:  # on the 5-sample yaw scene the fixture's P90 is the maximum

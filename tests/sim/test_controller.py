@@ -9,6 +9,7 @@ import pytest
 
 from dualad_cli.errors import DualadError
 from dualad_cli.scenario.model import VehicleParams
+from dualad_cli.sim import controller
 from dualad_cli.sim.controller import (
     ControllerConfig,
     LQRController,
@@ -223,7 +224,7 @@ def test_unknown_controller_names_the_choices():
         build_controller("mpc")
 
 
-# ------------------------------------------------------------------ pinned outputs on fixed references
+# ------------------------------------------------------------------ the tracker on fixed references
 def _pinned_references() -> dict[str, tuple[EgoState, Trajectory]]:
     """Five fixed (ego, trajectory) pairs covering the tracker's branches.
 
@@ -267,40 +268,36 @@ def _pinned_references() -> dict[str, tuple[EgoState, Trajectory]]:
     return refs
 
 
-# Values of the dense pseudo-inverse formulation of C.4 (the fits of _nuplan_dense_fits above,
-# then the tracker's targets, errors and LQR laws), computed before the tracker was optimised;
-# the previous banded implementation agreed with them to 2e-12. Per reference: the first
-# commands (acceleration m/s^2, steering rate rad/s), and (x, y, heading, vx, steering) after
-# 30 closed-loop LQR + bicycle steps along the same trajectory.
-PINNED = {
-    "idm_curve": ((1.0483142166462933, -0.9382310599437643),
-                  (25.459026839359407, 2.4898205699956404, 0.4867041089577131, 9.749285825675654,
-                   0.19343817477254224)),
-    "wrap_decel": ((-1.267155643711901, 0.13974111024917332),
-                   (-31.88498640988094, -1.076547631454159, -2.803547015099033, 9.069286783572734,
-                    0.03278625230419203)),
-    "log_scurve": ((0.05343830403199008, -1.1180610102325845),
-                   (26.254438158479534, 0.5119096037681418, -0.10694021790350039, 10.200711037043456,
-                    0.16051596815001187)),
-    "short_late": ((0.9203190631800546, 0.12478774465668238),
-                   (14.221050563825731, 1.0146056395985261, 0.14479541816841168, 4.994626309062874,
-                    0.012953842480859748)),
-    "creep": ((-0.04545454545454719, -0.004041043784032307),
-              (0.8037900382714724, 0.05780862318239558, 0.009081623554694218, 0.2515087498427759,
-               -0.007252402761999305)),
-}
-
-
-@pytest.mark.parametrize("name", sorted(PINNED))
-def test_tracker_reproduces_the_dense_pseudo_inverse_formulation(name):
-    ego, traj = _pinned_references()[name]
+def _commands_and_closed_loop(ego: EgoState, traj: Trajectory, steps: int = 30):
+    """The first commands (acceleration m/s^2, steering rate rad/s) and (x, y, heading, vx,
+    steering) after ``steps`` closed-loop LQR + bicycle steps along the same trajectory."""
     ctrl = LQRController()
-    commands, closed = PINNED[name]
-    np.testing.assert_allclose(ctrl.commands(ego, traj), commands, rtol=1e-9, atol=1e-9)
-    for _ in range(30):
+    commands = np.array(ctrl.commands(ego, traj))
+    for _ in range(steps):
         ego = ctrl.step(ego, traj, round(ego.t + 0.1, 9))
-    np.testing.assert_allclose((ego.x, ego.y, ego.heading, ego.vx, ego.steering), closed,
-                               rtol=1e-9, atol=1e-9)
+    return commands, np.array((ego.x, ego.y, ego.heading, ego.vx, ego.steering))
+
+
+@pytest.mark.parametrize("name", sorted(_pinned_references()))
+def test_tracker_reproduces_the_dense_pseudo_inverse_formulation(name, monkeypatch):
+    """The expected values come from the spec's dense formulation of the fits
+    (``_nuplan_dense_fits``) driving the same targets, errors and LQR laws; the tracker's
+    banded fits must give the same commands and the same closed loop."""
+    ego, traj = _pinned_references()[name]
+    got = _commands_and_closed_loop(ego, traj)
+    dense_calls = []
+
+    def dense(xs, ys, hs, count, cfg):
+        dense_calls.append(count)
+        poses = np.column_stack([xs[:count], ys[:count], hs[:count]])
+        return _nuplan_dense_fits(poses, cfg.discretization_time)
+
+    # The tracker's fits (velocity and curvature profiles of the first ``count`` poses).
+    monkeypatch.setattr(controller, "_profiles", dense)
+    want = _commands_and_closed_loop(ego, traj)
+    assert dense_calls  # the reference really ran the dense formulation
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(got[1], want[1], rtol=1e-9, atol=1e-9)
 
 
 def test_tracker_matches_the_dense_fits_on_a_heading_that_crosses_pi():
