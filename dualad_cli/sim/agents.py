@@ -40,7 +40,7 @@ import shapely
 from dualad_cli.errors import DualadError
 from dualad_cli.geometry import Polyline, box_polygons, wrap_angle
 from dualad_cli.scenario.map_index import MapIndex
-from dualad_cli.scenario.model import AgentKind, LightStatus, Scenario, Tracks
+from dualad_cli.scenario.model import AgentKind, LightStatus, Scenario, Tracks, TrafficLights
 from dualad_cli.sim import agents_kernel as kernel
 from dualad_cli.sim.state import AgentsView, EgoState
 
@@ -235,6 +235,56 @@ def _start_curvature(path: Polyline) -> float:
 
 
 # ----------------------------------------------------------------------------------- reactive
+@dataclass(frozen=True, slots=True)
+class _OpenLoopObstacles:
+    """The open-loop objects (L of them) of every step, fixed when the model is built: centre
+    ``z`` = x + iy (T, L), heading unit ``u`` (T, L), ``valid`` (T, L), half sizes (L,) m.
+    float64 / complex128 whatever the log's dtype: the compiled kernels take one signature."""
+
+    z: np.ndarray
+    u: np.ndarray
+    valid: np.ndarray
+    half_length: np.ndarray
+    half_width: np.ndarray
+
+
+def _open_loop_obstacles(log: Tracks, open_loop: np.ndarray) -> _OpenLoopObstacles:
+    ol = np.flatnonzero(open_loop)
+    ox, oy = log.x[:, ol].astype(float), log.y[:, ol].astype(float)
+    return _OpenLoopObstacles(ox + 1j * oy, np.exp(1j * log.heading[:, ol].astype(float)),
+                              np.ascontiguousarray(log.valid[:, ol]),
+                              np.ascontiguousarray(0.5 * log.length[ol], dtype=float),
+                              np.ascontiguousarray(0.5 * log.width[ol], dtype=float))
+
+
+@dataclass(frozen=True, slots=True)
+class _LaneLights:
+    """Traffic lights by lane index. ``status`` (T, C + 1) int64: the light table with one
+    extra never-RED column, so that lanes without a light index it directly; ``slot`` (lanes,)
+    the column of each lane; ``has_light`` (lanes,) bool; ``epoch`` (T,) grows whenever any
+    status changes: a route blocked by its lights stays blocked while the epoch is the same,
+    so it is not asked again."""
+
+    status: np.ndarray
+    slot: np.ndarray
+    has_light: np.ndarray
+    epoch: np.ndarray
+
+
+def _lane_lights(tl: TrafficLights, map_index: MapIndex) -> _LaneLights:
+    light_col = np.full(len(map_index.lanes), -1, dtype=int)
+    for c, cid in enumerate(tl.lane_connector_ids):
+        if cid in map_index.index_of:
+            light_col[map_index.index_of[cid]] = c
+    has_light = light_col >= 0
+    nl = tl.status.shape[1]
+    status = np.full((max(tl.status.shape[0], 1), nl + 1), -1, dtype=np.int64)
+    status[:tl.status.shape[0], :nl] = tl.status
+    changed = np.any(status[1:] != status[:-1], axis=1)
+    return _LaneLights(status, np.where(has_light, light_col, nl), has_light,
+                       np.concatenate([[0], np.cumsum(changed)]))
+
+
 class ReactiveAgents:
     """nuPlan's IDM agents (spec C.5) on padded path arrays. K = live (not deleted) vehicles.
 
@@ -274,33 +324,8 @@ class ReactiveAgents:
         self._rec = np.where(self._valid[:, None, :], rec, 0.0)
         self._views: dict[bytes, tuple] = {}
 
-        # Open-loop obstacles of every step, precomputed (T, L): centre, heading unit, validity.
-        self._ol_cols = ol = np.flatnonzero(self._open_loop)
-        # float64 / complex128 whatever the log's dtype: the compiled kernels take one signature.
-        ox, oy = log.x[:, ol].astype(float), log.y[:, ol].astype(float)
-        self._ol_z = ox + 1j * oy
-        self._ol_u = np.exp(1j * log.heading[:, ol].astype(float))
-        self._ol_valid = np.ascontiguousarray(log.valid[:, ol])
-        self._ol_half = (np.ascontiguousarray(0.5 * log.length[ol], dtype=float),
-                         np.ascontiguousarray(0.5 * log.width[ol], dtype=float))
-
-        # Traffic lights by lane index: column into the status table, -1 without a light. The
-        # table gets one extra never-RED column so that lanes without a light index it directly.
-        tl = scenario.traffic_lights
-        self._light_col = np.full(len(map_index.lanes), -1, dtype=int)
-        for c, cid in enumerate(tl.lane_connector_ids):
-            if cid in map_index.index_of:
-                self._light_col[map_index.index_of[cid]] = c
-        self._lights = tl.status
-        self._has_light = self._light_col >= 0
-        nl = tl.status.shape[1]
-        self._status = np.full((max(tl.status.shape[0], 1), nl + 1), -1, dtype=np.int64)
-        self._status[:tl.status.shape[0], :nl] = tl.status
-        self._light_slot = np.where(self._has_light, self._light_col, nl)
-        # Light epoch of every step: it grows whenever any status changes. A route blocked by
-        # its lights stays blocked while the epoch is the same, so it is not asked again.
-        changed = np.any(self._status[1:] != self._status[:-1], axis=1)
-        self._epoch = np.concatenate([[0], np.cumsum(changed)])
+        self._obstacles = _open_loop_obstacles(log, self._open_loop)
+        self._lights = _lane_lights(scenario.traffic_lights, map_index)
 
         h = max(1, int(math.ceil(cfg.corridor_horizon / (cfg.path_resolution * cfg.corridor_stride))))
         self._win_offsets = cfg.corridor_stride * np.arange(1, h + 1, dtype=np.int64)
@@ -451,10 +476,10 @@ class ReactiveAgents:
         # (no outgoing lane can ever be appended, whatever the lights).
         self._need = np.where(self.lanes.dead_end[last], -np.inf,
                               cfg.minimum_path_length + self.v_target * cfg.headway_time)
-        self._route_slot = np.where(self.route >= 0, self._light_slot[np.maximum(self.route, 0)],
-                                    self._status.shape[1] - 1).astype(np.int64)
+        self._route_slot = np.where(self.route >= 0, self._lights.slot[np.maximum(self.route, 0)],
+                                    self._lights.status.shape[1] - 1).astype(np.int64)
         # Without a light on any route no stop line can lead, and the step skips them.
-        self._route_lit = bool(np.any(self._route_slot != self._status.shape[1] - 1))
+        self._route_lit = bool(np.any(self._route_slot != self._lights.status.shape[1] - 1))
         self._half_l = 0.5 * self.length
         self._half_w = 0.5 * self.width
         # Per-step outputs of the kernels, written in place: pose, then lead gap and speed.
@@ -487,7 +512,7 @@ class ReactiveAgents:
         if not kernel.needs_route(self._togo, self._need):  # the common case
             return
         need = self._togo < self._need
-        epoch = int(self._epoch[min(next_step, self._epoch.size - 1)])
+        epoch = int(self._lights.epoch[min(next_step, self._lights.epoch.size - 1)])
         rows = np.flatnonzero(need & (self._blocked != epoch))
         if rows.size == 0:
             return
@@ -499,7 +524,7 @@ class ReactiveAgents:
                 last = self.route[row, self.route[row] >= 0][-1]
                 cand = self.lanes.outgoing[last]
                 if cand.size:
-                    lit = self._has_light[cand]
+                    lit = self._lights.has_light[cand]
                     ok = np.where(lit, status[cand] == LightStatus.GREEN, status[cand] != LightStatus.RED)
                     cand = cand[ok]
                 if cand.size == 0:
@@ -553,7 +578,7 @@ class ReactiveAgents:
 
     def _lane_status(self, step: int) -> np.ndarray:
         """LightStatus per lane at ``step``; lanes without a light get -1."""
-        return self._status[min(step, self._status.shape[0] - 1)][self._light_slot]
+        return self._lights.status[min(step, self._lights.status.shape[0] - 1)][self._lights.slot]
 
     def _drop(self, keep: np.ndarray) -> None:
         """Delete agents for good (nuPlan removes them from the agent manager)."""
@@ -592,13 +617,14 @@ class ReactiveAgents:
         ``v_lead`` (K,) (m/s) keep the leaders of the step.
         """
         cfg = self.cfg
-        t_ol = min(nxt, self._ol_z.shape[0] - 1)
+        ob = self._obstacles
+        t_ol = min(nxt, ob.z.shape[0] - 1)
         kernel.leaders(ecz, eu, e_speed, self._ego_half[0], self._ego_half[1],
                        self._cz, self._u, self.v, self.extension, self._half_l, self._half_w,
                        self._togo, self._p, self._j, self._ilast, self._pzf, self._psf,
-                       self._win_offsets, t_ol, self._ol_z, self._ol_u, self._ol_valid,
-                       self._ol_half[0], self._ol_half[1], self.stop_s,
-                       self._status[min(nxt, self._status.shape[0] - 1)], self._route_slot,
+                       self._win_offsets, t_ol, ob.z, ob.u, ob.valid,
+                       ob.half_length, ob.half_width, self.stop_s,
+                       self._lights.status[min(nxt, self._lights.status.shape[0] - 1)], self._route_slot,
                        self._route_lit, cfg.leader_prefilter, cfg.prefilter_slack, self.gap, self.v_lead)
         kernel.idm(self.gap, self.v_lead, self.v, self.v_target, self.progress, self.extension, dt,
                    cfg.min_gap_to_lead_agent, cfg.headway_time, cfg.accel_max, cfg.decel_max, cfg.exponent)
