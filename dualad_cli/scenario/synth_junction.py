@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from dualad_cli.scenario.model import LightStatus, TrafficLights, VehicleParams
-from dualad_cli.scenario.synth_agents import WalkPlan
+from dualad_cli.scenario.synth_agents import AGENT_CFG, WalkPlan
 from dualad_cli.scenario.synth_checks import _ego_in_box, _runs_red
 from dualad_cli.scenario.synth_expert import RefPath, stop_line_obstacle
 from dualad_cli.scenario.synth_maps import (
@@ -67,11 +67,19 @@ def _cross_traffic(rng, net: Intersection, sc: Scene, arms=(0, 2), count=(0, 3),
             on = status != LightStatus.GREEN
             s = s_line - _u(rng, 5, 40)
             for i in range(int(rng.integers(*count))):
-                veh = _vehicle(rng, f"{prefix}{a}{k}-{i}", path, g, max(s, 3.0), net.speed_limit * _u(rng, 0.5, 0.9),
-                               v_des=net.speed_limit * 0.9)
+                v = net.speed_limit * _u(rng, 0.5, 0.9)
+                s_i = max(s, 3.0)
+                if on[0]:
+                    # Facing a light that is not green at t0, it starts where it can stop at
+                    # its line braking comfortably: nearer, it could not stop and would run the
+                    # red (nuPlan's IDM agents stop there, so NR and R would differ).
+                    s_i = min(s_i, s_line - 0.5 - v * v / (2 * AGENT_CFG.b_comfort)
+                              - SUITE_CFG.traffic_min_spacing)
+                veh = _vehicle(rng, f"{prefix}{a}{k}-{i}", path, g, s_i, v, v_des=net.speed_limit * 0.9)
                 veh.stop_s, veh.stop_on = s_line - 0.5, on
-                sc.agents.vehicles.append(veh)
-                s -= _u(rng, 15, 35)
+                if s_i >= 3.0:
+                    sc.agents.vehicles.append(veh)
+                s = min(s, s_i) - _u(rng, 15, 35)
             g += 1
 
 

@@ -40,7 +40,7 @@ CRITICAL_TYPES = (
 REACTIVE_TYPES = (
     "unprotected_left_turn_oncoming_stream", "crossing_traffic_with_priority",
     "left_turn_from_minor_road", "merging_into_priority_stream", "pedestrian_behind_parked_truck",
-    "pedestrian_group_crossing",
+    "pedestrian_group_crossing", "give_way_vehicle_at_junction", "pedestrian_crossing_against_signal",
 )
 SCENARIO_TYPES = CHALLENGE_TYPES + CRITICAL_TYPES + REACTIVE_TYPES
 

@@ -152,7 +152,7 @@ def test_the_suite_has_nuplans_14_challenge_types_and_the_critical_ones():
     assert set(REACTIVE_TYPES) == {
         "unprotected_left_turn_oncoming_stream", "crossing_traffic_with_priority",
         "left_turn_from_minor_road", "merging_into_priority_stream", "pedestrian_behind_parked_truck",
-        "pedestrian_group_crossing"}
+        "pedestrian_group_crossing", "give_way_vehicle_at_junction", "pedestrian_crossing_against_signal"}
     assert SCENARIO_TYPES == CHALLENGE_TYPES + CRITICAL_TYPES + REACTIVE_TYPES
 
 
