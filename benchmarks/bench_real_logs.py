@@ -9,7 +9,8 @@ up to 8 s, becomes the logged future) into a temporary folder and loaded back. P
   velocity, as before format v2);
 * ``perfect``: log replay with perfect tracking, i.e. the recorded drive itself, and the
   metrics it fails: a scene below 85 under ``lqr`` is explained only if the recorded drive
-  already fails there;
+  already fails there, or holds the failing metric's bound with no margin (its least TTC, also
+  printed, is 1.0 s: the lowest passing value of nuPlan's 0.1 s grid against its 0.95 s bound);
 * ``steer0 cost``: NR-CLS with the simulation started at the log's steering angle
   (atan(wheelbase x yaw rate / v) at step 0) minus the default start at 0 (nuPlan's rule), and
   the largest distance between the two ego paths;
@@ -29,7 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
+from dualad_cli.metrics.config import ScoreConfig
+from dualad_cli.metrics.context import MetricContext
 from dualad_cli.metrics.score import score_rollout
+from dualad_cli.metrics.ttc import ttc_series
 from dualad_cli.planners.base import PlannerContext, build_planner
 from dualad_cli.scenario.importers.batch import FORMATS
 from dualad_cli.scenario.importers.common import ImportConfig
@@ -81,6 +85,11 @@ def _last_second_gap(ro, sc: Scenario) -> float:
     return float(np.max(np.hypot(ro.ego.x[k:] - sc.ego.x[k:n], ro.ego.y[k:] - sc.ego.y[k:n])))
 
 
+def _least_ttc(ro, index: MapIndex) -> float:
+    """The rollout's least time to collision (s), nuPlan's 0.1 s grid; inf without any."""
+    return float(np.min(ttc_series(MetricContext.build(ro, index, ScoreConfig()))))
+
+
 #: A metric "fails" below this score (the progress ratio is rarely exactly 1 for a recorded drive).
 FAIL = 0.95
 
@@ -92,14 +101,16 @@ def measure(sc: Scenario) -> dict:
     bare = dataclasses.replace(sc, future=None)
     bare_ro = _rollout(bare, index, "lqr")
     s_bare = score_rollout(bare_ro, index)
-    perfect = score_rollout(_rollout(sc, index, "perfect"), index)
+    perfect_ro = _rollout(sc, index, "perfect")
+    perfect = score_rollout(perfect_ro, index)
     steer = _log_steering(sc)
     steered = _rollout(sc, index, "lqr", steer)
     pacifica = dataclasses.replace(sc.ego.params, wheelbase=VehicleParams().wheelbase)
     wb = _rollout(sc, index, LQRController(pacifica))
     return {
         "id": sc.id, "steps": sc.num_steps, "future": sc.future.num_steps if sc.future else 0,
-        "lqr": 100 * s_lqr.score, "no_future": 100 * s_bare.score, "perfect": 100 * perfect.score,
+        "lqr": 100 * s_lqr.score, "ttc_lqr": _least_ttc(lqr, index),
+        "ttc_perfect": _least_ttc(perfect_ro, index), "no_future": 100 * s_bare.score, "perfect": 100 * perfect.score,
         "perfect_fails": [k for k, v in perfect.metrics.items() if v is not None and v < FAIL],
         "lqr_fails": [k for k, v in s_lqr.metrics.items() if v is not None and v < FAIL],
         "end_gap_m": _last_second_gap(lqr, sc), "end_gap_bare_m": _last_second_gap(bare_ro, sc),
@@ -121,21 +132,27 @@ def main(data: Path = DATA) -> list[dict]:
                 rows.append(measure(sc))
     print("| scenario | steps | future | NR-CLS lqr | without future | last-second gap (m) with / "
           "without future | perfect tracking | perfect fails | steer0 (rad) | log-steering start − 0 | "
-          "path gap steer (m) | Pacifica wheelbase − ours | path gap Pacifica wheelbase (m) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "path gap steer (m) | Pacifica wheelbase − ours | path gap Pacifica wheelbase (m) | "
+          "least TTC (s) lqr / perfect |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['id']} | {r['steps']} | {r['future']} | {r['lqr']:.1f} | {r['no_future']:.1f} | "
               f"{r['end_gap_m']:.2f} / {r['end_gap_bare_m']:.2f} | "
               f"{r['perfect']:.1f} | {', '.join(r['perfect_fails']) or '-'} | {r['steer0_rad']:+.3f} | "
               f"{r['steer_cost']:+.2f} | {r['steer_gap_m']:.3f} | {r['wheelbase_cost']:+.2f} | "
-              f"{r['wheelbase_gap_m']:.3f} |")
+              f"{r['wheelbase_gap_m']:.3f} | {r['ttc_lqr']:.1f} / {r['ttc_perfect']:.1f} |")
     mean = lambda k: float(np.mean([r[k] for r in rows]))  # noqa: E731
     print(f"| **mean** | | | **{mean('lqr'):.1f}** | {mean('no_future'):.1f} | | {mean('perfect'):.1f} | | | "
           f"{mean('steer_cost'):+.2f} | | {mean('wheelbase_cost'):+.2f} | |")
     for r in rows:
         if r["lqr"] < LOW:
-            explained = "the recorded drive fails " + ", ".join(r["perfect_fails"]) if r["perfect_fails"] \
-                else "NOT explained by the recorded drive"
+            if r["perfect_fails"]:
+                explained = "the recorded drive fails " + ", ".join(r["perfect_fails"])
+            elif r["lqr_fails"] == ["time_to_collision_within_bound"] and r["ttc_perfect"] <= 1.0 + 1e-9:
+                explained = (f"the recorded drive holds TTC at {r['ttc_perfect']:.1f} s, the lowest "
+                             "passing value: any tracking error fails it")
+            else:
+                explained = "NOT explained by the recorded drive"
             print(f"below {LOW:.0f}: {r['id']} {r['lqr']:.1f} (lqr fails {', '.join(r['lqr_fails'])}): {explained}")
     return rows
 
