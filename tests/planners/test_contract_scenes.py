@@ -2,7 +2,7 @@
 
 The contract (planners/base.py) is checked at every step of a full closed-loop rollout: the plan
 covers at least 8 s at <= 0.5 s spacing from the current time, and holds no NaN. Marked slow:
-five planners x (28 suite types + 15 real logs) full rollouts take a few minutes on one core.
+five planners x (30 suite types + 15 real logs) full rollouts take a few minutes on one core.
 """
 
 from __future__ import annotations
