@@ -11,6 +11,8 @@ Everything here is array arithmetic: N samples x K time steps in a handful of nu
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -67,3 +69,43 @@ def sample_grid(d_end: np.ndarray, v_end: np.ndarray, horizons: np.ndarray) -> t
 def third_difference(x: np.ndarray, dt: float) -> np.ndarray:
     """Third derivative (jerk) by finite differences along the last axis, shape (..., K-3)."""
     return np.diff(x, 3, axis=-1) / dt**3
+
+
+class SampleLayout:
+    """The N = D x V x T samples of the Frenetix-style planner and their separable profiles.
+
+    Sample n = (i_d * V + i_v) * T + i_t (end offset, end velocity, horizon). s(t) depends only
+    on (end velocity, horizon): the V*T longitudinal profiles are computed once, sample n using
+    row ``lon[n]``. In the time-parametrised mode d(t) depends only on (end offset, horizon):
+    D*T lateral profiles, sample n using row ``lat[n]``.
+    """
+
+    def __init__(self, d_samples: np.ndarray, num_v: int, horizons: np.ndarray):
+        self.d_samples, self.num_v, self.horizons = d_samples, num_v, horizons
+        nd, nv, nt = d_samples.size, num_v, horizons.size
+        n = np.arange(nd * nv * nt)
+        self.lon = n % (nv * nt)
+        self.lat = (n // (nv * nt)) * nt + n % nt
+        self.d_end = d_samples[n // (nv * nt)]
+
+    def profiles(self, s0: float, v0: float, a0: float, d0: float, theta: float, v_des: float,
+                 t: np.ndarray, low_velocity: bool):
+        """s, s', s'' (V*T, K), d ((D*T, K), or (N, K) when ``low_velocity``) and the lateral
+        row of every sample (N,), from the Frenet start state (s0, v0, a0 along the path; d0
+        and the heading ``theta`` relative to it) over the time grid ``t`` (K,) s.
+
+        In the low-velocity mode d is a function of the distance travelled, d'(0) = tan(theta)
+        per metre, so each sample has its own d(t)."""
+        nv, nt = self.num_v, self.horizons.size
+        v_end = np.repeat(np.linspace(0.0, max(v_des, 0.0), nv), nt)
+        s, ds, dds = quartic_velocity_keeping(s0, v0, a0, v_end, np.tile(self.horizons, nv), t)
+        if low_velocity:
+            sigma = (s - s0)[self.lon]
+            d = quintic(d0, math.tan(theta), 0.0, self.d_end, sigma[:, -1].copy(), sigma)
+            d = np.where(sigma[:, -1:] > 1e-3, d, d0)
+            lat = np.arange(self.lon.size)
+        else:
+            d = quintic(d0, v0 * math.sin(theta), a0 * math.sin(theta),
+                        np.repeat(self.d_samples, nt), np.tile(self.horizons, self.d_samples.size), t)
+            lat = self.lat
+        return s, ds, dds, d, lat

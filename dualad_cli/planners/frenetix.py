@@ -44,6 +44,11 @@ gentle curves. In the time-parametrised mode s depends only on (end velocity, ho
 on (end offset, horizon), so the 810 x 31 x M overlap tests reduce to 90 + 54 profiles combined by
 matrix products.
 
+The parts live in their own modules: ``frenet_sampling`` (the polynomials and the sample layout),
+``frenetix_feasibility`` (the road built once per job; kinematic and road checks) and
+``frenetix_cost`` (predicted agents, collision, terminal safety, risk and the cost terms); this
+module holds the configuration and the planner that chains them.
+
 Implemented in numpy rather than with the ``frenetix`` package (LGPL-3.0, a compiled C++ core
 with bundled OpenMP and Fortran runtimes): the package is only the trajectory handler (sampling,
 feasibility and cost functions); the planner around it (reference path, predictions, collision
@@ -58,16 +63,22 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import shapely
 
-from dualad_cli.geometry import Polyline, box_corners, box_polygons, resample_polyline
+from dualad_cli.geometry import Polyline, box_polygons, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
-from dualad_cli.planners.frenet_sampling import quartic_velocity_keeping, quintic, third_difference
+from dualad_cli.planners.frenet_sampling import SampleLayout
+from dualad_cli.planners.frenetix_cost import predicted_boxes, prediction, sample_cost
+from dualad_cli.planners.frenetix_feasibility import (
+    RoadCheck,
+    cartesian_feasible,
+    longitudinal_feasible,
+)
 from dualad_cli.planners.idm import connector_intervals
 from dualad_cli.planners.route import PathProjector, plan_route
 from dualad_cli.scenario.map_index import MapIndex
-from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, Scenario
-from dualad_cli.sim.state import AgentsView, EgoState, Observation, Trajectory
+from dualad_cli.scenario.model import Scenario
+from dualad_cli.sim.engine import initial_ego_state
+from dualad_cli.sim.state import EgoState, Observation, Trajectory
 
 
 @dataclass(frozen=True, slots=True)
@@ -160,146 +171,11 @@ class FrenetixConfig:
         return int(round(self.horizon / self.dt))
 
 
-_IS_AGENT = np.zeros(max(int(k) for k in AgentKind) + 1, bool)
-_IS_AGENT[[int(k) for k in AGENT_KINDS]] = True
-
-
-def lateral_extent(path: Polyline, drivable: shapely.Geometry, step: float, reach: float) -> np.ndarray:
-    """Drivable lateral interval [d_right, d_left] (m) at every path vertex, shape (P, 2).
-
-    Probes offsets -reach .. reach every ``step`` along each vertex's normal (one vectorised
-    ``contains_xy``) and keeps the contiguous run around d = 0 (the path itself counts as drivable).
-    """
-    offs = np.arange(-reach, reach + 1e-9, step)
-    normal = np.stack([-np.sin(path.heading), np.cos(path.heading)], -1)
-    pts = path.xy[:, None, :] + offs[None, :, None] * normal[:, None, :]
-    inside = shapely.contains_xy(drivable, pts[..., 0], pts[..., 1])
-    zero = int(np.argmin(np.abs(offs)))
-    inside[:, zero] = True
-    # Walk outwards from d = 0: the first outside probe on each side ends the run.
-    right = inside[:, :zero + 1][:, ::-1]
-    left = inside[:, zero:]
-    n_r = np.where(right.all(1), right.shape[1], np.argmin(right, 1))
-    n_l = np.where(left.all(1), left.shape[1], np.argmin(left, 1))
-    return np.stack([offs[zero - n_r + 1], offs[zero + n_l - 1]], -1)
-
-
-def _contiguous_run(inside: np.ndarray, offs: np.ndarray) -> np.ndarray:
-    """[d_lo, d_hi] (P, 2) of the run of True probes (P, O) around offset 0 (forced True)."""
-    zero = int(np.argmin(np.abs(offs)))
-    inside = inside.copy()
-    inside[:, zero] = True
-    right = inside[:, :zero + 1][:, ::-1]
-    left = inside[:, zero:]
-    n_r = np.where(right.all(1), right.shape[1], np.argmin(right, 1))
-    n_l = np.where(left.all(1), left.shape[1], np.argmin(left, 1))
-    return np.stack([offs[zero - n_r + 1], offs[zero + n_l - 1]], -1)
-
-
-def direction_extent(path: Polyline, map_index: MapIndex, step: float, reach: float,
-                     max_deviation: float, max_connector_deviation: float | None = None) -> np.ndarray:
-    """Lateral interval [d_right, d_left] (m) at every path vertex, shape (P, 2), in which no
-    oncoming lane lies.
-
-    A probe on a vertex's normal is oncoming when it lies in some lane and every lane containing
-    it runs more than ``max_deviation`` off the path's heading there (on a wide road surface the
-    drivable area alone would let a sample offset into the lanes of the other direction). Probes
-    in no lane are fine here (the drivable-area check judges them). One spatial-index query and
-    one vectorised baseline projection for all probes; built once per job.
-    """
-    if max_connector_deviation is None:
-        max_connector_deviation = max_deviation
-    offs = np.arange(-reach, reach + 1e-9, step)
-    normal = np.stack([-np.sin(path.heading), np.cos(path.heading)], -1)
-    pts = (path.xy[:, None, :] + offs[None, :, None] * normal[:, None, :]).reshape(-1, 2)
-    hdg = np.repeat(path.heading, offs.size)
-    points = shapely.points(pts)
-    hit_pt, hit_lane = map_index.lane_tree.query(points, predicate="within")
-    in_lane = np.zeros(len(pts), bool)
-    agrees = np.zeros(len(pts), bool)
-    if hit_pt.size:
-        lines = np.array([b.linestring() for b in map_index.baselines], dtype=object)[hit_lane]
-        at = shapely.line_locate_point(lines, points[hit_pt])
-        # The lane's direction at the probe: the chord over half a metre ahead (behind at its end).
-        length = shapely.length(lines)
-        a = np.minimum(at, np.maximum(length - 0.5, 0.0))
-        p0 = shapely.get_coordinates(shapely.line_interpolate_point(lines, a))
-        p1 = shapely.get_coordinates(shapely.line_interpolate_point(lines, a + 0.5))
-        lane_hd = np.arctan2(p1[:, 1] - p0[:, 1], p1[:, 0] - p0[:, 0])
-        dev = np.abs(np.remainder(lane_hd - hdg[hit_pt] + math.pi, 2.0 * math.pi) - math.pi)
-        # Connectors cross each other inside intersections: a connector makes a probe oncoming
-        # only when it runs against the path (beyond max_connector_deviation), a lane proper
-        # already beyond max_deviation; any agreeing lane or connector containing it clears it.
-        conn = map_index.is_connector[hit_lane]
-        against = np.where(conn, dev > max_connector_deviation, dev > max_deviation)
-        in_lane[hit_pt[against]] = True
-        agrees[hit_pt[dev <= max_deviation]] = True
-    ok = (~in_lane | agrees).reshape(len(path.xy), offs.size)
-    return _contiguous_run(ok, offs)
-
-
-def curve_speed_profile(path: Polyline, cfg: "FrenetixConfig") -> np.ndarray:
-    """Highest speed (m/s) at every path vertex, shape (P,), from which the ego can slow at
-    ``curve_decel`` to the curve speed of every vertex ahead.
-
-    The samples only look 3 s ahead and the yaw-rate feasibility then leaves only those that
-    drift to the outside of a turn taken too fast; anticipating the curve keeps them on it.
-    v_c(s) = min(sqrt(a_lat / kappa), omega_max / kappa); the profile is
-    v(s)^2 = min over s' >= s of v_c(s')^2 + 2 b (s' - s), a reversed running minimum.
-    """
-    hd = np.unwrap(path.heading)
-    kappa = np.abs(np.gradient(hd, path.s)) if len(hd) > 1 else np.zeros(len(hd))
-    spacing = float(np.mean(np.diff(path.s))) if len(hd) > 1 else 1.0
-    win = max(1, int(round(cfg.curvature_window / max(spacing, 1e-6))))
-    kappa = np.convolve(kappa, np.ones(win) / win, mode="same")
-    kappa = np.maximum(kappa, 1e-9)
-    v_c = np.minimum(np.sqrt(cfg.curve_lat_accel / kappa), cfg.max_yaw_rate / kappa)
-    reach = v_c**2 + 2.0 * cfg.curve_decel * path.s
-    return np.sqrt(np.maximum(np.minimum.accumulate(reach[::-1])[::-1] - 2.0 * cfg.curve_decel * path.s, 0.0))
-
-
-class DrivableRaster:
-    """Occupancy raster of the drivable area in the band around a path, for O(1) look-ups of
-    many points per call (one vectorised ``contains_xy`` at build; cells off the band are
-    not drivable: no sample reaches them).
-
-    Cells are labelled around every path vertex over the band's width (the union of the
-    vertices' squares covers the band of a path resampled at about ``cell`` .. 1 m spacing)."""
-
-    def __init__(self, path: Polyline, drivable: shapely.Geometry, band: float, cell: float):
-        xy = path.xy
-        lo = xy.min(0) - band - cell
-        hi = xy.max(0) + band + cell
-        shape = np.ceil((hi - lo) / cell).astype(np.int64) + 1
-        # Coarsen on huge boxes so that the grid's memory stays bounded (16 M cells).
-        while np.prod(shape) > 16_000_000:
-            cell *= 2.0
-            shape = np.ceil((hi - lo) / cell).astype(np.int64) + 1
-        self._origin, self._cell, self._shape = lo, cell, shape
-        spacing = float(np.max(np.diff(path.s))) if len(xy) > 1 else cell
-        r = int(np.ceil(max(band, spacing) / cell))
-        base = np.floor((xy - lo) / cell).astype(np.int64)
-        off = np.arange(-r, r + 1)
-        ix = (base[:, 0, None, None] + off[None, :, None]).clip(0, shape[0] - 1)
-        iy = (base[:, 1, None, None] + off[None, None, :]).clip(0, shape[1] - 1)
-        ix, iy = np.broadcast_arrays(ix, iy)
-        flat = np.unique(ix.ravel() * shape[1] + iy.ravel())
-        cx, cy = np.divmod(flat, shape[1])
-        centres = lo + (np.column_stack([cx, cy]) + 0.5) * cell
-        grid = np.zeros(tuple(shape), bool)
-        grid[cx, cy] = shapely.contains_xy(drivable, centres[:, 0], centres[:, 1])
-        self._grid = grid
-
-    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Whether points lie on drivable cells; shapes broadcast, out-of-box points are not."""
-        ix = np.floor((x - self._origin[0]) / self._cell).astype(np.int64)
-        iy = np.floor((y - self._origin[1]) / self._cell).astype(np.int64)
-        inside = (ix >= 0) & (iy >= 0) & (ix < self._shape[0]) & (iy < self._shape[1])
-        return inside & self._grid[np.clip(ix, 0, self._shape[0] - 1), np.clip(iy, 0, self._shape[1] - 1)]
-
 
 class FrenetixPlanner:
-    """Sampling planner in the Frenet frame of the route path. Built per job."""
+    """Sampling planner in the Frenet frame of the route path. Built per job and ready when
+    built: route, path, projector, extents and drivable raster are made in the constructor from
+    the log's ego at step 0 (the state of the first observation of every rollout)."""
 
     name = "frenetix"
 
@@ -308,18 +184,13 @@ class FrenetixPlanner:
         self._scenario = scenario
         self._map = map_index
         self._params = scenario.ego.params
-        self._path: Polyline | None = None
         self.last_info: dict[str, float] = {}
         c = self.cfg
         self._t = c.dt * np.arange(c.num_steps + 1)
-        self._d_samples = np.linspace(c.d_min, c.d_max, c.num_d)
-        self._horizons = np.linspace(c.t_min, c.horizon, c.num_t)
-        # Sample n = (i_d * num_v + i_v) * num_t + i_t (offset, end velocity, horizon): its
-        # longitudinal profile row (i_v, i_t), its time-parametrised lateral row (i_d, i_t).
-        n = np.arange(c.num_d * c.num_v * c.num_t)
-        self._lon = n % (c.num_v * c.num_t)
-        self._lat = (n // (c.num_v * c.num_t)) * c.num_t + n % c.num_t
-        self._d_end = self._d_samples[n // (c.num_v * c.num_t)]
+        self._samples = SampleLayout(np.linspace(c.d_min, c.d_max, c.num_d), c.num_v,
+                                     np.linspace(c.t_min, c.horizon, c.num_t))
+        self._lon = self._samples.lon
+        self._initialise(initial_ego_state(scenario))
 
     # ------------------------------------------------------------------ initialisation
     def _initialise(self, ego: EgoState) -> None:
@@ -337,18 +208,8 @@ class FrenetixPlanner:
         band = max(abs(c.d_min), c.d_max) + p.length + max_diag
         self._projector = PathProjector(self._path, c.path_spacing, band)
         self._unwrapped = np.unwrap(self._path.heading)
-        self._extent = lateral_extent(self._path, mi.drivable_area, c.extent_step, c.extent_reach)
-        # The end vertices lie on the drivable area's boundary; they take their neighbours' extent.
-        self._extent[0], self._extent[-1] = self._extent[1], self._extent[-2]
-        self._direction = direction_extent(self._path, mi, c.direction_step,
-                                           max(abs(c.d_min), c.d_max) + c.direction_margin,
-                                           c.max_direction_deviation, c.max_connector_deviation)
-        self._curve_speed = curve_speed_profile(self._path, c)
-        # The band every sampled box corner can reach: the largest offset plus the box's
-        # farthest corner from the rear axle.
-        corner_reach = math.hypot(max(p.front_length, p.rear_length), p.width / 2.0)
-        self._road = DrivableRaster(self._path, mi.drivable_area,
-                                    max(abs(c.d_min), c.d_max) + corner_reach + 1.0, c.drivable_cell)
+        self._road = RoadCheck(self._path, self._unwrapped, mi, p, c)
+        self._curve_speed = self._road.curve_speed
         hd_ends = self._unwrapped[[0, -1]]
         self._end_dir = np.stack([np.cos(hd_ends), np.sin(hd_ends)], -1)
         self._red = connector_intervals(route, mi, self._scenario.route_roadblock_ids, self._path,
@@ -378,8 +239,6 @@ class FrenetixPlanner:
     def plan(self, obs: Observation, speed_cap: float = math.inf) -> Trajectory:
         c, p = self.cfg, self._params
         ego = obs.ego
-        if self._path is None:
-            self._initialise(ego)
         cap = max(float(speed_cap), 0.0)
         v_des = min(self._speed_limit(ego), cap)
         self._obs_red = obs.red_connectors
@@ -397,24 +256,10 @@ class FrenetixPlanner:
         # emergency stop the measured deceleration exceeds them, and unclamped every sample would
         # be infeasible at t = 0 and the emergency mode would lock itself in.
         a0 = min(max(ego.ax, c.a_min), c.a_max)
-        # Sample n = (i_d * num_v + i_v) * num_t + i_t. s(t) depends only on (end velocity,
-        # horizon): the V x T longitudinal profiles are computed once (row self._lon[n]).
+        # The samples (see SampleLayout): Frenetix's low-velocity mode below c.low_velocity.
         t = self._t
-        v_end = np.repeat(np.linspace(0.0, max(v_des, 0.0), c.num_v), c.num_t)
-        s, ds, dds = quartic_velocity_keeping(s0, v0, a0, v_end, np.tile(self._horizons, c.num_v), t)
-        low = v0 < c.low_velocity
-        if low:
-            # d as a function of the distance travelled: d'(0) = tan(theta) per metre; each
-            # sample has its own d(t) (N rows).
-            sigma = (s - s0)[self._lon]
-            d = quintic(d0, math.tan(theta), 0.0, self._d_end, sigma[:, -1].copy(), sigma)
-            d = np.where(sigma[:, -1:] > 1e-3, d, d0)
-            lat = np.arange(self._lon.size)
-        else:
-            # d(t) depends only on (end offset, horizon): D x T lateral profiles (row self._lat[n]).
-            d = quintic(d0, v0 * math.sin(theta), a0 * math.sin(theta),
-                        np.repeat(self._d_samples, c.num_t), np.tile(self._horizons, c.num_d), t)
-            lat = self._lat
+        s, ds, dds, d, lat = self._samples.profiles(s0, v0, a0, d0, theta, v_des, t,
+                                                    v0 < c.low_velocity)
         valid, safe, cost, info, fallback = self._evaluate(s, ds, dds, d, lat, t, obs, v_des)
         # Prefer samples that end able to stop behind what is ahead (and slow enough for the
         # curves ahead); else any valid one; else, when the ego is already partly off the road
@@ -447,31 +292,15 @@ class FrenetixPlanner:
         (no other is chosen or a fallback); it is computed for all, from per-profile terms.
         """
         c, p = self.cfg, self._params
-        dt = c.dt
         lon = self._lon
         n = lon.size
-        # Longitudinal feasibility per profile: acceleration within the comfort bounds (and the
-        # physical limit above the switching speed), no reversing.
-        a_up = np.minimum(c.a_max, c.physical_a_max * np.minimum(1.0, c.v_switch / np.maximum(ds, 1e-3)))
-        lon_ok = (np.all((dds <= a_up + 1e-9) & (dds >= c.a_min - 1e-9), 1)
-                  & np.all(ds >= -1e-6, 1))
+        lon_ok = longitudinal_feasible(ds, dds, c)
         cand_l = np.flatnonzero(lon_ok[lon])
-        # Cartesian speed, curvature and yaw rate from the Frenet motion, by finite differences
-        # of the poses (exact enough at 0.1 s and robust to the path's own curvature).
         rows = lon[cand_l]
         s_l, d_l = s[rows], d[lat[cand_l]]
         # The path frame depends only on s: once per longitudinal profile.
         xy = self._offset_xy(tuple(f[rows] for f in self._path_frame(s)), d_l)
-        step = np.diff(xy, axis=1)  # (L, K-1, 2)
-        speed = np.hypot(step[..., 0], step[..., 1]) / dt
-        heading = np.arctan2(step[..., 1], step[..., 0])
-        yaw_rate = np.remainder(np.diff(heading, axis=1) + math.pi, 2.0 * math.pi) - math.pi
-        yaw_rate /= dt
-        moving = (speed[:, 1:] > 0.5) & (speed[:, :-1] > 0.5)  # headings of standing steps are noise
-        kappa = np.where(moving, yaw_rate / np.maximum(speed[:, 1:], 1e-3), 0.0)
-        kappa_max = math.tan(c.max_steering) / p.wheelbase
-        ok_l = (np.all(np.abs(kappa) <= kappa_max, 1)
-                & np.all(~moving | (np.abs(yaw_rate) <= c.max_yaw_rate), 1))
+        speed, heading, ok_l = cartesian_feasible(xy, c, p.wheelbase)
         feasible = np.zeros(n, bool)
         feasible[cand_l[ok_l]] = True
         # Drivable area: the ego's box corners in the drivable raster every few steps (from the
@@ -484,35 +313,17 @@ class FrenetixPlanner:
         bad = np.ones((n, len(ks)), bool)
         n_off = n_wrong = 0.0
         if cand.size:
-            pts = xy[ok_l][:, ks]  # rear axles (F, k, 2)
-            # Heading of each checked pose: that of the step leading to it, the path's where
-            # standing.
-            sp, hd, s_c, d_c = speed[ok_l], heading[ok_l], s_l[ok_l], d_l[ok_l]
-            ang = np.where(sp[:, ks - 1] > 0.5, hd[:, ks - 1],
-                           np.interp(s_c[:, ks], self._path.s, self._unwrapped))
-            cos, sin = np.cos(ang)[..., None], np.sin(ang)[..., None]
-            lon_c = np.array([p.front_length, -p.rear_length, -p.rear_length, p.front_length])
-            lat_c = np.array([p.width, p.width, -p.width, -p.width]) / 2.0
-            cx = pts[..., 0:1] + lon_c * cos - lat_c * sin
-            cy = pts[..., 1:2] + lon_c * sin + lat_c * cos
-            off_road = (~self._road.contains(cx, cy)).any(-1)  # (F, k)
-            # Direction: the ego centre out of oncoming lanes at every checked step.
-            sc = s_c[:, ks] + p.rear_axle_to_center
-            lo = np.interp(sc, self._path.s, self._direction[:, 0])
-            hi = np.interp(sc, self._path.s, self._direction[:, 1])
-            wrong_way = (d_c[:, ks] < lo - 1e-6) | (d_c[:, ks] > hi + 1e-6)
+            off_road, wrong_way = self._road.bad_steps(xy[ok_l][:, ks], speed[ok_l], heading[ok_l],
+                                                       s_l[ok_l], d_l[ok_l], ks)
             bad[cand] = off_road | wrong_way
             # Which check rejects the feasible samples (diagnostics in rollout.planner_info).
             n_off, n_wrong = float(off_road.any(1).sum()), float(wrong_way.any(1).sum())
         on_road = ~bad.any(1)
 
-        collide, unsafe, risk = self._prediction(s, ds, d, lat, t, obs, feasible)
-        # Cost terms per profile, combined per sample in the order of the cost formula.
-        jerk_d = c.w_lateral_jerk * np.sum(third_difference(d, dt) ** 2, 1) * dt
-        jerk_s = c.w_longitudinal_jerk * np.sum(third_difference(s, dt) ** 2, 1) * dt
-        v_off = c.w_velocity_offset * np.sum((ds - v_des) ** 2, 1) * dt
-        dist = c.w_distance_to_reference * np.sum(np.abs(d), 1) * dt
-        cost = jerk_d[lat] + jerk_s[lon] + v_off[lon] + dist[lat] + c.w_prediction * risk
+        ext = predicted_boxes(obs.agents, obs.ego.center(p), s, d, t, self._project,
+                              self._red_extents(s[:, 0].min(), t.shape[0]), c, p)
+        collide, unsafe, risk = prediction(s, ds, d, lon, t, ext, feasible, c, p)
+        cost = sample_cost(s, ds, d, lon, lat, risk, v_des, c)
         valid = feasible & on_road & ~collide
         # Terminal curve speed: the end state can still slow to the curves ahead.
         v_curve = np.interp(s[:, -1], self._path.s, self._curve_speed,
@@ -525,46 +336,6 @@ class FrenetixPlanner:
                 "frenetix_collision_free": float((~collide).sum()),
                 "frenetix_off_road": n_off, "frenetix_wrong_way": n_wrong}
         return valid, safe, cost, info, fallback
-
-    def _agent_extents(self, s, d, t, obs: Observation):
-        """Predicted agents as Frenet boxes per time step: (s_lo, s_hi, d_lo, d_hi), each (K, M),
-        keeping only agents that come within reach of some sample (or None if none does).
-
-        Constant velocity: each box is translated by its velocity (static objects stand); its
-        corners are projected onto the path and bounded in (s, d).
-        """
-        c, p = self.cfg, self._params
-        a = obs.agents
-        red = self._red_extents(s[:, 0].min(), t.shape[0])
-        cx, cy = obs.ego.center(p)
-        near = np.flatnonzero(np.hypot(a.x - cx, a.y - cy) < c.agent_radius) if len(a) else np.zeros(0, int)
-        if near.size == 0:
-            return red
-        kind = a.kind[near].astype(int)
-        vx = np.where(_IS_AGENT[kind], a.vx[near], 0.0)
-        vy = np.where(_IS_AGENT[kind], a.vy[near], 0.0)
-        px = a.x[near][None] + vx[None] * t[:, None]  # (K, M)
-        py = a.y[near][None] + vy[None] * t[:, None]
-        corners = box_corners(px, py, a.heading[near][None], a.length[near][None], a.width[near][None])
-        cs, cd = self._project(corners.reshape(-1, 2))
-        cs, cd = cs.reshape(corners.shape[:3]), cd.reshape(corners.shape[:3])  # (K, M, 4)
-        # Boxes outside the projector's band are far from every sample: drop them.
-        far = ~np.isfinite(cd).all(-1)
-        s_lo, s_hi = cs.min(-1), cs.max(-1)
-        d_lo, d_hi = cd.min(-1), cd.max(-1)
-        s_lo[far], s_hi[far] = np.inf, np.inf
-        # The samples' Frenet envelope widened by three spreads: agents that never enter it add
-        # neither collisions nor risk.
-        reach_s = 3.0 * (c.risk_sigma_s + c.risk_sigma_s_rate * t[-1])
-        reach_d = 3.0 * (c.risk_sigma_d + c.risk_sigma_d_rate * t[-1])
-        env_s = (s.min() - p.rear_length - reach_s, s.max() + p.front_length + reach_s)
-        env_d = (d.min() - p.width / 2.0 - reach_d, d.max() + p.width / 2.0 + reach_d)
-        keep = np.any((s_hi >= env_s[0]) & (s_lo <= env_s[1]) & (d_hi >= env_d[0])
-                      & (d_lo <= env_d[1]), 0)
-        ext = (s_lo[:, keep], s_hi[:, keep], d_lo[:, keep], d_hi[:, keep])
-        if red is not None:
-            ext = tuple(np.concatenate([e, r], 1) for e, r in zip(ext, red))
-        return ext if ext[0].shape[1] else None
 
     def _red_extents(self, s_ego: float, num_t: int):
         """RED route connectors as standing walls across the road over their arc-length extent
@@ -584,113 +355,6 @@ class FrenetixPlanner:
         wall = np.full((num_t, len(red)), self.cfg.extent_reach)
         return (np.broadcast_to(iv[:, 0], wall.shape).copy(), np.broadcast_to(iv[:, 1], wall.shape).copy(),
                 -wall, wall)
-
-    @staticmethod
-    def _axis_gaps(x, lo, hi, ahead: float, behind: float, sigma):
-        """Overlap flags and risk factors along one Frenet axis, shapes (..., K, M).
-
-        ``x`` (..., K): the ego's reference coordinate, its rectangle [x - behind, x + ahead];
-        ``lo``, ``hi`` (K, M): the agents' extents; ``sigma`` (K, 1): the risk spread. Returns
-        (gap <= 0, exp(-(gap / sigma)^2)), the exponent clipped: far agents give a tiny constant
-        without slow denormal arithmetic; no risk (None) when ``sigma`` is None."""
-        gap = np.maximum(np.maximum(lo - (x + ahead)[..., None], (x - behind)[..., None] - hi), 0.0)
-        return gap <= 0.0, None if sigma is None else np.exp(-np.minimum((gap / sigma) ** 2, 50.0))
-
-    def _gaps(self, s, d, ext, t):
-        """Longitudinal and lateral gap factors of samples to agents, shapes (..., K, M).
-
-        ``s``, ``d`` (..., K): rear-axle progress and offset. Returns (overlap_s, overlap_d,
-        risk_s, risk_d): whether the ego rectangle overlaps an agent's extent along s (along d)
-        and exp(-(gap / sigma)^2) per direction (the risk factorises over s and d)."""
-        c, p = self.cfg, self._params
-        s_lo, s_hi, d_lo, d_hi = ext
-        over_s, risk_s = self._axis_gaps(s, s_lo, s_hi, p.front_length, p.rear_length,
-                                         (c.risk_sigma_s + c.risk_sigma_s_rate * t)[:, None])
-        over_d, risk_d = self._axis_gaps(d, d_lo, d_hi, p.width / 2.0, p.width / 2.0,
-                                         (c.risk_sigma_d + c.risk_sigma_d_rate * t)[:, None])
-        return over_s, over_d, risk_s, risk_d
-
-    def _prediction(self, s, ds, d, lat, t, obs: Observation, feasible: np.ndarray):
-        """Collision flags (N,), terminal-safety flags (N,) and risk (N,) against constant-velocity
-        predictions.
-
-        The ego rectangle meets an agent's Frenet box when both gaps are zero. Risk: the time
-        integral of sum over agents of exp(-(gap_s / sigma_s)^2 - (gap_d / sigma_d)^2), the
-        spreads growing with the prediction time.
-
-        ``s``, ``ds`` (V*T, K) longitudinal profiles; ``d`` the lateral ones, (D*T, K) when they
-        are separable (time-parametrised mode) or (N, K) (low-velocity mode), sample n using
-        ``lat[n]``. The longitudinal gaps are computed once per s profile. When d is separable
-        too, the lateral gaps are computed once per d profile and combined by one matrix product
-        per horizon, whose sum over time steps and agents is exactly what the risk and the
-        collision count need. Otherwise the risk is computed only for ``feasible`` samples (no
-        other is chosen; the rest get 0), the collision flags for all (a diagnostic counts them).
-        """
-        c = self.cfg
-        n = self._lon.size
-        ext = self._agent_extents(s, d, t, obs)
-        if ext is None:
-            return np.zeros(n, bool), np.zeros(n, bool), np.zeros(n)
-        nd, nv, nt = c.num_d, c.num_v, c.num_t
-        if d.shape[0] == n:
-            p = self._params
-            lon = self._lon
-            over_s, rs = self._axis_gaps(s, ext[0], ext[1], p.front_length, p.rear_length,
-                                         (c.risk_sigma_s + c.risk_sigma_s_rate * t)[:, None])
-            f = np.flatnonzero(feasible)
-            # Lateral overlap flags of all samples (gap <= 0: both differences are <= 0): for
-            # the collisions only at the (time step, agent) pairs that some longitudinal profile
-            # overlaps, for the terminal safety at the last step; the risk factors of feasible
-            # samples only.
-            half = p.width / 2.0
-            k_i, m_i = np.nonzero(over_s.any(0))  # (P,) pairs
-            d_k = d[:, k_i]  # (N, P)
-            over_d = (ext[2][k_i, m_i] <= d_k + half) & (d_k - half <= ext[3][k_i, m_i])
-            collide = np.any(over_s[:, k_i, m_i][lon] & over_d, 1)
-            d_end = d[:, -1:]
-            over_end = (ext[2][-1] <= d_end + half) & (d_end - half <= ext[3][-1])  # (N, M)
-            unsafe = np.any(over_end & self._short_of_stopping(s, ds, ext)[lon], 1)
-            risk = np.zeros(n)
-            if f.size:
-                _, rd = self._axis_gaps(d[f], ext[2], ext[3], p.width / 2.0, p.width / 2.0,
-                                        (c.risk_sigma_d + c.risk_sigma_d_rate * t)[:, None])
-                risk[f] = (rs[lon[f]] * rd).sum((1, 2)) * c.dt
-            return collide, unsafe, risk
-        s_u = s.reshape(nv, nt, -1)  # (V, T, K)
-        ds_u = ds.reshape(nv, nt, -1)
-        d_u = d.reshape(nd, nt, -1)  # (D, T, K)
-        over_s, over_d, rs, rd = self._gaps(s_u, d_u, ext, t)
-        k_m = over_s.shape[-2] * over_s.shape[-1]
-        # (T, D, K*M) @ (T, K*M, V) -> (T, D, V), then back to the sample order (D, V, T).
-        hits = np.matmul(over_d.reshape(nd, nt, k_m).transpose(1, 0, 2).astype(float),
-                         over_s.reshape(nv, nt, k_m).transpose(1, 2, 0).astype(float))
-        risk = np.matmul(rd.reshape(nd, nt, k_m).transpose(1, 0, 2),
-                         rs.reshape(nv, nt, k_m).transpose(1, 2, 0))
-        short = self._short_of_stopping(s_u, ds_u, ext)  # (V, T, M)
-        unsafe = np.matmul(over_d[..., -1, :].transpose(1, 0, 2).astype(float),
-                           short.transpose(1, 2, 0).astype(float))  # (T, D, V)
-        collide = hits.transpose(1, 2, 0).ravel() > 0.5
-        unsafe = unsafe.transpose(1, 2, 0).ravel() > 0.5
-        return collide, unsafe, risk.transpose(1, 2, 0).ravel() * c.dt
-
-    def _short_of_stopping(self, s, ds, ext) -> np.ndarray:
-        """Whether a sample ends too close behind an agent ahead to stop behind it, (..., M).
-
-        The samples end after 3 s, but the output drives on at the end speed: an end state is safe
-        only if braking from it at the comfort limit b stops the ego a minimum gap s0 behind the
-        point where the agent would stop braking as hard from now on (a responsibility-sensitive
-        rule that does not trust the constant-velocity forecast of a braking lead):
-        s_end + front + v_end^2 / (2 b) + s0 <= s_agent + v_agent^2 / (2 b). The end of the mapped
-        road and red lights are agents at v = 0. Only agents that overlap laterally count (the
-        caller masks with the lateral overlap at the last step)."""
-        c, p = self.cfg, self._params
-        s_lo = ext[0]
-        b = -c.a_min
-        v_agent = np.maximum((s_lo[1] - s_lo[0]) / c.dt, 0.0) if s_lo.shape[0] > 1 else 0.0
-        agent_stop = s_lo[0] + v_agent**2 / (2.0 * b)  # (M,)
-        ahead = s_lo[0] > (s[..., 0] + p.front_length)[..., None]
-        ego_stop = s[..., -1] + p.front_length + np.maximum(ds[..., -1], 0.0) ** 2 / (2.0 * b) + c.min_gap
-        return ahead & (ego_stop[..., None] > agent_stop)
 
     def _stopping(self, s0: float, v0: float, d0: float, t: np.ndarray):
         """Emergency mode "stopping": the physical braking limit to a halt at the current offset."""
@@ -750,8 +414,8 @@ class FrenetixPlanner:
         return Trajectory(t=t0 + tau, x=xy[:, 0], y=xy[:, 1], heading=np.unwrap(hd), v=v_all)
 
     def reference_path(self) -> np.ndarray | None:
-        """The route path (P, 3) x, y, heading; None before the first plan."""
-        return None if self._path is None else self._poses
+        """The route path (P, 3) x, y, heading."""
+        return self._poses
 
 
 @register("frenetix")

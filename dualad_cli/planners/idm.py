@@ -50,6 +50,7 @@ from dualad_cli.planners.route import (
 )
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import STATIC_KINDS, AgentKind, Scenario, VehicleParams
+from dualad_cli.sim.engine import initial_ego_state
 from dualad_cli.sim.state import AgentsView, EgoState, Observation, Trajectory
 
 
@@ -512,7 +513,9 @@ def trajectory_on_path(path: Polyline, t0: float, dt: float, progress: list[floa
 
 
 class IDMPlanner:
-    """nuPlan's IDM planner (DualAD settings). Built per job; plans its route at the first call."""
+    """nuPlan's IDM planner (DualAD settings). Built per job and ready when built: the route, its
+    path and projector are made in the constructor from the log's ego at step 0 (the state of
+    the first observation of every rollout)."""
 
     name = "idm"
 
@@ -523,8 +526,8 @@ class IDMPlanner:
         self._scenario = scenario
         self._map = map_index
         self._params = scenario.ego.params
-        self._path: Polyline | None = None
         self.last_info: dict[str, float] = {}
+        self._initialise(initial_ego_state(scenario))
 
     # ------------------------------------------------------------------------ initialisation
     def _route(self, ego: EgoState, center: np.ndarray, footprint: shapely.Geometry) -> RoutePath:
@@ -580,8 +583,6 @@ class IDMPlanner:
     # ------------------------------------------------------------------------ planning
     def plan(self, obs: Observation, speed_cap: float = math.inf) -> Trajectory:
         ego, p = obs.ego, self._params
-        if self._path is None:
-            self._initialise(ego)
         cx, cy = ego.center(p)
         half_w, half_l = p.width / 2.0, p.length / 2.0
         polygon = self.options.gap == "polygon"
@@ -614,8 +615,8 @@ class IDMPlanner:
                                   prof.speed, speed_cap, p, interpolate_heading=True)
 
     def reference_path(self) -> np.ndarray | None:
-        """The route path (P, 3) x, y, heading of the lane centrelines; None before the first plan."""
-        return None if self._path is None else self._poses
+        """The route path (P, 3) x, y, heading of the lane centrelines."""
+        return self._poses
 
 
 @register("idm", options=IDMOptions)

@@ -66,6 +66,7 @@ from dualad_cli.planners.idm import (
 from dualad_cli.planners.route import ExactProjector, routable_roadblocks, straightest_successor
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import STATIC_KINDS, AgentKind, Scenario
+from dualad_cli.sim.engine import initial_ego_state
 from dualad_cli.sim.state import AgentsView, Observation, Trajectory
 
 
@@ -140,7 +141,8 @@ class LaneChain:
 
 
 class LatticeIDMPlanner:
-    """DualAD's Lattice-IDM planner. Built per job; the lane chains are cached per start lane."""
+    """DualAD's Lattice-IDM planner. Built per job; the lane chains are cached per start lane,
+    those under the ego at step 0 built in the constructor."""
 
     name = "lattice-idm"
 
@@ -169,6 +171,11 @@ class LatticeIDMPlanner:
         #: Route connectors whose entry the ego's front has passed: a red light there is ignored.
         self._entered_red: set[int] = set()
         self.last_info: dict[str, float] = {}
+        # Ready when built: the lane chains of the start lanes under the log's ego at step 0
+        # (the first observation of every rollout); later start lanes are added as reached.
+        ego0 = initial_ego_state(scenario)
+        for start in self._start_lanes(np.array([ego0.x, ego0.y]))[0]:
+            self._chains_from(start)
 
     # ------------------------------------------------------------------------ lane chains
     def _search(self, lane: int, depth: float, visited: tuple[int, ...]) -> list[tuple[int, ...]]:

@@ -213,9 +213,7 @@ def test_plan_is_seventeen_rear_axle_states_along_the_lane():
 def test_reference_path_is_the_followed_route():
     scene = connector_road_scenario(None)
     planner = idm(scene)
-    assert planner.reference_path() is None
-    planner.plan(first_observation(scene))
-    path = planner.reference_path()
+    path = planner.reference_path()  # ready when built: no plan() needed
     assert path.shape[1] == 3
     # nuPlan's create_path_from_se2 drops the route's last baseline vertex.
     second_last = [l for l in scene.map.lanes if l.id == "out"][0].centerline[-2, 0]

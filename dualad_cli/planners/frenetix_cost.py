@@ -1,0 +1,193 @@
+"""Cost of the Frenetix-style samples and their checks against predicted agents.
+
+Agents are predicted at constant velocity (static objects stand) and become Frenet boxes per
+time step (``predicted_boxes``). A sample collides when its ego rectangle [s - rear, s + front] x
+[d - width/2, d + width/2] (rear axle at s, d) overlaps a box at some step; it is not safe when
+its end state cannot stop behind a box ahead (``short_of_stopping``). Its collision risk is the
+time integral of sum over agents of exp(-(gap_s / sigma_s)^2 - (gap_d / sigma_d)^2), the spreads
+growing with the prediction time; ``sample_cost`` adds the Frenetix cost.yaml terms (jerks,
+velocity offset, distance to the path, prediction).
+
+Shapes: sample n uses longitudinal row ``lon[n]`` of ``s``, ``ds`` (V*T, K) and lateral row
+``lat[n]`` of ``d`` ((D*T, K) when separable, (N, K) in the low-velocity mode); M agents.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Callable
+
+import numpy as np
+
+from dualad_cli.geometry import box_corners
+from dualad_cli.planners.frenet_sampling import third_difference
+from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, VehicleParams
+from dualad_cli.sim.state import AgentsView
+
+if TYPE_CHECKING:
+    from dualad_cli.planners.frenetix import FrenetixConfig
+
+#: Frenet extents (s_lo, s_hi, d_lo, d_hi) of M boxes at K steps, (K, M) each.
+Extents = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+_IS_AGENT = np.zeros(max(int(k) for k in AgentKind) + 1, bool)
+_IS_AGENT[[int(k) for k in AGENT_KINDS]] = True
+
+
+def predicted_boxes(agents: AgentsView, center: tuple[float, float], s: np.ndarray, d: np.ndarray,
+                    t: np.ndarray, project: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                    walls: Extents | None, cfg: "FrenetixConfig", params: VehicleParams
+                    ) -> Extents | None:
+    """Predicted agents as Frenet boxes per time step, (K, M) each, followed by the ``walls``
+    (red connectors, end of road); only agents that come within reach of some sample are kept
+    (None if nothing is left).
+
+    Constant velocity: each box is translated by its velocity (static objects stand); its
+    corners (K, M, 4) are projected onto the path with ``project`` (points (Q, 2) -> s, d (Q,),
+    NaN outside its band) and bounded in (s, d)."""
+    c, p, a = cfg, params, agents
+    cx, cy = center
+    near = np.flatnonzero(np.hypot(a.x - cx, a.y - cy) < c.agent_radius) if len(a) else np.zeros(0, int)
+    if near.size == 0:
+        return walls
+    kind = a.kind[near].astype(int)
+    vx = np.where(_IS_AGENT[kind], a.vx[near], 0.0)
+    vy = np.where(_IS_AGENT[kind], a.vy[near], 0.0)
+    px = a.x[near][None] + vx[None] * t[:, None]  # (K, M)
+    py = a.y[near][None] + vy[None] * t[:, None]
+    corners = box_corners(px, py, a.heading[near][None], a.length[near][None], a.width[near][None])
+    cs, cd = project(corners.reshape(-1, 2))
+    cs, cd = cs.reshape(corners.shape[:3]), cd.reshape(corners.shape[:3])  # (K, M, 4)
+    # Boxes outside the projector's band are far from every sample: drop them.
+    far = ~np.isfinite(cd).all(-1)
+    s_lo, s_hi = cs.min(-1), cs.max(-1)
+    d_lo, d_hi = cd.min(-1), cd.max(-1)
+    s_lo[far], s_hi[far] = np.inf, np.inf
+    # The samples' Frenet envelope widened by three spreads: agents that never enter it add
+    # neither collisions nor risk.
+    reach_s = 3.0 * (c.risk_sigma_s + c.risk_sigma_s_rate * t[-1])
+    reach_d = 3.0 * (c.risk_sigma_d + c.risk_sigma_d_rate * t[-1])
+    env_s = (s.min() - p.rear_length - reach_s, s.max() + p.front_length + reach_s)
+    env_d = (d.min() - p.width / 2.0 - reach_d, d.max() + p.width / 2.0 + reach_d)
+    keep = np.any((s_hi >= env_s[0]) & (s_lo <= env_s[1]) & (d_hi >= env_d[0])
+                  & (d_lo <= env_d[1]), 0)
+    ext = (s_lo[:, keep], s_hi[:, keep], d_lo[:, keep], d_hi[:, keep])
+    if walls is not None:
+        ext = tuple(np.concatenate([e, r], 1) for e, r in zip(ext, walls))
+    return ext if ext[0].shape[1] else None
+
+
+def axis_gaps(x, lo, hi, ahead: float, behind: float, sigma):
+    """Overlap flags and risk factors along one Frenet axis, shapes (..., K, M).
+
+    ``x`` (..., K): the ego's reference coordinate, its rectangle [x - behind, x + ahead];
+    ``lo``, ``hi`` (K, M): the agents' extents; ``sigma`` (K, 1): the risk spread. Returns
+    (gap <= 0, exp(-(gap / sigma)^2)), the exponent clipped: far agents give a tiny constant
+    without slow denormal arithmetic; no risk (None) when ``sigma`` is None."""
+    gap = np.maximum(np.maximum(lo - (x + ahead)[..., None], (x - behind)[..., None] - hi), 0.0)
+    return gap <= 0.0, None if sigma is None else np.exp(-np.minimum((gap / sigma) ** 2, 50.0))
+
+
+def _sigma_s(t: np.ndarray, c: "FrenetixConfig") -> np.ndarray:
+    return (c.risk_sigma_s + c.risk_sigma_s_rate * t)[:, None]
+
+
+def _sigma_d(t: np.ndarray, c: "FrenetixConfig") -> np.ndarray:
+    return (c.risk_sigma_d + c.risk_sigma_d_rate * t)[:, None]
+
+
+def frenet_gaps(s, d, ext: Extents, t, cfg: "FrenetixConfig", params: VehicleParams):
+    """Longitudinal and lateral gap factors of samples to agents, shapes (..., K, M).
+
+    ``s``, ``d`` (..., K): rear-axle progress and offset. Returns (overlap_s, overlap_d,
+    risk_s, risk_d): whether the ego rectangle overlaps an agent's extent along s (along d)
+    and exp(-(gap / sigma)^2) per direction (the risk factorises over s and d)."""
+    p = params
+    s_lo, s_hi, d_lo, d_hi = ext
+    over_s, risk_s = axis_gaps(s, s_lo, s_hi, p.front_length, p.rear_length, _sigma_s(t, cfg))
+    over_d, risk_d = axis_gaps(d, d_lo, d_hi, p.width / 2.0, p.width / 2.0, _sigma_d(t, cfg))
+    return over_s, over_d, risk_s, risk_d
+
+
+def short_of_stopping(s, ds, ext: Extents, cfg: "FrenetixConfig", params: VehicleParams) -> np.ndarray:
+    """Whether a sample ends too close behind an agent ahead to stop behind it, (..., M).
+
+    The samples end after 3 s, but the output drives on at the end speed: an end state is safe
+    only if braking from it at the comfort limit b stops the ego a minimum gap s0 behind the
+    point where the agent would stop braking as hard from now on (a responsibility-sensitive
+    rule that does not trust the constant-velocity forecast of a braking lead):
+    s_end + front + v_end^2 / (2 b) + s0 <= s_agent + v_agent^2 / (2 b). The end of the mapped
+    road and red lights are agents at v = 0. Only agents that overlap laterally count (the
+    caller masks with the lateral overlap at the last step)."""
+    c, p = cfg, params
+    s_lo = ext[0]
+    b = -c.a_min
+    v_agent = np.maximum((s_lo[1] - s_lo[0]) / c.dt, 0.0) if s_lo.shape[0] > 1 else 0.0
+    agent_stop = s_lo[0] + v_agent**2 / (2.0 * b)  # (M,)
+    ahead = s_lo[0] > (s[..., 0] + p.front_length)[..., None]
+    ego_stop = s[..., -1] + p.front_length + np.maximum(ds[..., -1], 0.0) ** 2 / (2.0 * b) + c.min_gap
+    return ahead & (ego_stop[..., None] > agent_stop)
+
+
+def prediction(s, ds, d, lon: np.ndarray, t, ext: Extents | None, feasible: np.ndarray,
+               cfg: "FrenetixConfig", params: VehicleParams):
+    """Collision flags (N,), terminal-safety flags (N,) and risk (N,) against the boxes ``ext``.
+
+    The longitudinal gaps are computed once per s profile. When d is separable too ((D*T, K):
+    sample n = (i_d * V + i_v) * T + i_t), the lateral gaps are computed once per d profile and
+    combined by one matrix product per horizon, whose sum over time steps and agents is exactly
+    what the risk and the collision count need. Otherwise (d is (N, K)) the risk is computed
+    only for ``feasible`` samples (no other is chosen; the rest get 0), the collision flags for
+    all (a diagnostic counts them)."""
+    c, p = cfg, params
+    n = lon.size
+    if ext is None:
+        return np.zeros(n, bool), np.zeros(n, bool), np.zeros(n)
+    nd, nv, nt = c.num_d, c.num_v, c.num_t
+    if d.shape[0] == n:
+        over_s, rs = axis_gaps(s, ext[0], ext[1], p.front_length, p.rear_length, _sigma_s(t, c))
+        f = np.flatnonzero(feasible)
+        # Lateral overlap flags of all samples (gap <= 0: both differences are <= 0): for the
+        # collisions only at the (time step, agent) pairs that some longitudinal profile
+        # overlaps, for the terminal safety at the last step; the risk factors of feasible
+        # samples only.
+        half = p.width / 2.0
+        k_i, m_i = np.nonzero(over_s.any(0))  # (P,) pairs
+        d_k = d[:, k_i]  # (N, P)
+        over_d = (ext[2][k_i, m_i] <= d_k + half) & (d_k - half <= ext[3][k_i, m_i])
+        collide = np.any(over_s[:, k_i, m_i][lon] & over_d, 1)
+        d_end = d[:, -1:]
+        over_end = (ext[2][-1] <= d_end + half) & (d_end - half <= ext[3][-1])  # (N, M)
+        unsafe = np.any(over_end & short_of_stopping(s, ds, ext, c, p)[lon], 1)
+        risk = np.zeros(n)
+        if f.size:
+            _, rd = axis_gaps(d[f], ext[2], ext[3], p.width / 2.0, p.width / 2.0, _sigma_d(t, c))
+            risk[f] = (rs[lon[f]] * rd).sum((1, 2)) * c.dt
+        return collide, unsafe, risk
+    s_u = s.reshape(nv, nt, -1)  # (V, T, K)
+    ds_u = ds.reshape(nv, nt, -1)
+    d_u = d.reshape(nd, nt, -1)  # (D, T, K)
+    over_s, over_d, rs, rd = frenet_gaps(s_u, d_u, ext, t, c, p)
+    k_m = over_s.shape[-2] * over_s.shape[-1]
+    # (T, D, K*M) @ (T, K*M, V) -> (T, D, V), then back to the sample order (D, V, T).
+    hits = np.matmul(over_d.reshape(nd, nt, k_m).transpose(1, 0, 2).astype(float),
+                     over_s.reshape(nv, nt, k_m).transpose(1, 2, 0).astype(float))
+    risk = np.matmul(rd.reshape(nd, nt, k_m).transpose(1, 0, 2),
+                     rs.reshape(nv, nt, k_m).transpose(1, 2, 0))
+    short = short_of_stopping(s_u, ds_u, ext, c, p)  # (V, T, M)
+    unsafe = np.matmul(over_d[..., -1, :].transpose(1, 0, 2).astype(float),
+                       short.transpose(1, 2, 0).astype(float))  # (T, D, V)
+    collide = hits.transpose(1, 2, 0).ravel() > 0.5
+    unsafe = unsafe.transpose(1, 2, 0).ravel() > 0.5
+    return collide, unsafe, risk.transpose(1, 2, 0).ravel() * c.dt
+
+
+def sample_cost(s, ds, d, lon: np.ndarray, lat: np.ndarray, risk: np.ndarray, v_des: float,
+                cfg: "FrenetixConfig") -> np.ndarray:
+    """Cost (N,): Frenetix cost.yaml terms, each a time integral over the horizon, computed per
+    profile and combined per sample in the order of the cost formula."""
+    c, dt = cfg, cfg.dt
+    jerk_d = c.w_lateral_jerk * np.sum(third_difference(d, dt) ** 2, 1) * dt
+    jerk_s = c.w_longitudinal_jerk * np.sum(third_difference(s, dt) ** 2, 1) * dt
+    v_off = c.w_velocity_offset * np.sum((ds - v_des) ** 2, 1) * dt
+    dist = c.w_distance_to_reference * np.sum(np.abs(d), 1) * dt
+    return jerk_d[lat] + jerk_s[lon] + v_off[lon] + dist[lat] + c.w_prediction * risk

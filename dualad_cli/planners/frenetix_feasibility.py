@@ -1,0 +1,232 @@
+"""Feasibility of the Frenetix-style samples: what the road and the vehicle allow.
+
+Built once per job from the route path (``lateral_extent``, ``direction_extent``,
+``curve_speed_profile``, ``DrivableRaster``, bundled in ``RoadCheck``) and evaluated every step on
+the samples: the longitudinal limits per profile (``longitudinal_feasible``), the Cartesian speed,
+curvature and yaw rate of the poses (``cartesian_feasible``), and the box corners on the drivable
+raster with the centre out of oncoming lanes (``RoadCheck.bad_steps``). Shapes: P path vertices,
+L samples, K time steps; SI units, headings in rad.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+import shapely
+
+from dualad_cli.geometry import Polyline
+from dualad_cli.scenario.map_index import MapIndex
+from dualad_cli.scenario.model import VehicleParams
+
+if TYPE_CHECKING:
+    from dualad_cli.planners.frenetix import FrenetixConfig
+
+
+def lateral_extent(path: Polyline, drivable: shapely.Geometry, step: float, reach: float) -> np.ndarray:
+    """Drivable lateral interval [d_right, d_left] (m) at every path vertex, shape (P, 2).
+
+    Probes offsets -reach .. reach every ``step`` along each vertex's normal (one vectorised
+    ``contains_xy``) and keeps the contiguous run around d = 0 (the path itself counts as drivable).
+    """
+    offs = np.arange(-reach, reach + 1e-9, step)
+    normal = np.stack([-np.sin(path.heading), np.cos(path.heading)], -1)
+    pts = path.xy[:, None, :] + offs[None, :, None] * normal[:, None, :]
+    inside = shapely.contains_xy(drivable, pts[..., 0], pts[..., 1])
+    zero = int(np.argmin(np.abs(offs)))
+    inside[:, zero] = True
+    # Walk outwards from d = 0: the first outside probe on each side ends the run.
+    right = inside[:, :zero + 1][:, ::-1]
+    left = inside[:, zero:]
+    n_r = np.where(right.all(1), right.shape[1], np.argmin(right, 1))
+    n_l = np.where(left.all(1), left.shape[1], np.argmin(left, 1))
+    return np.stack([offs[zero - n_r + 1], offs[zero + n_l - 1]], -1)
+
+
+def _contiguous_run(inside: np.ndarray, offs: np.ndarray) -> np.ndarray:
+    """[d_lo, d_hi] (P, 2) of the run of True probes (P, O) around offset 0 (forced True)."""
+    zero = int(np.argmin(np.abs(offs)))
+    inside = inside.copy()
+    inside[:, zero] = True
+    right = inside[:, :zero + 1][:, ::-1]
+    left = inside[:, zero:]
+    n_r = np.where(right.all(1), right.shape[1], np.argmin(right, 1))
+    n_l = np.where(left.all(1), left.shape[1], np.argmin(left, 1))
+    return np.stack([offs[zero - n_r + 1], offs[zero + n_l - 1]], -1)
+
+
+def direction_extent(path: Polyline, map_index: MapIndex, step: float, reach: float,
+                     max_deviation: float, max_connector_deviation: float | None = None) -> np.ndarray:
+    """Lateral interval [d_right, d_left] (m) at every path vertex, shape (P, 2), in which no
+    oncoming lane lies.
+
+    A probe on a vertex's normal is oncoming when it lies in some lane and every lane containing
+    it runs more than ``max_deviation`` off the path's heading there (on a wide road surface the
+    drivable area alone would let a sample offset into the lanes of the other direction). Probes
+    in no lane are fine here (the drivable-area check judges them). One spatial-index query and
+    one vectorised baseline projection for all probes; built once per job.
+    """
+    if max_connector_deviation is None:
+        max_connector_deviation = max_deviation
+    offs = np.arange(-reach, reach + 1e-9, step)
+    normal = np.stack([-np.sin(path.heading), np.cos(path.heading)], -1)
+    pts = (path.xy[:, None, :] + offs[None, :, None] * normal[:, None, :]).reshape(-1, 2)
+    hdg = np.repeat(path.heading, offs.size)
+    points = shapely.points(pts)
+    hit_pt, hit_lane = map_index.points_within_lanes(points)
+    in_lane = np.zeros(len(pts), bool)
+    agrees = np.zeros(len(pts), bool)
+    if hit_pt.size:
+        lines = np.array([b.linestring() for b in map_index.baselines], dtype=object)[hit_lane]
+        at = shapely.line_locate_point(lines, points[hit_pt])
+        # The lane's direction at the probe: the chord over half a metre ahead (behind at its end).
+        length = shapely.length(lines)
+        a = np.minimum(at, np.maximum(length - 0.5, 0.0))
+        p0 = shapely.get_coordinates(shapely.line_interpolate_point(lines, a))
+        p1 = shapely.get_coordinates(shapely.line_interpolate_point(lines, a + 0.5))
+        lane_hd = np.arctan2(p1[:, 1] - p0[:, 1], p1[:, 0] - p0[:, 0])
+        dev = np.abs(np.remainder(lane_hd - hdg[hit_pt] + math.pi, 2.0 * math.pi) - math.pi)
+        # Connectors cross each other inside intersections: a connector makes a probe oncoming
+        # only when it runs against the path (beyond max_connector_deviation), a lane proper
+        # already beyond max_deviation; any agreeing lane or connector containing it clears it.
+        conn = map_index.is_connector[hit_lane]
+        against = np.where(conn, dev > max_connector_deviation, dev > max_deviation)
+        in_lane[hit_pt[against]] = True
+        agrees[hit_pt[dev <= max_deviation]] = True
+    ok = (~in_lane | agrees).reshape(len(path.xy), offs.size)
+    return _contiguous_run(ok, offs)
+
+
+def curve_speed_profile(path: Polyline, cfg: "FrenetixConfig") -> np.ndarray:
+    """Highest speed (m/s) at every path vertex, shape (P,), from which the ego can slow at
+    ``curve_decel`` to the curve speed of every vertex ahead.
+
+    The samples only look 3 s ahead and the yaw-rate feasibility then leaves only those that
+    drift to the outside of a turn taken too fast; anticipating the curve keeps them on it.
+    v_c(s) = min(sqrt(a_lat / kappa), omega_max / kappa); the profile is
+    v(s)^2 = min over s' >= s of v_c(s')^2 + 2 b (s' - s), a reversed running minimum.
+    """
+    hd = np.unwrap(path.heading)
+    kappa = np.abs(np.gradient(hd, path.s)) if len(hd) > 1 else np.zeros(len(hd))
+    spacing = float(np.mean(np.diff(path.s))) if len(hd) > 1 else 1.0
+    win = max(1, int(round(cfg.curvature_window / max(spacing, 1e-6))))
+    kappa = np.convolve(kappa, np.ones(win) / win, mode="same")
+    kappa = np.maximum(kappa, 1e-9)
+    v_c = np.minimum(np.sqrt(cfg.curve_lat_accel / kappa), cfg.max_yaw_rate / kappa)
+    reach = v_c**2 + 2.0 * cfg.curve_decel * path.s
+    return np.sqrt(np.maximum(np.minimum.accumulate(reach[::-1])[::-1] - 2.0 * cfg.curve_decel * path.s, 0.0))
+
+
+class DrivableRaster:
+    """Occupancy raster of the drivable area in the band around a path, for O(1) look-ups of
+    many points per call (one vectorised ``contains_xy`` at build; cells off the band are
+    not drivable: no sample reaches them).
+
+    Cells are labelled around every path vertex over the band's width (the union of the
+    vertices' squares covers the band of a path resampled at about ``cell`` .. 1 m spacing)."""
+
+    def __init__(self, path: Polyline, drivable: shapely.Geometry, band: float, cell: float):
+        xy = path.xy
+        lo = xy.min(0) - band - cell
+        hi = xy.max(0) + band + cell
+        shape = np.ceil((hi - lo) / cell).astype(np.int64) + 1
+        # Coarsen on huge boxes so that the grid's memory stays bounded (16 M cells).
+        while np.prod(shape) > 16_000_000:
+            cell *= 2.0
+            shape = np.ceil((hi - lo) / cell).astype(np.int64) + 1
+        self._origin, self._cell, self._shape = lo, cell, shape
+        spacing = float(np.max(np.diff(path.s))) if len(xy) > 1 else cell
+        r = int(np.ceil(max(band, spacing) / cell))
+        base = np.floor((xy - lo) / cell).astype(np.int64)
+        off = np.arange(-r, r + 1)
+        ix = (base[:, 0, None, None] + off[None, :, None]).clip(0, shape[0] - 1)
+        iy = (base[:, 1, None, None] + off[None, None, :]).clip(0, shape[1] - 1)
+        ix, iy = np.broadcast_arrays(ix, iy)
+        flat = np.unique(ix.ravel() * shape[1] + iy.ravel())
+        cx, cy = np.divmod(flat, shape[1])
+        centres = lo + (np.column_stack([cx, cy]) + 0.5) * cell
+        grid = np.zeros(tuple(shape), bool)
+        grid[cx, cy] = shapely.contains_xy(drivable, centres[:, 0], centres[:, 1])
+        self._grid = grid
+
+    def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Whether points lie on drivable cells; shapes broadcast, out-of-box points are not."""
+        ix = np.floor((x - self._origin[0]) / self._cell).astype(np.int64)
+        iy = np.floor((y - self._origin[1]) / self._cell).astype(np.int64)
+        inside = (ix >= 0) & (iy >= 0) & (ix < self._shape[0]) & (iy < self._shape[1])
+        return inside & self._grid[np.clip(ix, 0, self._shape[0] - 1), np.clip(iy, 0, self._shape[1] - 1)]
+
+
+def longitudinal_feasible(ds: np.ndarray, dds: np.ndarray, cfg: "FrenetixConfig") -> np.ndarray:
+    """Per longitudinal profile (V*T,) of s'(t), s''(t) (V*T, K): acceleration within the comfort
+    bounds (and the physical limit above the switching speed), no reversing."""
+    c = cfg
+    a_up = np.minimum(c.a_max, c.physical_a_max * np.minimum(1.0, c.v_switch / np.maximum(ds, 1e-3)))
+    return (np.all((dds <= a_up + 1e-9) & (dds >= c.a_min - 1e-9), 1)
+            & np.all(ds >= -1e-6, 1))
+
+
+def cartesian_feasible(xy: np.ndarray, cfg: "FrenetixConfig", wheelbase: float
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Speed (L, K-1) m/s, heading (L, K-1) rad of each step and feasibility (L,) of the
+    rear-axle poses ``xy`` (L, K, 2) every ``cfg.dt``: path curvature within the bicycle's
+    steering limit and yaw rate within the comfort bound, by finite differences of the poses
+    (exact enough at 0.1 s and robust to the path's own curvature)."""
+    c, dt = cfg, cfg.dt
+    step = np.diff(xy, axis=1)  # (L, K-1, 2)
+    speed = np.hypot(step[..., 0], step[..., 1]) / dt
+    heading = np.arctan2(step[..., 1], step[..., 0])
+    yaw_rate = np.remainder(np.diff(heading, axis=1) + math.pi, 2.0 * math.pi) - math.pi
+    yaw_rate /= dt
+    moving = (speed[:, 1:] > 0.5) & (speed[:, :-1] > 0.5)  # headings of standing steps are noise
+    kappa = np.where(moving, yaw_rate / np.maximum(speed[:, 1:], 1e-3), 0.0)
+    kappa_max = math.tan(c.max_steering) / wheelbase
+    ok = (np.all(np.abs(kappa) <= kappa_max, 1)
+          & np.all(~moving | (np.abs(yaw_rate) <= c.max_yaw_rate), 1))
+    return speed, heading, ok
+
+
+class RoadCheck:
+    """The road around the route path, built once per job: drivable raster, oncoming-lane
+    extents, curve speeds. ``bad_steps`` judges samples' poses against it."""
+
+    def __init__(self, path: Polyline, unwrapped: np.ndarray, map_index: MapIndex,
+                 params: VehicleParams, cfg: "FrenetixConfig"):
+        c, p = cfg, params
+        self._path, self._unwrapped, self._params = path, unwrapped, params
+        self.extent = lateral_extent(path, map_index.drivable_area, c.extent_step, c.extent_reach)
+        # The end vertices lie on the drivable area's boundary; they take their neighbours' extent.
+        self.extent[0], self.extent[-1] = self.extent[1], self.extent[-2]
+        self.direction = direction_extent(path, map_index, c.direction_step,
+                                          max(abs(c.d_min), c.d_max) + c.direction_margin,
+                                          c.max_direction_deviation, c.max_connector_deviation)
+        self.curve_speed = curve_speed_profile(path, c)
+        # The band every sampled box corner can reach: the largest offset plus the box's
+        # farthest corner from the rear axle.
+        corner_reach = math.hypot(max(p.front_length, p.rear_length), p.width / 2.0)
+        self.road = DrivableRaster(path, map_index.drivable_area,
+                                   max(abs(c.d_min), c.d_max) + corner_reach + 1.0, c.drivable_cell)
+
+    def bad_steps(self, pts: np.ndarray, speed: np.ndarray, heading: np.ndarray, s: np.ndarray,
+                  d: np.ndarray, ks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Off-road and wrong-way flags (F, k) of F samples at the checked steps ``ks`` (k,).
+
+        ``pts`` (F, k, 2): the rear axles at those steps; ``speed``, ``heading`` (F, K-1) of the
+        steps (``cartesian_feasible``); ``s``, ``d`` (F, K) the Frenet profiles. Each checked
+        pose takes the heading of the step leading to it, the path's where standing; its box
+        corners must lie on drivable cells and its centre out of oncoming lanes."""
+        p, ps = self._params, self._path.s
+        ang = np.where(speed[:, ks - 1] > 0.5, heading[:, ks - 1],
+                       np.interp(s[:, ks], ps, self._unwrapped))
+        cos, sin = np.cos(ang)[..., None], np.sin(ang)[..., None]
+        lon_c = np.array([p.front_length, -p.rear_length, -p.rear_length, p.front_length])
+        lat_c = np.array([p.width, p.width, -p.width, -p.width]) / 2.0
+        cx = pts[..., 0:1] + lon_c * cos - lat_c * sin
+        cy = pts[..., 1:2] + lon_c * sin + lat_c * cos
+        off_road = (~self.road.contains(cx, cy)).any(-1)  # (F, k)
+        sc = s[:, ks] + p.rear_axle_to_center
+        lo = np.interp(sc, ps, self.direction[:, 0])
+        hi = np.interp(sc, ps, self.direction[:, 1])
+        wrong_way = (d[:, ks] < lo - 1e-6) | (d[:, ks] > hi + 1e-6)
+        return off_road, wrong_way
