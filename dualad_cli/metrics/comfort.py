@@ -11,8 +11,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import warnings
+from functools import lru_cache
+
 import numpy as np
-from scipy.signal import savgol_filter
+from scipy.linalg import lstsq
+from scipy.ndimage import convolve1d
+from scipy.signal import savgol_coeffs
 
 from dualad_cli.geometry import unwrap_angle
 from dualad_cli.metrics.config import ScoreConfig
@@ -25,13 +30,77 @@ NAME = "ego_is_comfortable"
 COMFORT_SIGNALS = ("lon_accel", "lat_accel", "jerk", "lon_jerk", "yaw_accel", "yaw_rate")
 
 
+@lru_cache(maxsize=32)
+def _coefficients(window: int, poly: int, deriv: int, delta: float) -> np.ndarray:
+    c = savgol_coeffs(window, poly, deriv=deriv, delta=delta)
+    c.setflags(write=False)
+    return c
+
+
+@lru_cache(maxsize=32)
+def _edge_design(window: int, poly: int) -> tuple[np.ndarray, np.ndarray]:
+    """scipy polyfit's scaled Vandermonde matrix (window, poly + 1) of 0 .. window - 1 and its
+    column scales: they depend only on the window and the order."""
+    t = np.arange(0, window, dtype=float)
+    powers = np.flip(np.arange(poly + 1, dtype=float))
+    lhs = t[:, None] ** powers[None, :]
+    scale = np.sqrt(np.sum(lhs * lhs, axis=0))
+    lhs /= scale
+    lhs.setflags(write=False)
+    scale.setflags(write=False)
+    return lhs, scale
+
+
+def _fit_edge(x: np.ndarray, start: int, stop: int, i_start: int, i_stop: int, poly: int,
+              deriv: int, delta: float, y: np.ndarray) -> None:
+    """scipy's ``_fit_edge`` for a 1-D series, step by step: the polynomial fitted to
+    x[start:stop] (scipy's polyfit: the same least-squares solve, ``scipy.linalg.lstsq`` with
+    rcond = window * eps), differentiated ``deriv`` times and evaluated (Horner) at
+    i_start .. i_stop - 1, written into ``y``."""
+    w = stop - start
+    lhs, scale = _edge_design(w, poly)
+    c, _, rank, _ = lstsq(lhs, x[start:stop].reshape(w, 1), cond=w * np.finfo(float).eps)
+    c = (c.T / scale).T
+    if rank != poly + 1:
+        warnings.warn("Polyfit may be poorly conditioned", np.exceptions.RankWarning, stacklevel=2)
+    if deriv > 0:  # scipy's _polyder
+        n = c.shape[0]
+        if n <= deriv:
+            c = np.zeros_like(c[:1])
+        else:
+            c = c[:-deriv].copy()
+            for k in range(deriv):
+                c *= np.arange(n - k - 1, deriv - k - 1, -1, dtype=c.dtype).reshape(n - deriv, 1)
+    u = np.arange(i_start - start, i_stop - start, dtype=c.dtype).reshape(-1, 1)
+    v = np.zeros_like(u)
+    for j in range(c.shape[0]):  # scipy's polyval
+        v = v * u + c[j]
+    y[i_start:i_stop] = (v / (delta ** deriv)).reshape(-1)
+
+
+def savgol_interp(x: np.ndarray, window: int, poly: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
+    """scipy's ``savgol_filter(x, window, poly, deriv, delta, mode="interp")`` of a 1-D series,
+    bit for bit (tests compare them), without its per-call overhead: the filter coefficients
+    and the edge fits' design matrices are cached (they depend only on the arguments), the
+    interior is the same convolution and the edges the same least-squares fits."""
+    x = np.asarray(x, dtype=float)
+    n = x.shape[-1]
+    if window > n:
+        raise ValueError("If mode is 'interp', window_length must be less than or equal to the size of x.")
+    y = convolve1d(x, _coefficients(window, poly, deriv, float(delta)), axis=-1, mode="constant")
+    half = window // 2
+    _fit_edge(x, 0, window, 0, half, poly, deriv, delta, y)
+    _fit_edge(x, n - window, n, n - half, n, poly, deriv, delta, y)
+    return y
+
+
 def smooth(series: np.ndarray, cfg: ScoreConfig) -> np.ndarray | None:
     """nuPlan's accel(): SG smoothing, window min(8, n), poly 2, mode interp, 8 decimals.
     None when the series is too short for the polynomial."""
     w = min(cfg.accel_window, series.size)
     if w <= cfg.accel_poly:
         return None
-    return np.round(savgol_filter(series, w, cfg.accel_poly, mode="interp"), cfg.comfort_round_decimals)
+    return np.round(savgol_interp(series, w, cfg.accel_poly), cfg.comfort_round_decimals)
 
 
 def derivative(y: np.ndarray | None, t: np.ndarray, window: int, poly: int, order: int) -> np.ndarray | None:
@@ -41,7 +110,7 @@ def derivative(y: np.ndarray | None, t: np.ndarray, window: int, poly: int, orde
     w = min(window, y.size)
     if w <= poly or y.size < 2:
         return None
-    return savgol_filter(y, w, poly, deriv=order, delta=float(np.mean(np.diff(t))), mode="interp")
+    return savgol_interp(y, w, poly, order, float(np.mean(np.diff(t))))
 
 
 def center_acceleration(ego: EgoHistory, d: float, cfg: ScoreConfig) -> tuple[np.ndarray, np.ndarray]:

@@ -8,9 +8,9 @@ entry; progress is 0 on a new lane (nuPlan resets there) or off-lane. The worst 
 from __future__ import annotations
 
 import numpy as np
-import shapely
 
 from dualad_cli.metrics.context import MetricContext, MetricResult
+from dualad_cli.metrics.locate import locate_on_line
 
 NAME = "driving_direction_compliance"
 
@@ -32,8 +32,7 @@ def lane_progress(ctx: MetricContext) -> np.ndarray:
     arc = np.zeros(s_count)
     for lane in np.unique(first[first >= 0]):  # one batched projection per lane
         rows = np.flatnonzero(first == lane)
-        line = ctx.map_index.baselines[lane].linestring()
-        arc[rows] = shapely.line_locate_point(line, shapely.points(ctx.ego.center_xy[rows]))
+        arc[rows] = locate_on_line(ctx.map_index.baselines[lane].xy, ctx.ego.center_xy[rows])
     p = np.zeros(s_count)
     prev_id = first[0]
     s_prev: float | None = None

@@ -19,6 +19,7 @@ from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.metrics.config import ScoreConfig
 from dualad_cli.metrics.context import MetricContext, MetricResult
 from dualad_cli.metrics.lanes import LaneGraph, route_entries, simplify_route
+from dualad_cli.metrics.locate import locate_on_line
 
 NAME = "ego_progress_along_expert_route"
 MAKING_PROGRESS = "ego_is_making_progress"
@@ -55,14 +56,18 @@ def expert_chain(mi: MapIndex, expert_xy: np.ndarray, cfg: ScoreConfig) -> Route
 
 
 def _proj(line: Polyline, xy: np.ndarray) -> np.ndarray:
-    """Arc length of the closest baseline point (shapely's project, as nuPlan), (M,) m."""
-    return shapely.line_locate_point(line.linestring(), shapely.points(np.asarray(xy, float).reshape(-1, 2)))
+    """Arc length of the closest baseline point (shapely's project, as nuPlan, bit for bit),
+    (M,) m."""
+    return locate_on_line(line.xy, xy)
 
 
 def walk_progress(chain: RouteChain, xy: np.ndarray) -> np.ndarray:
     """Per-pose progress (M,) in m of poses (M, 2) along the chain (nuPlan's walker)."""
     m, n = xy.shape[0], len(chain.polygons)
     pts = shapely.points(xy)
+    # Prepared roadblocks (in place, kept by the map index): the same exact predicate, without
+    # a walk over every vertex of the polygon for every pose.
+    shapely.prepare(list(chain.polygons))
     inside = np.array([shapely.contains(p, pts) for p in chain.polygons]).reshape(n, m)
     proj = np.array([_proj(b, xy) for b in chain.baselines]).reshape(n, m)
     prog = np.zeros(m)

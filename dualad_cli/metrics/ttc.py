@@ -13,8 +13,9 @@ import shapely
 
 from dualad_cli.geometry import box_corners
 from dualad_cli.metrics.boxes import circles_may_touch, overlap, overlap_offsets
-from dualad_cli.metrics.collisions import agent_speed, relative_angle
+from dualad_cli.metrics.collisions import relative_angle
 from dualad_cli.metrics.context import MetricContext, MetricResult
+from dualad_cli.scenario.model import AGENT_KINDS
 
 NAME = "time_to_collision_within_bound"
 
@@ -33,16 +34,17 @@ def ttc_series(ctx: MetricContext) -> np.ndarray:
         first_hit[ev.agent] = ev.step
         k_idx = np.arange(steps)
         excluded = first_hit[None, :] <= k_idx[:, None]
-        axy = np.stack([a.x[:steps], a.y[:steps]], -1)  # (S, N, 2)
-        theta = relative_angle(ego.rear_xy[:steps, None], ego.heading[:steps, None], axy)
         in_inter = shapely.contains(ctx.map_index.intersection_area,
                                     shapely.points(ego.rear_xy[:steps]))
         wide = (~ctx.lanes.in_lane[:steps]) | in_inter
-        kept = (a.valid[:steps] & ~excluded
-                & ((theta < cfg.ahead_angle_rad)
-                   | ((theta <= cfg.behind_angle_rad) & wide[:, None])))
-        kept &= (ego.speed[:steps] > cfg.ttc_ego_stopped_mps)[:, None]
-        ks, ns = np.nonzero(kept)
+        # The angle is needed only where the track is valid, not excluded and the ego moves:
+        # computed for those pairs alone (the same values as over the full (S, N) grid).
+        ks, ns = np.nonzero(a.valid[:steps] & ~excluded
+                            & (ego.speed[:steps] > cfg.ttc_ego_stopped_mps)[:, None])
+        theta = relative_angle(ego.rear_xy[ks], ego.heading[ks],
+                               np.stack([a.x[ks, ns], a.y[ks, ns]], -1))
+        keep = (theta < cfg.ahead_angle_rad) | ((theta <= cfg.behind_angle_rad) & wide[ks])
+        ks, ns = ks[keep], ns[keep]
         if ks.size:
             ttc[:steps] = np.minimum(ttc[:steps], _pair_ttc(ctx, ks, ns, steps))
     at_fault_steps = ev.step[ev.at_fault]
@@ -58,7 +60,10 @@ def _pair_ttc(ctx: MetricContext, ks: np.ndarray, ns: np.ndarray, steps: int) ->
     times = np.arange(dt, horizon, dt)  # nuPlan: np.arange(0.1, 3.0, 0.1), 29 steps
     n_elong = horizon / dt
     d_e = np.stack([np.cos(ego.heading), np.sin(ego.heading)], -1) * (ego.speed * dt)[:, None]
-    v_a = agent_speed(ctx.rollout)[ks, ns]
+    # Elementwise work is done only for the pairs still in play: each value is the one the
+    # full arrays would hold at that pair (same operations on the same inputs).
+    is_agent = np.isin(a.kind, [int(k) for k in AGENT_KINDS])
+    v_a = np.where(is_agent[ns], np.hypot(a.vx[ks, ns], a.vy[ks, ns]), 0.0)  # agent_speed
     if cfg.corrected_ttc_heading:
         vel = np.stack([a.vx[ks, ns], a.vy[ks, ns]], -1)
         static = v_a == 0
@@ -69,22 +74,23 @@ def _pair_ttc(ctx: MetricContext, ks: np.ndarray, ns: np.ndarray, steps: int) ->
     de = d_e[ks]
     ce = ego.center_xy[ks]
     ca = np.stack([a.x[ks, ns], a.y[ks, ns]], -1)
-    L_a, W_a, h_a = a.length[ns], a.width[ns], a.heading[ks, ns]
-    # Relevance: boxes stretched over the whole horizon must overlap.
+    L_a, W_a = a.length[ns], a.width[ns]
+    # Relevance: boxes stretched over the whole horizon must overlap. Their bounding circles
+    # discard far pairs first; the stretched boxes are built only for the rest.
     le = np.hypot(de[:, 0], de[:, 1])
     la = np.hypot(d_a[:, 0], d_a[:, 1])
-    ego_long = box_corners(ce[:, 0] + n_elong / 2 * de[:, 0], ce[:, 1] + n_elong / 2 * de[:, 1],
-                           ego.heading[ks], ego.length + le * n_elong, ego.width)
-    ag_long = box_corners(ca[:, 0] + n_elong / 2 * d_a[:, 0], ca[:, 1] + n_elong / 2 * d_a[:, 1],
-                          h_a, L_a + la * n_elong, W_a)
-    # Bounding circles of the stretched boxes discard far pairs before the exact test.
     r_e = 0.5 * np.hypot(ego.length + le * n_elong, ego.width)
     r_a = 0.5 * np.hypot(L_a + la * n_elong, W_a)
     c_e = ce + n_elong / 2 * de
     c_a = ca + n_elong / 2 * d_a
     rel = circles_may_touch(c_e, r_e, c_a, r_a)
     idx = np.flatnonzero(rel)
-    rel[idx] = overlap(ego_long[idx], ag_long[idx])
+    ki, ni = ks[idx], ns[idx]
+    ego_long = box_corners(c_e[idx, 0], c_e[idx, 1], ego.heading[ki], ego.length + le[idx] * n_elong,
+                           ego.width)
+    ag_long = box_corners(c_a[idx, 0], c_a[idx, 1], a.heading[ki, ni], L_a[idx] + la[idx] * n_elong,
+                          W_a[idx])
+    rel[idx] = overlap(ego_long, ag_long)
     out = np.full(steps, np.inf)
     if not rel.any():
         return out

@@ -37,6 +37,7 @@ class MapIndex:
         self.baselines: tuple[Polyline, ...] = tuple(Polyline.from_xy(l.centerline) for l in self.lanes)
         self.lane_polygons: np.ndarray = np.array([lane_polygon(l) for l in self.lanes], dtype=object)
         self.lane_tree = STRtree(self.lane_polygons)
+        self._lanes_prepared = False  # prepared on the first point query (points_within_lanes)
         self.is_connector = np.array([l.is_connector for l in self.lanes], dtype=bool)
         self.speed_limits = np.array(
             [np.nan if l.speed_limit is None else l.speed_limit for l in self.lanes], dtype=float
@@ -88,10 +89,26 @@ class MapIndex:
         return area
 
     # ----------------------------------------------------------------------------- queries
+    def points_within_lanes(self, points: shapely.Geometry | np.ndarray) -> np.ndarray:
+        """(point, lane) index pairs (2, H) of the points (M,) geometries or (M, 2) strictly
+        inside lane polygons: exactly ``lane_tree.query(points, predicate="within")``, pairs in
+        the same order.
+
+        The tree's bounding-box candidates are tested with the lane polygons prepared (GEOS's
+        indexed point-in-area locator): the same exact predicate without a walk over every
+        vertex of a long lane for every point (lanes of real maps have hundreds of vertices)."""
+        pts = points if (isinstance(points, np.ndarray) and points.dtype == object) else \
+            shapely.points(np.asarray(points, dtype=float).reshape(-1, 2))
+        hits = self.lane_tree.query(pts)
+        if not self._lanes_prepared:
+            shapely.prepare(self.lane_polygons)
+            self._lanes_prepared = True
+        return hits[:, shapely.contains(self.lane_polygons[hits[1]], pts[hits[0]])]
+
     def lanes_containing(self, points: np.ndarray) -> list[list[int]]:
         """For each point (M, 2), the lane indices whose polygon strictly contains it."""
         pts = shapely.points(np.asarray(points, dtype=float).reshape(-1, 2))
-        hits = self.lane_tree.query(pts, predicate="within")
+        hits = self.points_within_lanes(pts)
         out: list[list[int]] = [[] for _ in range(len(pts))]
         for p, l in zip(hits[0], hits[1]):
             out[int(p)].append(int(l))
