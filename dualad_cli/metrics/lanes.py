@@ -122,13 +122,24 @@ def corner_entries(graph: LaneGraph, inside: list[list[frozenset[int]]]) -> list
     """
     frames: list[tuple[Entry, ...]] = []
     cand: list[int] = []
+    # Both look-ups are pure functions of their arguments, and consecutive frames repeat them:
+    # each distinct one is computed once per rollout.
+    kept: dict[tuple[frozenset[int], Entry], Entry] = {}
+    found: dict[frozenset[int], Entry] = {}
     for s, corners in enumerate(inside):
         nxt: list[int] = []
         entries = []
         for ins in corners:
-            e: Entry = with_candidates(graph, ins, tuple(cand)) if cand else ()
+            e: Entry = ()
+            if cand:
+                key = (ins, tuple(cand))
+                e = kept.get(key)
+                if e is None:
+                    e = kept[key] = with_candidates(graph, ins, key[1])
             if not e:
-                e = map_lookup(graph, ins)
+                e = found.get(ins)
+                if e is None:
+                    e = found[ins] = map_lookup(graph, ins)
                 if s == 1:
                     cand += [o for o in e if o not in cand]
             nxt += [o for o in e if o not in nxt]
