@@ -7,12 +7,17 @@ import sys
 from pathlib import Path
 
 
+#: Benchmarks that take minutes (they run a whole grid): started on their own, never here.
+RUN_ALONE = ("bench_default_run",)
+
+
 def main(argv: list[str]) -> int:
     """``python -m benchmarks`` runs every benchmark, the targets table (bench_targets) last;
     ``python -m benchmarks targets`` only the table."""
     here = Path(__file__).resolve().parent
     failed = []
-    paths = sorted(here.glob("bench_*.py"), key=lambda p: (p.stem == "bench_targets", p.stem))
+    paths = sorted((p for p in here.glob("bench_*.py") if p.stem not in RUN_ALONE),
+                   key=lambda p: (p.stem == "bench_targets", p.stem))
     if argv[:1] == ["targets"]:
         paths = [here / "bench_targets.py"]
     for path in paths:

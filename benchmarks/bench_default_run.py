@@ -47,30 +47,36 @@ def shares(rows: list[dict[str, str]]) -> dict[str, tuple[int, float, float, flo
             for p, v in sorted(per.items(), key=lambda kv: -sum(kv[1]))}
 
 
+def run_default_grid(workers: int = WORKERS, keep_csv: Path | None = None
+                     ) -> tuple[float, float, list[dict[str, str]], bool]:
+    """Run the default grid into a temporary folder: (wall s, CPU s, result rows, interrupted)."""
+    from benchmarks.bench_targets import default_suite_files
+    from dualad_cli.experiment.config import RunConfig
+    from dualad_cli.experiment.runner import RESULTS_FILE, run_experiment
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run"
+        # The defaults of `dualad run` on the built-in suite (every planner, both modes, no llm).
+        cfg = RunConfig(scenarios=tuple(str(f) for f in default_suite_files()),
+                        workers=workers, out=str(out))
+        c0, t0 = cpu_seconds(), time.perf_counter()
+        result = run_experiment(cfg)
+        wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0
+        text = (out / RESULTS_FILE).read_text(encoding="utf-8")
+    if keep_csv:
+        keep_csv.write_text(text, encoding="utf-8")
+    return wall, cpu, list(csv.DictReader(text.splitlines())), bool(getattr(result, "interrupted", False))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=WORKERS)
     ap.add_argument("--csv", type=Path, help="also keep the run's results.csv here")
     args = ap.parse_args()
-
-    from benchmarks.bench_targets import default_suite_files
     from dualad_cli.experiment import tables
-    from dualad_cli.experiment.config import RunConfig
-    from dualad_cli.experiment.runner import RESULTS_FILE, run_experiment
 
     print(f"load average (1, 5, 15 min) before: {load()}", flush=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "run"
-        # The defaults of `dualad run` on the built-in suite (every planner, both modes, no llm).
-        cfg = RunConfig(scenarios=tuple(str(f) for f in default_suite_files()),
-                        workers=args.workers, out=str(out))
-        c0, t0 = cpu_seconds(), time.perf_counter()
-        result = run_experiment(cfg)
-        wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0
-        text = (out / RESULTS_FILE).read_text(encoding="utf-8")
-        if args.csv:
-            args.csv.write_text(text, encoding="utf-8")
-    rows = list(csv.DictReader(text.splitlines()))
+    wall, cpu, rows, interrupted = run_default_grid(args.workers, args.csv)
     failed = [r for r in rows if r.get("status") != tables.STATUS_OK]
     print(f"load average (1, 5, 15 min) after:  {load()}")
     print(f"\n{len(rows)} jobs ({len(failed)} failed), {args.workers} workers: {wall:.1f} s wall, "
@@ -78,10 +84,7 @@ def main() -> int:
     print(f"\n{'planner':<14} {'jobs':>5} {'job s':>8} {'median s':>9} {'share':>6}")
     for planner, (n, tot, med, share) in shares(rows).items():
         print(f"{planner:<14} {n:>5} {tot:>8.1f} {med:>9.2f} {100 * share:>5.1f}%")
-    if getattr(result, "interrupted", False):
-        print("interrupted")
-        return 1
-    return 0
+    return 1 if interrupted or failed else 0
 
 
 if __name__ == "__main__":

@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import tempfile
 import time
 from pathlib import Path
 
@@ -110,16 +109,11 @@ def default_run_estimate(files: list[Path], count: int) -> tuple[float, int]:
     return jobs * statistics.fmean(per_job) / DEFAULT_RUN_WORKERS, jobs
 
 
-def default_run_wall(files: list[Path]) -> float:
-    from dualad_cli.experiment.config import RunConfig
-    from dualad_cli.experiment.runner import run_experiment
+def default_run_wall() -> float:
+    """Wall s of the real default run (``bench_default_run``, which also gives the shares)."""
+    from benchmarks.bench_default_run import run_default_grid
 
-    with tempfile.TemporaryDirectory() as tmp:
-        cfg = RunConfig(scenarios=tuple(str(f) for f in files), workers=DEFAULT_RUN_WORKERS,
-                        out=str(Path(tmp) / "run"))
-        t0 = time.perf_counter()
-        run_experiment(cfg)
-        return time.perf_counter() - t0
+    return run_default_grid(DEFAULT_RUN_WORKERS)[0]
 
 
 def main() -> int:
@@ -180,7 +174,7 @@ def main() -> int:
     rows.append(("scan 1,000 scenario files before the first job", f"{s:.1f} s (extrapolated)",
                  f"<= {SCAN_TARGET_S:g} s", s <= SCAN_TARGET_S))
     if args.default_run:
-        wall = default_run_wall(files)
+        wall = default_run_wall()
         rows.append((f"default run, {DEFAULT_RUN_WORKERS} workers", f"{wall:.0f} s wall",
                      f"<= {DEFAULT_RUN_TARGET_S:g} s", wall <= DEFAULT_RUN_TARGET_S))
     else:
