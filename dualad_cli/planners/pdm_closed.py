@@ -120,6 +120,22 @@ class PDMOptions:
         "choices": ("inside", "front"),
         "help": "inside: a red connector stops holding the ego once its box lies fully inside "
                 "the connector (tuplan); front: once the ego's front has entered it"})
+    lead: str = field(default="tuplan", metadata={
+        "choices": ("tuplan", "frenet"),
+        "help": "tuplan: objects meeting the driving corridor polygon, gap = polygon distance "
+                "from the ego box to the object, lead speed on the ego pose heading, lead state "
+                "carried between proposals of a path as pdm_generator does; frenet: arc-length "
+                "gap to the box part inside the corridor strip, path heading, fresh lead state"})
+    path: str = field(default="tuplan", metadata={
+        "choices": ("tuplan", "resampled"),
+        "help": "tuplan: the route lanes' baseline vertices as they are, the offset paths those "
+                "vertices moved along their heading and keeping it (PDMPath, "
+                "parallel_discrete_path); resampled: the centreline resampled every 1 m, offset "
+                "paths with their own headings"})
+    idm_speed: str = field(default="tuplan", metadata={
+        "choices": ("tuplan", "nonnegative"),
+        "help": "tuplan: the unrolled IDM speed may dip below 0 near a stop and the progress "
+                "step back (BatchIDMPolicy); nonnegative: the speed is clipped at 0"})
     comfort: str = field(default="tuplan", metadata={
         "choices": ("tuplan", "smooth"),
         "help": "tuplan: pdm_comfort_metrics as it runs (yaw terms over 5 samples); smooth: "
@@ -162,6 +178,30 @@ def dijkstra_chain(map_index: MapIndex, start: int, route_roadblock_ids: tuple[s
     while parent[chain[-1]] >= 0:
         chain.append(parent[chain[-1]])
     return chain[::-1]
+
+
+def baseline_path(map_index: MapIndex, chain: list[int]) -> Polyline:
+    """The chain's baseline vertices concatenated, each with its lane's heading there (the
+    segment leaving it; a lane's last vertex repeats its last segment's), as tuplan's
+    ``_get_discrete_centerline``. Of a junction's two coinciding vertices the second (the next
+    lane's first, with its heading) is kept: the arc length does not advance between them."""
+    xy = np.vstack([map_index.baselines[l].xy for l in chain])
+    heading = np.concatenate([map_index.baselines[l].heading for l in chain])
+    step = np.hypot(*np.diff(xy, axis=0).T)
+    keep = np.concatenate([step > 1e-9, [True]])
+    xy, heading = xy[keep], heading[keep]
+    if len(xy) == 1:
+        return Polyline.from_xy(xy)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    return Polyline(xy, s, heading)
+
+
+def parallel_path(path: Polyline, offset: float) -> Polyline:
+    """tuplan's ``parallel_discrete_path``: every vertex moved by ``offset`` m (positive left)
+    along its heading + pi/2, keeping that heading; arc length from the moved vertices."""
+    xy = path.xy + offset * np.stack([-np.sin(path.heading), np.cos(path.heading)], -1)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    return Polyline(xy, s, path.heading.copy())
 
 
 def offset_path(path: Polyline, offset: float) -> Polyline:
@@ -287,6 +327,46 @@ def constant_velocity_forecast(agents: AgentsView, rows: np.ndarray, times: np.n
                     is_agent=is_agent)
 
 
+# ------------------------------------------------------------------------------ lead geometry
+def _point_segment_d2(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Squared distance from points p to segments a-b, all (..., 2) broadcast. Shape (...)."""
+    e = b - a
+    l2 = (e * e).sum(-1)
+    t = np.clip(((p - a) * e).sum(-1) / np.where(l2 > 0.0, l2, 1.0), 0.0, 1.0)
+    r = a + t[..., None] * e - p
+    return (r * r).sum(-1)
+
+
+def quad_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Polygon distance (m, shapely's ``distance``) between every convex quadrilateral of ``a``
+    (P, 4, 2) and every one of ``b`` (M, 4, 2): 0 where they meet, else the nearest vertex-edge
+    pair either way. Shape (P, M)."""
+    num_p, num_m = a.shape[0], b.shape[0]
+    if num_p == 0 or num_m == 0:
+        return np.zeros((num_p, num_m))
+    a_nx, b_nx = np.roll(a, -1, 1), np.roll(b, -1, 1)
+    # Vertices of a (P, 1, 4, 1) against edges of b (1, M, 1, 4), and the other way round.
+    d_ab = _point_segment_d2(a[:, None, :, None], b[None, :, None], b_nx[None, :, None])
+    d_ba = _point_segment_d2(b[None, :, :, None], a[:, None, None], a_nx[:, None, None])
+    dist = np.sqrt(np.minimum(d_ab.min((2, 3)), d_ba.min((2, 3))))
+    hit = boxes_intersect(np.repeat(a, num_m, 0), np.tile(b, (num_p, 1, 1))).reshape(num_p, num_m)
+    return np.where(hit, 0.0, dist)
+
+
+def corridor_polygon(path: Polyline, start: float, end: float, half_width: float) -> shapely.Geometry:
+    """tuplan's driving corridor (pdm_generator ``_get_driving_corridor``): the path's vertices
+    with arc length in [start, end] (``PDMPath.substring``'s fast branch; shapely's substring when
+    fewer than two), buffered by ``half_width`` with square caps."""
+    start, end = float(np.clip(start, 0.0, path.length)), float(np.clip(end, 0.0, path.length))
+    keep = (path.s >= start) & (path.s <= end)
+    if keep.sum() > 1:
+        line = shapely.LineString(path.xy[keep])
+    else:
+        from shapely.ops import substring
+        line = substring(path.linestring(), start, end)
+    return line.buffer(half_width, cap_style="square")
+
+
 # ------------------------------------------------------------------------------ the planner
 @dataclass(slots=True)
 class _Paths:
@@ -296,6 +376,11 @@ class _Paths:
     projectors: list[PathProjector]
     unwrapped: list[np.ndarray]
     red: list[dict[str, tuple[float, float]]] = field(default_factory=list)
+    #: Per path: the shapely line (prepared) for exact projections (tuplan's ``linestring.project``).
+    lines: list[shapely.LineString] = field(default_factory=list)
+    #: Per path, when its projector runs on an evenly resampled copy: (copy's vertex arc lengths,
+    #: the path's arc lengths at them) to map the copy's s onto the path's; else None.
+    s_map: list[tuple[np.ndarray, np.ndarray] | None] = field(default_factory=list)
 
 
 class PDMClosedPlanner:
@@ -343,42 +428,89 @@ class PDMClosedPlanner:
             need = v_guess * (duration + c.output_steps * c.dt) + p.length
             chain = extend_chain(mi, chain, np.array([ego.x, ego.y]), need)
         route = chain_path(mi, chain)
-        center = Polyline.from_xy(resample_polyline(route.path.xy, c.path_spacing))
-        paths = [center] + [offset_path(center, off) for off in c.lateral_offsets]
+        if self.options.path == "tuplan":
+            center = baseline_path(mi, chain)
+            paths = [center] + [parallel_path(center, off) for off in c.lateral_offsets]
+        else:
+            center = Polyline.from_xy(resample_polyline(route.path.xy, c.path_spacing))
+            paths = [center] + [offset_path(center, off) for off in c.lateral_offsets]
         agents = self._scenario.agents
         max_diag = float(np.hypot(agents.length, agents.width).max()) if agents.num_agents else 0.0
         band = p.width / 2.0 + max(abs(o) for o in (0.0, *c.lateral_offsets)) + max_diag + c.band_margin
         band = max(band, p.length + c.band_margin)  # ego centres off the rear-axle path
-        projectors = [PathProjector(pa, c.path_spacing, band) for pa in paths]
-        self._paths = _Paths(paths, projectors, [np.unwrap(pa.heading) for pa in paths])
+        # The raster projector needs evenly spaced vertices: on the baseline paths it runs on a
+        # resampled copy whose s is mapped back (the copy's vertices lie on the path).
+        projectors, s_map = [], []
+        for pa in paths:
+            if self.options.path == "tuplan":
+                even = Polyline.from_xy(resample_polyline(pa.xy, c.path_spacing))
+                s_map.append((even.s, np.linspace(0.0, Polyline.from_xy(pa.xy).length, len(even.s))))
+                projectors.append(PathProjector(even, c.path_spacing, band))
+            else:
+                s_map.append(None)
+                projectors.append(PathProjector(pa, c.path_spacing, band))
+        lines = [shapely.LineString(pa.xy) for pa in paths]
+        for line in lines:
+            shapely.prepare(line)
+        self._paths = _Paths(paths, projectors, [np.unwrap(pa.heading) for pa in paths],
+                             lines=lines, s_map=s_map)
         for pa in paths:
             self._paths.red.append(connector_intervals(route, mi, rb_ids, pa, p.width / 2.0))
         route_lanes = set(mi.route_lanes(rb_ids)) | set(chain)
         self._route_lanes = route_lanes
+        self._route_lane_order = np.array(list(dict.fromkeys(mi.route_lanes(rb_ids))) or sorted(chain), int)
         self._scorer = PDMScorer(mi, route_lanes, p, self._scorer_cfg)
         self._poses = np.column_stack([center.xy, center.heading])
 
     def _centerline_progress(self, pts: np.ndarray) -> np.ndarray:
+        if self.options.path == "tuplan":
+            return self._exact_s(0, pts)
         s, _, _ = self._paths.projectors[0].project(pts)
         far = ~np.isfinite(s)
         if far.any():
             s[far] = self._paths.paths[0].project(pts[far])[0]
         return s
 
+    def _exact_s(self, j: int, pts: np.ndarray) -> np.ndarray:
+        """Arc length (M,) of the nearest point of path ``j`` to each point (M, 2), clamped to
+        the path (shapely's ``project``, as tuplan's)."""
+        return shapely.line_locate_point(self._paths.lines[j], shapely.points(np.asarray(pts).reshape(-1, 2)))
+
+    def _path_s(self, j: int, s: np.ndarray) -> np.ndarray:
+        """Projector arc lengths mapped onto path ``j`` (identity without a resampled copy);
+        NaN stays NaN, values beyond the ends continue at slope 1."""
+        m = self._paths.s_map[j]
+        if m is None:
+            return s
+        even_s, path_s = m
+        out = np.interp(s, even_s, path_s)
+        out = np.where(s < 0.0, s, out)
+        return np.where(s > even_s[-1], path_s[-1] + (s - even_s[-1]), out)
+
     def _speed_limit(self, ego: EgoState) -> float:
-        """The current lane's limit: the route lane containing the rear axle with the best
-        heading match (tuplan), else the nearest lane; the fallback when it has none."""
+        """The current lane's limit, the fallback when it has none. The current lane is tuplan's
+        starting lane (``_get_starting_lane``, at every call): of the route lanes containing the
+        rear axle, the one whose nearest baseline vertex heads closest to the ego; else the first
+        route lane containing the ego centre, else the route lane nearest to the footprint."""
         mi = self._map
-        inside = [l for l in mi.lanes_containing(np.array([[ego.x, ego.y]]))[0] if l in self._route_lanes]
+        rear = np.array([[ego.x, ego.y]])
+        inside = [l for l in mi.lanes_containing(rear)[0] if l in self._route_lanes]
         if inside:
             errs = []
             for l in inside:
                 line = mi.baselines[l]
-                _, _, seg = line.project(np.array([[ego.x, ego.y]]))
-                errs.append(abs(float(wrap_angle(line.heading[seg[0]] - ego.heading))))
+                k = int(np.argmin(np.hypot(*(line.xy - rear).T)))
+                errs.append(abs(float(wrap_angle(line.heading[k] - ego.heading))))
             lane = inside[int(np.argmin(errs))]
         else:
-            lane = mi.nearest_lane(np.array([ego.x, ego.y]))
+            p = self._params
+            cx, cy = ego.center(p)
+            footprint = box_polygons(cx, cy, ego.heading, p.length, p.width)
+            polys = mi.lane_polygons[self._route_lane_order]
+            # tuplan's loop breaks at the first lane containing the centre, else keeps the nearest.
+            within = np.flatnonzero(shapely.contains(polys, shapely.Point(cx, cy)))
+            j = int(within[0]) if within.size else int(np.argmin(shapely.distance(polys, footprint)))
+            lane = int(self._route_lane_order[j])
         lim = mi.speed_limits[lane]
         return float(lim) if np.isfinite(lim) and lim > 0 else self.cfg.fallback_speed_limit
 
@@ -453,7 +585,10 @@ class PDMClosedPlanner:
         pj = self._path_of
         hw = p.width / 2.0
         rear_xy = np.array([[ego.x, ego.y]])
-        p0 = np.array([float(self._project(j, rear_xy)[0]) for j in range(len(paths.paths))])
+        if self.options.path == "tuplan":
+            p0 = np.array([float(self._exact_s(j, rear_xy)[0]) for j in range(len(paths.paths))])
+        else:
+            p0 = np.array([float(self._project(j, rear_xy)[0]) for j in range(len(paths.paths))])
         lengths = np.array([pa.length for pa in paths.paths])
         corridor_end = p0 + float(targets.max(initial=0.0)) * c.output_steps * c.dt
 
@@ -468,6 +603,7 @@ class PDMClosedPlanner:
             centers = fc.center.reshape(-1, 2)
             for j in range(len(paths.paths)):
                 s, d, _ = paths.projectors[j].project(np.vstack([corners, centers]))
+                s = self._path_s(j, s)
                 sc_ = s[corners.shape[0]:]
                 s, d = s[:corners.shape[0]].reshape(-1, 4), d[:corners.shape[0]].reshape(-1, 4)
                 lo, hi = strip_extent(np.nan_to_num(s, nan=0.0), np.nan_to_num(d, posinf=1e9), hw)
@@ -495,6 +631,9 @@ class PDMClosedPlanner:
             s_lo = np.concatenate([s_lo, lo_r], 2)
             s_hi = np.concatenate([s_hi, hi_r], 2)
             s_c = np.concatenate([s_c, c_r], 2)
+        if self.options.lead == "tuplan":
+            return self._unroll_tuplan(ego, fc, red, targets, cap, p0, s_lo[:, :, :m], s_hi[:, :, :m],
+                                       s_c[:, :, :m].copy())
         in_corridor = ((s_hi >= (p0 - hw)[:, None, None]) & (s_lo <= (corridor_end + hw)[:, None, None]))
         s_lo = np.where(in_corridor, s_lo, np.inf)
 
@@ -536,8 +675,130 @@ class PDMClosedPlanner:
             prog[:, k], vel[:, k] = pos, v
         return prog, vel
 
+    def _unroll_tuplan(self, ego: EgoState, fc: Forecast, red: tuple[str, ...], targets: np.ndarray,
+                       cap: float, p0: np.ndarray, s_lo: np.ndarray, s_hi: np.ndarray,
+                       s_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Batch IDM with tuplan's lead search (pdm_generator ``_update_leading_agents``).
+
+        Every second step, per path: the objects of the current forecast map whose box meets
+        the driving corridor and whose centre projects ahead of the proposal's progress are
+        candidates; the lead is the one at the least polygon distance from the ego box at the
+        proposal's previous pose, its progress = progress + that distance, its speed |v|
+        cos(psi_obj - psi_pose) (0 for static objects; a red light leaves the speed as it
+        was). Without a candidate the lead is the path end with rear length l/2. As in tuplan,
+        within the 4 s proposal horizon the lead's speed and rear length carry over from the
+        previous proposal of the same path where they are not set; beyond it (the chosen
+        proposal alone) they start from zero. ``s_lo``/``s_hi``/``s_c`` (J, F, M): the boxes'
+        Frenet extents and centre progress per path, for the corridor prefilter."""
+        c, p = self.cfg, self._params
+        paths = self._paths
+        num_j = len(paths.paths)
+        num_p = targets.shape[0]
+        pj = self._path_of
+        hw = p.width / 2.0
+        f_num, m = fc.center.shape[0], fc.num_objects
+        lengths = np.array([pa.length for pa in paths.paths])
+        end = p0 + float(targets.max(initial=0.0)) * c.output_steps * c.dt
+        corridors = [corridor_polygon(paths.paths[j], p0[j], end[j], hw) for j in range(num_j)]
+        # Objects meeting each path's corridor per map (J, F, M): a Frenet prefilter (a margin of
+        # one box diagonal plus 1 m beyond the corridor's ends) and shapely's exact test on the rest.
+        meet = np.zeros((num_j, f_num, m), bool)
+        if m:
+            diag = np.hypot(np.ptp(fc.corners[..., 0], -1), np.ptp(fc.corners[..., 1], -1))  # (F, M)
+            for j in range(num_j):
+                near = (np.isfinite(s_lo[j]) & (s_hi[j] >= p0[j] - hw - diag - 1.0)
+                        & (s_lo[j] <= end[j] + hw + diag + 1.0))
+                if near.any():
+                    polys = shapely.polygons(fc.corners[near])
+                    shapely.prepare(corridors[j])
+                    meet[j][near] = shapely.intersects(corridors[j], polys)
+                if self.options.path == "tuplan" and meet[j].any():
+                    # The centre's progress decides "ahead": tuplan projects it on the path exactly.
+                    s_c[j][meet[j]] = self._exact_s(j, fc.center[meet[j]])
+        # Red route connectors (static polygons): meeting the corridor, centroid progress.
+        # tuplan keeps the red connectors among the route roadblocks' lanes (``route_lane_dict``).
+        red_ids = [cid for cid in red if cid not in self._collided_red and cid in self._map.index_of
+                   and self._map.index_of[cid] in self._route_lanes]
+        red_polys = np.array([self._map.lane_polygons[self._map.index_of[cid]] for cid in red_ids],
+                             dtype=object)
+        red_meet = np.zeros((num_j, len(red_ids)), bool)
+        red_s = np.zeros((num_j, len(red_ids)))
+        if red_ids:
+            cen = shapely.get_coordinates(shapely.centroid(red_polys))
+            for j in range(num_j):
+                red_meet[j] = shapely.intersects(corridors[j], red_polys)
+                red_s[j] = self._exact_s(j, cen) if self.options.path == "tuplan" else self._project(j, cen)
+
+        steps, k_prop = c.output_steps, c.proposal_steps
+        prog = np.empty((num_p, steps + 1))
+        vel = np.empty((num_p, steps + 1))
+        pos = p0[pj].copy()
+        v = np.full(num_p, ego.vx)
+        prog[:, 0], vel[:, 0] = pos, v
+        lead_p, lead_v, lead_rear = np.zeros(num_p), np.zeros(num_p), np.zeros(num_p)
+        v_des = np.maximum(targets, 1e-6)
+        ab2 = 2.0 * math.sqrt(c.accel_max * c.decel_max)
+        rows = np.arange(num_p)
+        n_frac = len(c.speed_limit_fractions)
+        rac = p.rear_axle_to_center
+        for k in range(1, steps + 1):
+            if k % c.leading_agent_update_rate == 0:
+                f = min(k // c.forecast_resolution, f_num - 1)
+                pose = self._poses_at(pos)  # (P, 3) the proposals' previous poses
+                ahead = meet[pj, f] & (s_c[pj, f] > pos[:, None]) if m else np.zeros((num_p, 0), bool)
+                red_ahead = red_meet[pj] & (red_s[pj] > pos[:, None])
+                gap = np.full((num_p, m + len(red_ids)), np.inf)
+                if ahead.any() or red_ahead.any():
+                    ego_box = box_corners(pose[:, 0] + rac * np.cos(pose[:, 2]),
+                                          pose[:, 1] + rac * np.sin(pose[:, 2]), pose[:, 2],
+                                          p.length, p.width)
+                    cols = np.flatnonzero(ahead.any(0))
+                    if cols.size:
+                        gap[:, cols] = np.where(ahead[:, cols], quad_distances(ego_box, fc.corners[f, cols]), np.inf)
+                    if red_ahead.any():
+                        ego_polys = shapely.polygons(ego_box)
+                        gap[:, m:] = np.where(red_ahead, shapely.distance(ego_polys[:, None], red_polys[None]),
+                                              np.inf)
+                j = np.argmin(gap, 1) if gap.shape[1] else np.zeros(num_p, int)
+                g = gap[rows, j] if gap.shape[1] else np.full(num_p, np.inf)
+                has = np.isfinite(g)
+                is_obj = has & (j < m)
+                new_v = np.where(is_obj, fc.speed[np.minimum(j, max(m - 1, 0))] * np.cos(
+                    fc.heading[np.minimum(j, max(m - 1, 0))] - pose[:, 2]) if m else 0.0, np.nan)
+                new_rear = np.where(has, np.nan, p.length / 2.0)
+                lead_p = np.where(has, pos + np.where(has, g, 0.0), lengths[pj])
+                if k <= k_prop:
+                    # tuplan's one lead array per path and step: unset fields keep the value the
+                    # previous proposal of the same path left (lateral-major order, zeros first).
+                    nv, nr = new_v.reshape(-1, n_frac), new_rear.reshape(-1, n_frac)
+                    lv, lr = np.zeros(nv.shape), np.zeros(nr.shape)
+                    cur_v, cur_r = np.zeros(nv.shape[0]), np.zeros(nr.shape[0])
+                    for i in range(n_frac):
+                        cur_v = np.where(np.isnan(nv[:, i]), cur_v, nv[:, i])
+                        cur_r = np.where(np.isnan(nr[:, i]), cur_r, nr[:, i])
+                        lv[:, i], lr[:, i] = cur_v, cur_r
+                    lead_v, lead_rear = lv.ravel(), lr.ravel()
+                else:
+                    lead_v, lead_rear = np.nan_to_num(new_v), np.nan_to_num(new_rear)
+            s_star = c.min_gap + v * c.headway + v * (v - lead_v) / ab2
+            s_alpha = np.maximum(lead_p - pos - lead_rear, c.min_gap)
+            ratio = np.minimum(v / v_des, 10.0)
+            dv = c.accel_max * (1.0 - ratio ** c.exponent - (s_star / s_alpha) ** 2)
+            dv = np.clip(dv, -c.decel_max, c.accel_max)
+            pos = pos + c.dt * v
+            v = np.minimum(v + c.dt * dv, cap)
+            if self.options.idm_speed == "nonnegative":
+                v = np.maximum(v, 0.0)
+            prog[:, k], vel[:, k] = pos, v
+        return prog, vel
+
+    def _poses_at(self, progress: np.ndarray) -> np.ndarray:
+        """Rear-axle poses (P, 3) at each proposal's progress (P,) on its path."""
+        return self._poses_along(progress[:, None])[:, 0]
+
     def _project(self, j: int, pts: np.ndarray) -> np.ndarray:
         s, _, _ = self._paths.projectors[j].project(pts)
+        s = self._path_s(j, s)
         far = ~np.isfinite(s)
         if far.any():
             s[far] = self._paths.paths[j].project(pts[far])[0]

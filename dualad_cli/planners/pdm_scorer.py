@@ -20,7 +20,9 @@ area, so a fast proposal reaching past the box is zeroed. ``PDMScorerConfig.whol
 (``pdm-closed:drivable_area=map``) tests against the map's whole drivable-area union instead.
 Comfort is tuplan's ``pdm_comfort_metrics`` as it runs (``comfort_tuplan``); ``smooth_comfort``
 is our whole-horizon variant. A TTC or collision hit with a token is classified at its first
-contact only (tuplan's ignore lists have the same effect in practice).
+contact only (tuplan's ignore lists have the same effect); TTC does not inherit the collision
+check's list (tuplan starts both from the objects collided with before the call) and classifies
+a hit from the proposal's own rear axle, not the projected one.
 """
 
 from __future__ import annotations
@@ -277,7 +279,7 @@ class PDMScorer:
         rear = np.stack([states.x, states.y], -1)
         multi, non_drv, oncoming, in_inter = self.area_flags(corners, center, rear)
 
-        collision, coll_step, ignored = self._collisions(states, corners, center, forecast, multi | non_drv)
+        collision, coll_step = self._collisions(states, corners, center, forecast, multi | non_drv)
         drivable = np.where(non_drv.any(1), 0.0, 1.0)
         direction = self._direction(center, oncoming)
         multiplier = collision * drivable * direction
@@ -288,7 +290,7 @@ class PDMScorer:
             progress = raw / raw.max()
         else:
             progress = np.where(multiplier > 0.0, 1.0, 0.0)
-        ttc = self._ttc(states, forecast, ignored, multi | non_drv | in_inter)
+        ttc = self._ttc(states, forecast, multi | non_drv | in_inter)
         comfort = self._comfort(states)
         weighted = (cfg.weight_progress * progress + cfg.weight_ttc * ttc + cfg.weight_comfort * comfort) / (
             cfg.weight_progress + cfg.weight_ttc + cfg.weight_comfort)
@@ -296,7 +298,7 @@ class PDMScorer:
                            comfort, coll_step)
 
     def _collisions(self, states: ProposalStates, corners, center, fc: Forecast, loose: np.ndarray):
-        """At-fault collision multiplier (P,), first at-fault step (P,), ignore mask (P, M).
+        """At-fault collision multiplier (P,), first at-fault step (P,). A harmless first contact with a token ignores it afterwards (first contacts only).
 
         ``loose`` (P, T): ego across lanes or off the drivable area (a lateral hit is then at fault).
         """
@@ -305,18 +307,17 @@ class PDMScorer:
         m = fc.num_objects
         score = np.ones(num_p)
         step = np.full(num_p, np.inf)
-        ignored = np.zeros((num_p, m), bool)
         if m == 0:
-            return score, step, ignored
+            return score, step
         ego_r = 0.5 * float(np.hypot(p.length, p.width))
         obj_r = 0.5 * np.hypot(*(fc.corners[0, :, 0] - fc.corners[0, :, 2]).T)
         pi, ti, mi = _candidate_pairs(center, ego_r, fc.center[:num_t], obj_r)
         if pi.size == 0:
-            return score, step, ignored
+            return score, step
         hit = boxes_intersect(corners[pi, ti], fc.corners[ti, mi])
         pi, ti, mi = pi[hit], ti[hit], mi[hit]
         if pi.size == 0:
-            return score, step, ignored
+            return score, step
         # First contact per (proposal, object): pairs are in (p, t, m) order, so sort by (p, m, t).
         order = np.lexsort((ti, mi, pi))
         pi, ti, mi = pi[order], ti[order], mi[order]
@@ -335,8 +336,7 @@ class PDMScorer:
         value = np.where(fc.is_agent[mi], 0.0, cfg.object_collision_score)
         np.minimum.at(score, pi[at_fault], value[at_fault])
         np.minimum.at(step, pi[at_fault], ti[at_fault].astype(float))
-        ignored[pi[~at_fault], mi[~at_fault]] = True
-        return score, step, ignored
+        return score, step
 
     def _direction(self, center: np.ndarray, oncoming: np.ndarray) -> np.ndarray:
         """Driving-direction multiplier (P,) from the longest run of oncoming progress (m)."""
@@ -350,7 +350,7 @@ class PDMScorer:
         return np.where(longest < cfg.direction_compliance_m, 1.0,
                         np.where(longest < cfg.direction_violation_m, 0.5, 0.0))
 
-    def _ttc(self, states: ProposalStates, fc: Forecast, ignored: np.ndarray, loose: np.ndarray) -> np.ndarray:
+    def _ttc(self, states: ProposalStates, fc: Forecast, loose: np.ndarray) -> np.ndarray:
         """Time-to-collision score (P,): 0 if a projected ego box meets an object ahead (or not
         behind while ``loose``: across lanes, off-road or in an intersection) within 0.9 s."""
         cfg, p = self.cfg, self.params
@@ -374,7 +374,9 @@ class PDMScorer:
         obj_xy = fc.center[t_obj.ravel()]  # (T*K, M, 2)
         pi, tk, mi = _candidate_pairs(ego_xy, ego_r, obj_xy, obj_r)
         ti = tk // len(offsets)
-        keep = (states.v[pi, ti] >= cfg.ttc_stopped_speed) & ~ignored[pi, mi]
+        # tuplan's TTC ignores only the objects collided with before this call (dropped from the
+        # forecast already), not those of a harmless contact in the collision check.
+        keep = states.v[pi, ti] >= cfg.ttc_stopped_speed
         pi, tk, ti, mi = pi[keep], tk[keep], ti[keep], mi[keep]
         if pi.size == 0:
             return out
@@ -391,8 +393,9 @@ class PDMScorer:
         first[1:] = (pi[1:] != pi[:-1]) | (mi[1:] != mi[:-1])
         pi, tk, ti, mi = pi[first], tk[first], ti[first], mi[first]
         obj_c = fc.center[t_obj.ravel()[tk], mi]
-        rel = _relative_angle(px.reshape(num_p, -1)[pi, tk], py.reshape(num_p, -1)[pi, tk],
-                              states.heading[pi, ti], obj_c[:, 0], obj_c[:, 1])
+        # tuplan classifies from the proposal's own rear axle at step t, not the projected one.
+        rel = _relative_angle(states.x[pi, ti], states.y[pi, ti], states.heading[pi, ti],
+                              obj_c[:, 0], obj_c[:, 1])
         critical = (rel < cfg.ahead_angle) | ((rel <= cfg.behind_angle) & loose[pi, ti])
         out[pi[critical]] = 0.0
         return out
