@@ -1,4 +1,5 @@
-"""The sped-up Frenetix-style and Lattice-IDM planners choose exactly what they chose before.
+"""The sped-up Frenetix-style, Lattice-IDM and PDM-Closed planners choose exactly what they chose
+before.
 
 ``tests/planners/reference/`` keeps the implementations as they were before the speed-up. In a
 closed-loop rollout of the shipped planner, every observation is also handed to a fresh reference
@@ -7,8 +8,12 @@ agree. A different chosen sample or lattice candidate moves the trajectory by ce
 least; the tolerance of 1e-9 m (rad, m/s) only absorbs floating-point reassociation (sums and
 products regrouped by the vectorised code, ~1e-13 relative), so it cannot hide a different choice.
 
-Scenes: a handful of built-in suite types (seed 0) in the fast suite; every suite type in both
-modes and every shared real log (``../shared/data``, skipped when absent) under ``-m slow``.
+For PDM-Closed the diagnostics include the chosen proposal index, its score and the emergency
+brake flag, so a different choice fails even where the trajectories happen to agree.
+
+Scenes: a handful of built-in suite types (seed 0) in the fast suite (three for PDM-Closed, the
+slowest planner); every suite type in both modes and every shared real log (``../shared/data``,
+skipped when absent) under ``-m slow``.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ import pytest
 
 from dualad_cli.planners.frenetix import FrenetixPlanner
 from dualad_cli.planners.lattice_idm import LatticeIDMPlanner
+from dualad_cli.planners.pdm_closed import PDMClosedPlanner
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.synth import SCENARIO_TYPES, generate_scenario
 from dualad_cli.sim.engine import rollout
@@ -27,14 +33,21 @@ from dualad_cli.sim.state import Mode, Observation, Trajectory
 from tests.importers.conftest import real_inputs
 from tests.planners.reference.frenetix_v1 import FrenetixPlanner as ReferenceFrenetix
 from tests.planners.reference.lattice_idm_v1 import LatticeIDMPlanner as ReferenceLatticeIDM
+from tests.planners.reference.pdm_closed_v1 import PDMClosedPlanner as ReferencePDMClosed
 
 PLANNERS = {"frenetix": (FrenetixPlanner, ReferenceFrenetix),
-            "lattice-idm": (LatticeIDMPlanner, ReferenceLatticeIDM)}
+            "lattice-idm": (LatticeIDMPlanner, ReferenceLatticeIDM),
+            "pdm-closed": (PDMClosedPlanner, ReferencePDMClosed)}
 #: m, rad, m/s: far below any change of choice (see the module docstring).
 TOL = 1e-9
 FAST_TYPES = ("starting_left_turn", "starting_straight_traffic_light_intersection_traversal",
               "near_multiple_vehicles", "changing_lane", "pedestrian_behind_parked_vehicle",
               "blocked_lane", "high_lateral_acceleration")
+#: PDM-Closed's fast set: a turn, a red light, traffic on several lanes.
+FAST_TYPES_PDM = ("starting_left_turn", "starting_straight_traffic_light_intersection_traversal",
+                  "near_multiple_vehicles")
+FAST_CASES = [(planner, t) for planner in PLANNERS
+              for t in (FAST_TYPES_PDM if planner == "pdm-closed" else FAST_TYPES)]
 
 
 class Lockstep:
@@ -73,8 +86,7 @@ def run_lockstep(scenario, planner: str, mode: Mode) -> int:
     return lock.steps
 
 
-@pytest.mark.parametrize("planner", PLANNERS)
-@pytest.mark.parametrize("scenario_type", FAST_TYPES)
+@pytest.mark.parametrize(("planner", "scenario_type"), FAST_CASES)
 def test_same_choices_as_the_reference_on_suite_scenes(planner, scenario_type):
     sc = generate_scenario(scenario_type, seed=0, index=0)
     assert run_lockstep(sc, planner, Mode.NON_REACTIVE) == sc.num_steps - 1

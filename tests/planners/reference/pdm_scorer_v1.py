@@ -1,0 +1,465 @@
+"""Reference copy of the PDM scorer as it scored before the speed-up (issue 16), after the
+fidelity changes of issue 17; used by ``pdm_closed_v1``. Not imported by the package.
+
+Original module docstring follows.
+
+The PDM scorer: nuPlan's closed-loop metrics re-implemented on short simulated proposals.
+
+tuplan_garage's ``pdm_scorer.py`` (spec D.4) scores every simulated proposal (P proposals x T
+states, T = 41 for 4 s at 0.1 s) against constant-velocity forecasts of the other objects:
+
+* multipliers: no at-fault collision (0 for an agent, 0.5 for a static object), drivable area
+  (0 if a corner leaves the drivable area), driving direction (1 / 0.5 / 0 by the longest
+  oncoming stretch: < 2 m, < 6 m, more);
+* weighted: progress along the centreline 5, time to collision 5, comfort 2 (denominator 12);
+* score = product of multipliers x weighted mean; the best proposal is the first argmax.
+
+Geometry is batched: every ego box of every proposal and state is tested against every forecast
+box of the same step with a separating-axis test in numpy, after a circle pre-filter, so the
+cost is a handful of array operations whatever P, T and the number of objects are.
+
+The area flags use tuplan's drivable-area map, rebuilt at every planning call
+(``local_area``): the lane polygons of every roadblock whose polygon meets the 50 m box around
+the ego centre, plus the car parks meeting it; a corner outside all of them is off the drivable
+area, so a fast proposal reaching past the box is zeroed. ``PDMScorerConfig.whole_map_area``
+(``pdm-closed:drivable_area=map``) tests against the map's whole drivable-area union instead.
+Comfort is tuplan's ``pdm_comfort_metrics`` as it runs (``comfort_tuplan``); ``smooth_comfort``
+is our whole-horizon variant. A TTC or collision hit with a token is classified at its first
+contact only (tuplan's ignore lists have the same effect); TTC does not inherit the collision
+check's list (tuplan starts both from the objects collided with before the call) and classifies
+a hit from the proposal's own rear axle, not the projected one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from scipy.signal import savgol_filter
+from shapely import STRtree
+
+from dualad_cli.geometry import box_corners, ring_polygon, unwrap_angle
+from dualad_cli.scenario.map_index import MapIndex
+from dualad_cli.scenario.model import VehicleParams
+
+
+@dataclass(frozen=True, slots=True)
+class PDMScorerConfig:
+    """Constants of the PDM scorer with their sources (tuplan_garage pdm_scorer.py unless noted)."""
+
+    weight_progress: float = 5.0  # tuplan: ego_progress weight 5
+    weight_ttc: float = 5.0  # tuplan: time_to_collision weight 5
+    weight_comfort: float = 2.0  # tuplan: comfortable weight 2
+    #: Static-object at-fault collision multiplier (tuplan: 0.5; agents give 0).
+    object_collision_score: float = 0.5
+    #: Progress below this for every proposal makes progress 1 for all valid ones (tuplan: 0.1 m).
+    progress_distance_threshold: float = 0.1
+    #: Driving direction thresholds (nuPlan yaml: compliance 2 m, violation 6 m).
+    direction_compliance_m: float = 2.0
+    direction_violation_m: float = 6.0
+    #: TTC look-ahead offsets (tuplan: 0, 0.3, 0.6, 0.9 s) and the ego-stopped speed (5e-3 m/s).
+    ttc_offsets_s: tuple[float, ...] = (0.0, 0.3, 0.6, 0.9)
+    ttc_stopped_speed: float = 0.005
+    #: Stopped threshold for ego and tracks at a collision (nuPlan: 0.05 m/s).
+    stopped_speed: float = 0.05
+    #: Relative angle limits (nuPlan idm/utils.py): ahead < 30 deg, behind > 150 deg.
+    ahead_angle: float = np.deg2rad(30.0)
+    behind_angle: float = np.deg2rad(150.0)
+    #: Comfort bounds (nuPlan ego_*_statistics.yaml; tuplan pdm_comfort_metrics.py). The lateral
+    #: bound (4.89 m/s^2) is left out: the bicycle model's lateral acceleration is always 0.
+    min_lon_accel: float = -4.05
+    max_lon_accel: float = 2.40
+    max_abs_yaw_accel: float = 1.93
+    max_abs_yaw_rate: float = 0.95
+    max_abs_lon_jerk: float = 4.13
+    max_abs_jerk: float = 8.37
+    #: tuplan pdm_comfort_metrics.py max_abs_lat_accel (m/s^2): only the first state, the ego's
+    #: own, can carry a lateral acceleration.
+    max_abs_lat_accel: float = 4.89
+    #: tuplan get_drivable_area_map: map_radius (m), half the side of the box around the ego.
+    drivable_radius: float = 50.0
+    #: Ours: the map's whole drivable-area union instead of tuplan's lanes near the ego.
+    whole_map_area: bool = False
+    #: Ours: every comfort signal over the whole horizon (tuplan: yaw terms over 5 samples, the
+    #: acceleration under the jerks smoothed over 8).
+    smooth_comfort: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class ProposalStates:
+    """Simulated proposals, shapes (P, T): rear-axle pose, speed, acceleration (m/s^2), yaw rate."""
+
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    v: np.ndarray
+    ax: np.ndarray
+    dt: float
+    #: Lateral rear-axle acceleration (m/s^2) of the first state (the ego's); later states have 0.
+    ay0: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Forecast:
+    """Constant-velocity forecasts of the scored objects over F >= T + 9 steps of ``dt``.
+
+    ``corners`` (F, M, 4, 2) FL, RL, RR, FR; ``center`` (F, M, 2); ``heading``, ``speed`` (M,)
+    box heading (rad) and |v| (m/s); ``is_agent`` (M,) vehicle/pedestrian/bicycle (static objects
+    are always stopped and cost 0.5 when hit).
+    """
+
+    corners: np.ndarray
+    center: np.ndarray
+    heading: np.ndarray
+    speed: np.ndarray
+    is_agent: np.ndarray
+
+    @property
+    def num_objects(self) -> int:
+        return int(self.heading.shape[0])
+
+
+@dataclass(frozen=True, slots=True)
+class ScoreResult:
+    """Per-proposal results, shapes (P,). ``collision_step`` is the first at-fault step (inf if none)."""
+
+    score: np.ndarray
+    collision: np.ndarray
+    drivable: np.ndarray
+    direction: np.ndarray
+    progress: np.ndarray
+    ttc: np.ndarray
+    comfort: np.ndarray
+    collision_step: np.ndarray
+
+    @property
+    def best(self) -> int:
+        """Index of the best proposal; ties go to the first (np.argmax)."""
+        return int(np.argmax(self.score))
+
+
+# ---------------------------------------------------------------------------- geometry helpers
+def _axes(corners: np.ndarray) -> np.ndarray:
+    """Two edge normals of boxes (..., 4, 2) (boxes have two edge directions). Shape (..., 2, 2)."""
+    e = np.stack([corners[..., 1, :] - corners[..., 0, :], corners[..., 2, :] - corners[..., 1, :]], -2)
+    return np.stack([-e[..., 1], e[..., 0]], -1)
+
+
+def _separated(a: np.ndarray, b: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """Whether point sets a (..., Ka, 2) and b (..., Kb, 2) are strictly separated on any axis."""
+    pa = np.einsum("...kd,...jd->...jk", a, axes)
+    pb = np.einsum("...kd,...jd->...jk", b, axes)
+    return np.any((pa.max(-1) < pb.min(-1)) | (pb.max(-1) < pa.min(-1)), -1)
+
+
+def boxes_intersect(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Separating-axis test of oriented boxes a, b (K, 4, 2), pairwise. Touching counts (shapely's
+    ``intersects``). Shape (K,) bool."""
+    axes = np.concatenate([_axes(a), _axes(b)], -2)
+    return ~_separated(a, b, axes)
+
+
+def segment_intersects_box(p: np.ndarray, q: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """Whether segments p-q (K, 2) meet boxes (K, 4, 2): SAT with the box normals and the
+    segment normal. Shape (K,) bool."""
+    seg = np.stack([p, q], -2)
+    d = q - p
+    axes = np.concatenate([_axes(box), np.stack([-d[:, 1], d[:, 0]], -1)[:, None]], -2)
+    return ~_separated(seg, box, axes)
+
+
+def _relative_angle(x, y, heading, px, py) -> np.ndarray:
+    """nuPlan's theta_rel: angle (rad, [0, pi]) between the ego heading and the direction from the
+    ego rear axle to the object centre."""
+    dx, dy = px - x, py - y
+    norm = np.maximum(np.hypot(dx, dy), 1e-9)
+    return np.arccos(np.clip((np.cos(heading) * dx + np.sin(heading) * dy) / norm, -1.0, 1.0))
+
+
+def _candidate_pairs(ego_xy: np.ndarray, ego_r: float, obj_xy: np.ndarray, obj_r: np.ndarray):
+    """Index pairs (proposal-state rows, object columns) whose bounding circles overlap.
+
+    ``ego_xy`` (P, T, 2) against ``obj_xy`` (T, M, 2): the circle pre-filter that keeps the
+    separating-axis test to the few pairs that can touch."""
+    diff = ego_xy[:, :, None, :] - obj_xy[None]
+    close = np.einsum("ptmd,ptmd->ptm", diff, diff) <= (ego_r + obj_r[None, None]) ** 2
+    return np.nonzero(close)
+
+
+# ---------------------------------------------------------------------------- the scorer
+class PDMScorer:
+    """Scores batches of simulated proposals on one map (built once per planner)."""
+
+    def __init__(self, map_index: MapIndex, route_lane_ids: set[int], params: VehicleParams,
+                 cfg: PDMScorerConfig | None = None):
+        self.cfg = cfg or PDMScorerConfig()
+        self.map = map_index
+        self.params = params
+        self.route_lanes = np.zeros(len(map_index.lanes) + 1, bool)
+        self.route_lanes[list(route_lane_ids)] = True
+        self._intersection = map_index.intersection_area
+        self._drivable = map_index.drivable_area if self.cfg.whole_map_area else None
+        rb_ids = list(map_index.roadblock_polygons)
+        self._rb_lanes = [np.array(map_index.roadblock_lanes[rb]) for rb in rb_ids]
+        self._rb_tree = STRtree(np.array([map_index.roadblock_polygons[rb] for rb in rb_ids], dtype=object))
+        self._carparks = np.array([ring_polygon(r) for r in map_index.map.carpark_areas], dtype=object)
+        self._carpark_tree = STRtree(self._carparks) if len(self._carparks) else None
+        self._local_lanes = np.ones(len(map_index.lanes) + 1, bool)
+        # The whole-map variant tests lanes for the lane flags and the union for the area.
+        self._local_carparks = self._carparks if self._drivable is None else self._carparks[:0]
+
+    # -------------------------------------------------------------------- drivable-area map
+    def local_area(self, center: tuple[float, float]) -> None:
+        """tuplan's per-call drivable-area map: the lanes of the roadblocks (and connector
+        roadblocks) whose polygon meets the box of +-``drivable_radius`` around the ego centre,
+        and the car parks meeting it (nuPlan's get_proximal_map_objects)."""
+        if self._drivable is not None:
+            return
+        r = self.cfg.drivable_radius
+        box = shapely.box(center[0] - r, center[1] - r, center[0] + r, center[1] + r)
+        local = np.zeros(len(self.map.lanes) + 1, bool)
+        for k in self._rb_tree.query(box, predicate="intersects"):
+            local[self._rb_lanes[k]] = True
+        self._local_lanes = local
+        if self._carpark_tree is not None:
+            self._local_carparks = self._carparks[self._carpark_tree.query(box, predicate="intersects")]
+
+    # -------------------------------------------------------------------- area flags
+    def area_flags(self, corners: np.ndarray, center: np.ndarray, rear: np.ndarray):
+        """Per-state flags (P, T): multiple_lanes, non_drivable, oncoming, in_intersection.
+
+        ``corners`` (P, T, 4, 2), ``center`` and ``rear`` (P, T, 2) rear axle. The polygons are
+        the drivable-area map's (``local_area``): lanes and car parks."""
+        shape = center.shape[:2]
+        n = int(np.prod(shape))
+        pts = corners.reshape(n * 4, 2)
+        # Lane containment of corners: (corner point, lane) pairs; count per (state, polygon).
+        hit_pt, hit_lane = self.map.lane_tree.query(shapely.points(pts), predicate="within")
+        if self._drivable is None:
+            keep = self._local_lanes[hit_lane]
+            hit_pt, hit_lane = hit_pt[keep], hit_lane[keep]
+        num_lanes = len(self.map.lanes)
+        num_poly = num_lanes + len(self._local_carparks)
+        if len(self._local_carparks):
+            inside = shapely.contains_xy(self._local_carparks[:, None], pts[None, :, 0], pts[None, :, 1])
+            c_poly, c_pt = np.nonzero(inside)
+            hit_pt = np.concatenate([hit_pt, c_pt])
+            hit_lane = np.concatenate([hit_lane, num_lanes + c_poly])
+        state = hit_pt // 4
+        key = state * num_poly + hit_lane
+        uniq, counts = np.unique(key, return_counts=True)
+        u_state = uniq // num_poly
+        lanes_touched = np.bincount(u_state, minlength=n)
+        all_four = np.bincount(u_state[counts == 4], minlength=n) > 0
+        multiple_lanes = (lanes_touched > 1) & ~all_four
+        if self._drivable is None:
+            covered = np.zeros(n * 4, bool)
+            covered[hit_pt] = True
+            non_drivable = ~covered.reshape(n, 4).all(1)
+        else:
+            non_drivable = ~shapely.contains_xy(self._drivable, pts[:, 0], pts[:, 1]).reshape(n, 4).all(1)
+        c_pt, c_lane = self.map.lane_tree.query(shapely.points(center.reshape(n, 2)), predicate="within")
+        on_route = np.zeros(n, bool)
+        route = self.route_lanes[c_lane] & (self._local_lanes[c_lane] if self._drivable is None else True)
+        on_route[c_pt[route]] = True
+        rr = rear.reshape(n, 2)
+        in_inter = shapely.contains_xy(self._intersection, rr[:, 0], rr[:, 1])
+        if self.map.is_connector.any():
+            r_pt, r_lane = self.map.lane_tree.query(shapely.points(rr), predicate="within")
+            in_inter[r_pt[self.map.is_connector[r_lane]]] = True
+        return (multiple_lanes.reshape(shape), non_drivable.reshape(shape),
+                ~on_route.reshape(shape), in_inter.reshape(shape))
+
+    # -------------------------------------------------------------------- metrics
+    def score(self, states: ProposalStates, forecast: Forecast, centerline_progress) -> ScoreResult:
+        """Score P proposals. ``centerline_progress(points (K, 2)) -> s (K,)`` projects centres on
+        the centreline (progress is always measured there)."""
+        cfg, p = self.cfg, self.params
+        num_p, num_t = states.x.shape
+        cx = states.x + p.rear_axle_to_center * np.cos(states.heading)
+        cy = states.y + p.rear_axle_to_center * np.sin(states.heading)
+        center = np.stack([cx, cy], -1)
+        corners = box_corners(cx, cy, states.heading, p.length, p.width)
+        rear = np.stack([states.x, states.y], -1)
+        multi, non_drv, oncoming, in_inter = self.area_flags(corners, center, rear)
+
+        collision, coll_step = self._collisions(states, corners, center, forecast, multi | non_drv)
+        drivable = np.where(non_drv.any(1), 0.0, 1.0)
+        direction = self._direction(center, oncoming)
+        multiplier = collision * drivable * direction
+
+        s = centerline_progress(np.stack([center[:, 0], center[:, -1]], 1).reshape(-1, 2)).reshape(num_p, 2)
+        raw = np.maximum(0.0, s[:, 1] - s[:, 0]) * multiplier
+        if raw.max() > cfg.progress_distance_threshold:
+            progress = raw / raw.max()
+        else:
+            progress = np.where(multiplier > 0.0, 1.0, 0.0)
+        ttc = self._ttc(states, forecast, multi | non_drv | in_inter)
+        comfort = self._comfort(states)
+        weighted = (cfg.weight_progress * progress + cfg.weight_ttc * ttc + cfg.weight_comfort * comfort) / (
+            cfg.weight_progress + cfg.weight_ttc + cfg.weight_comfort)
+        return ScoreResult(multiplier * weighted, collision, drivable, direction, progress, ttc,
+                           comfort, coll_step)
+
+    def _collisions(self, states: ProposalStates, corners, center, fc: Forecast, loose: np.ndarray):
+        """At-fault collision multiplier (P,), first at-fault step (P,). A harmless first contact with a token ignores it afterwards (first contacts only).
+
+        ``loose`` (P, T): ego across lanes or off the drivable area (a lateral hit is then at fault).
+        """
+        cfg, p = self.cfg, self.params
+        num_p, num_t = states.x.shape
+        m = fc.num_objects
+        score = np.ones(num_p)
+        step = np.full(num_p, np.inf)
+        if m == 0:
+            return score, step
+        ego_r = 0.5 * float(np.hypot(p.length, p.width))
+        obj_r = 0.5 * np.hypot(*(fc.corners[0, :, 0] - fc.corners[0, :, 2]).T)
+        pi, ti, mi = _candidate_pairs(center, ego_r, fc.center[:num_t], obj_r)
+        if pi.size == 0:
+            return score, step
+        hit = boxes_intersect(corners[pi, ti], fc.corners[ti, mi])
+        pi, ti, mi = pi[hit], ti[hit], mi[hit]
+        if pi.size == 0:
+            return score, step
+        # First contact per (proposal, object): pairs are in (p, t, m) order, so sort by (p, m, t).
+        order = np.lexsort((ti, mi, pi))
+        pi, ti, mi = pi[order], ti[order], mi[order]
+        first = np.ones(pi.size, bool)
+        first[1:] = (pi[1:] != pi[:-1]) | (mi[1:] != mi[:-1])
+        pi, ti, mi = pi[first], ti[first], mi[first]
+
+        ego_stopped = states.v[pi, ti] <= cfg.stopped_speed
+        track_stopped = ~fc.is_agent[mi] | (fc.speed[mi] <= cfg.stopped_speed)
+        obj_c = fc.center[ti, mi]
+        rel = _relative_angle(states.x[pi, ti], states.y[pi, ti], states.heading[pi, ti],
+                              obj_c[:, 0], obj_c[:, 1])
+        behind = rel > cfg.behind_angle
+        front = segment_intersects_box(corners[pi, ti, 0], corners[pi, ti, 3], fc.corners[ti, mi])
+        at_fault = ~ego_stopped & (track_stopped | (~behind & (front | loose[pi, ti])))
+        value = np.where(fc.is_agent[mi], 0.0, cfg.object_collision_score)
+        np.minimum.at(score, pi[at_fault], value[at_fault])
+        np.minimum.at(step, pi[at_fault], ti[at_fault].astype(float))
+        return score, step
+
+    def _direction(self, center: np.ndarray, oncoming: np.ndarray) -> np.ndarray:
+        """Driving-direction multiplier (P,) from the longest run of oncoming progress (m)."""
+        cfg = self.cfg
+        step = np.hypot(*np.moveaxis(np.diff(center, axis=1), -1, 0))  # (P, T-1)
+        on = oncoming[:, 1:]
+        cs = np.cumsum(np.where(on, step, 0.0), 1)
+        # Runs restart where the flag is off: subtract the running total reached at the last off.
+        base = np.maximum.accumulate(np.where(on, 0.0, cs), 1)
+        longest = (cs - base).max(1) if cs.shape[1] else np.zeros(len(center))
+        return np.where(longest < cfg.direction_compliance_m, 1.0,
+                        np.where(longest < cfg.direction_violation_m, 0.5, 0.0))
+
+    def _ttc(self, states: ProposalStates, fc: Forecast, loose: np.ndarray) -> np.ndarray:
+        """Time-to-collision score (P,): 0 if a projected ego box meets an object ahead (or not
+        behind while ``loose``: across lanes, off-road or in an intersection) within 0.9 s."""
+        cfg, p = self.cfg, self.params
+        num_p, num_t = states.x.shape
+        out = np.ones(num_p)
+        if fc.num_objects == 0:
+            return out
+        offsets = np.rint(np.asarray(cfg.ttc_offsets_s) / states.dt).astype(int)  # steps
+        tau = offsets * states.dt
+        c, s = np.cos(states.heading), np.sin(states.heading)
+        # Projected rear axles (P, T, K) and their boxes; objects at step t + offset.
+        px = states.x[..., None] + tau * states.v[..., None] * c[..., None]
+        py = states.y[..., None] + tau * states.v[..., None] * s[..., None]
+        hd = np.broadcast_to(states.heading[..., None], px.shape)
+        d = p.rear_axle_to_center
+        cx, cy = px + d * np.cos(hd), py + d * np.sin(hd)
+        t_obj = np.minimum(np.arange(num_t)[:, None] + offsets[None], fc.center.shape[0] - 1)  # (T, K)
+        ego_r = 0.5 * float(np.hypot(p.length, p.width))
+        obj_r = 0.5 * np.hypot(*(fc.corners[0, :, 0] - fc.corners[0, :, 2]).T)
+        ego_xy = np.stack([cx, cy], -1).reshape(num_p, num_t * len(offsets), 2)
+        obj_xy = fc.center[t_obj.ravel()]  # (T*K, M, 2)
+        pi, tk, mi = _candidate_pairs(ego_xy, ego_r, obj_xy, obj_r)
+        ti = tk // len(offsets)
+        # tuplan's TTC ignores only the objects collided with before this call (dropped from the
+        # forecast already), not those of a harmless contact in the collision check.
+        keep = states.v[pi, ti] >= cfg.ttc_stopped_speed
+        pi, tk, ti, mi = pi[keep], tk[keep], ti[keep], mi[keep]
+        if pi.size == 0:
+            return out
+        ego_box = box_corners(cx.reshape(num_p, -1)[pi, tk], cy.reshape(num_p, -1)[pi, tk],
+                              hd.reshape(num_p, -1)[pi, tk], p.length, p.width)
+        hit = boxes_intersect(ego_box, fc.corners[t_obj.ravel()[tk], mi])
+        pi, tk, ti, mi = pi[hit], tk[hit], ti[hit], mi[hit]
+        if pi.size == 0:
+            return out
+        # Only the first hit of each (proposal, object) counts; a harmless one ignores the token.
+        order = np.lexsort((tk, mi, pi))
+        pi, tk, ti, mi = pi[order], tk[order], ti[order], mi[order]
+        first = np.ones(pi.size, bool)
+        first[1:] = (pi[1:] != pi[:-1]) | (mi[1:] != mi[:-1])
+        pi, tk, ti, mi = pi[first], tk[first], ti[first], mi[first]
+        obj_c = fc.center[t_obj.ravel()[tk], mi]
+        # tuplan classifies from the proposal's own rear axle at step t, not the projected one.
+        rel = _relative_angle(states.x[pi, ti], states.y[pi, ti], states.heading[pi, ti],
+                              obj_c[:, 0], obj_c[:, 1])
+        critical = (rel < cfg.ahead_angle) | ((rel <= cfg.behind_angle) & loose[pi, ti])
+        out[pi[critical]] = 0.0
+        return out
+
+    def _comfort(self, states: ProposalStates) -> np.ndarray:
+        """Comfort (P,): 1 if the nuPlan bounds hold at every state."""
+        return smooth_comfort(states, self.cfg) if self.cfg.smooth_comfort else comfort_tuplan(states, self.cfg)
+
+
+def _savgol(y: np.ndarray, window: int, order: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
+    return savgol_filter(y, min(window, y.shape[-1]), order, deriv=deriv, delta=delta, axis=-1)
+
+
+def comfort_tuplan(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
+    """tuplan's ``ego_is_comfortable`` as its code runs it (pdm_comfort_metrics.py), (P,).
+
+    Savitzky-Golay over the T states, values rounded to 8 decimals, strict bounds at every state:
+    longitudinal and lateral acceleration over the whole horizon (order 2); the jerks are the
+    whole-horizon derivative (order 2) of the acceleration smoothed over 8 samples, because
+    ``_extract_ego_jerk`` calls ``_extract_ego_acceleration`` without its window; yaw rate
+    (order 2) and yaw acceleration (order 3) over 5 samples, because ``_extract_ego_yaw_rate``
+    does not forward its window to ``_approximate_derivatives`` (nuPlan's own quirk, spec F.3).
+    The short yaw windows see the LQR's steering transients that a 41-sample fit smooths away,
+    so fast proposals onto the offset paths are uncomfortable in tuplan.
+    """
+    num_t = states.x.shape[1]
+    dt = states.dt
+    ay = np.zeros_like(states.ax)
+    ay[:, 0] = states.ay0
+    r = lambda a: np.round(a, 8)  # noqa: E731
+    lon = r(_savgol(states.ax, num_t, 2))
+    lat = r(_savgol(ay, num_t, 2))
+    jerk_mag = r(_savgol(r(_savgol(np.hypot(states.ax, ay), 8, 2)), num_t, 2, 1, dt))
+    jerk_lon = r(_savgol(r(_savgol(states.ax, 8, 2)), num_t, 2, 1, dt))
+    hd = np.apply_along_axis(unwrap_angle, 1, states.heading)
+    yaw_rate = r(_savgol(hd, 5, 2, 1, dt))
+    yaw_acc = r(_savgol(hd, 5, 3, 2, dt))
+    ok = ((lon > cfg.min_lon_accel) & (lon < cfg.max_lon_accel)
+          & (np.abs(lat) < cfg.max_abs_lat_accel)
+          & (np.abs(jerk_mag) < cfg.max_abs_jerk) & (np.abs(jerk_lon) < cfg.max_abs_lon_jerk)
+          & (np.abs(yaw_acc) < cfg.max_abs_yaw_accel) & (np.abs(yaw_rate) < cfg.max_abs_yaw_rate))
+    return ok.all(1).astype(float)
+
+
+def smooth_comfort(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
+    """Our comfort check (P,): every signal fitted over the whole horizon (one window)."""
+    num_t = states.x.shape[1]
+    dt = states.dt
+    win = num_t if num_t % 2 == 1 else num_t - 1
+    if win < 5:
+        return np.ones(states.x.shape[0])
+    acc = savgol_filter(states.ax, win, 2, axis=1, mode="interp")
+    jerk = savgol_filter(acc, win, 2, deriv=1, delta=dt, axis=1, mode="interp")
+    # Jerk magnitude: the derivative of |a|; simulated lateral acceleration is 0 (bicycle).
+    jerk_mag = savgol_filter(np.abs(acc), win, 2, deriv=1, delta=dt, axis=1, mode="interp")
+    hd = np.apply_along_axis(unwrap_angle, 1, states.heading)
+    yaw_rate = savgol_filter(hd, win, 2, deriv=1, delta=dt, axis=1, mode="interp")
+    yaw_acc = savgol_filter(hd, win, 3, deriv=2, delta=dt, axis=1, mode="interp")
+    ok = ((acc > cfg.min_lon_accel) & (acc < cfg.max_lon_accel)
+          & (np.abs(yaw_acc) < cfg.max_abs_yaw_accel) & (np.abs(yaw_rate) < cfg.max_abs_yaw_rate)
+          & (np.abs(jerk) < cfg.max_abs_lon_jerk) & (np.abs(jerk_mag) < cfg.max_abs_jerk))
+    return ok.all(1).astype(float)
