@@ -368,6 +368,9 @@ def corridor_polygon(path: Polyline, start: float, end: float, half_width: float
 
 
 # ------------------------------------------------------------------------------ the planner
+#: Half-width (m) of the stretch of a path on which ``_exact_s`` projects points near it.
+_EXACT_WINDOW_M = 10.0
+
 @dataclass(slots=True)
 class _Paths:
     """The three proposal paths (centreline first) and their per-path lookups."""
@@ -473,8 +476,24 @@ class PDMClosedPlanner:
 
     def _exact_s(self, j: int, pts: np.ndarray) -> np.ndarray:
         """Arc length (M,) of the nearest point of path ``j`` to each point (M, 2), clamped to
-        the path (shapely's ``project``, as tuplan's)."""
-        return shapely.line_locate_point(self._paths.lines[j], shapely.points(np.asarray(pts).reshape(-1, 2)))
+        the path (shapely's ``project``, as tuplan's).
+
+        shapely's cost grows with points x segments, so on long paths the points are projected
+        on the stretch of vertices within ``_EXACT_WINDOW_M`` of their raster estimate: the same
+        nearest point for points near the path (the only ones asked about), at a fraction of
+        the cost. Points off the raster's band use the whole line."""
+        pts = np.asarray(pts, dtype=float).reshape(-1, 2)
+        pa = self._paths.paths[j]
+        if len(pa.s) <= 64 or len(pts) == 0:
+            return shapely.line_locate_point(self._paths.lines[j], shapely.points(pts))
+        est = self._path_s(j, self._paths.projectors[j].project(pts)[0])
+        if not np.isfinite(est).all():
+            return shapely.line_locate_point(self._paths.lines[j], shapely.points(pts))
+        lo = max(int(np.searchsorted(pa.s, est.min() - _EXACT_WINDOW_M)) - 1, 0)
+        hi = min(int(np.searchsorted(pa.s, est.max() + _EXACT_WINDOW_M)) + 1, len(pa.s))
+        if hi - lo < 2:
+            return shapely.line_locate_point(self._paths.lines[j], shapely.points(pts))
+        return pa.s[lo] + shapely.line_locate_point(shapely.LineString(pa.xy[lo:hi]), shapely.points(pts))
 
     def _path_s(self, j: int, s: np.ndarray) -> np.ndarray:
         """Projector arc lengths mapped onto path ``j`` (identity without a resampled copy);
@@ -744,17 +763,23 @@ class PDMClosedPlanner:
         for k in range(1, steps + 1):
             if k % c.leading_agent_update_rate == 0:
                 f = min(k // c.forecast_resolution, f_num - 1)
-                pose = self._poses_at(pos)  # (P, 3) the proposals' previous poses
                 ahead = meet[pj, f] & (s_c[pj, f] > pos[:, None]) if m else np.zeros((num_p, 0), bool)
                 red_ahead = red_meet[pj] & (red_s[pj] > pos[:, None])
                 gap = np.full((num_p, m + len(red_ids)), np.inf)
+                pose = np.zeros((num_p, 3))
                 if ahead.any() or red_ahead.any():
+                    pose = self._poses_at(pos)  # (P, 3) the proposals' previous poses
                     ego_box = box_corners(pose[:, 0] + rac * np.cos(pose[:, 2]),
                                           pose[:, 1] + rac * np.sin(pose[:, 2]), pose[:, 2],
                                           p.length, p.width)
                     cols = np.flatnonzero(ahead.any(0))
                     if cols.size:
-                        gap[:, cols] = np.where(ahead[:, cols], quad_distances(ego_box, fc.corners[f, cols]), np.inf)
+                        # Proposals of one path at the same progress share their ego box (all of
+                        # them at first): distances once per distinct (path, progress).
+                        _, first, inv = np.unique(np.stack([pj, pos]), axis=1, return_index=True,
+                                                  return_inverse=True)
+                        dist = quad_distances(ego_box[first], fc.corners[f, cols])[inv.ravel()]
+                        gap[:, cols] = np.where(ahead[:, cols], dist, np.inf)
                     if red_ahead.any():
                         ego_polys = shapely.polygons(ego_box)
                         gap[:, m:] = np.where(red_ahead, shapely.distance(ego_polys[:, None], red_polys[None]),
