@@ -15,13 +15,14 @@ Per call (spec D.1-D.6):
 
 The DualAD speed cap clamps the IDM target speeds and every unrolled speed to v <= cap.
 
-Geometry of the lead search is Frenet: every forecast box corner is projected once per path and
-its part inside the corridor strip (+-width/2) gives an arc-length extent; the distance from the
-ego box to an object is the arc-length gap from the ego's bumpers to that extent. On straight
-roads this equals tuplan's polygon distance for objects in the corridor; on curves it is the
-distance the ego drives. Deviations: speeds are kept >= 0 (tuplan's batch IDM may reverse along
-the path; a trajectory's speed may not be negative). A red connector stops holding the ego once
-its box lies fully inside the connector (tuplan); ``red_light_release=front`` releases it once the
+The lead search is tuplan's (``_unroll_tuplan``): objects whose box meets the driving corridor
+polygon and whose centre projects ahead, the nearest by polygon distance from the ego box, the
+lead state carried between the proposals of a path as pdm_generator does. The paths are the
+baseline vertices as they are, offset along the vertices' headings (tuplan). The unrolled IDM
+speed may dip below 0 near a stop, as tuplan's; the output speed is clipped. Our variants
+(``lead=frenet``: the Frenet arc-length gap; ``path=resampled``; ``idm_speed=nonnegative``) are
+options. A red connector stops holding the ego once its box lies fully inside the connector
+(tuplan); ``red_light_release=front`` releases it once the
 ego's front has entered (ours). Options: ``PDMOptions``.
 """
 

@@ -23,25 +23,13 @@ CLS_TOL = 0.01
 
 #: (planner, scenario id, check) -> why it still differs (docs/planners.md, "Remaining differences").
 KNOWN: dict[tuple[str, str, str], str] = {
-    ("pdm-closed", "av2-log-3b3570b4", "cls"):
-        "picks the +1 m, full-speed proposal from the first call and later collides; untraced",
-    **{("pdm-closed", sid, "position"): "same CLS, positions drift (batch IDM's Frenet lead gap; "
-                                        "docs/planners.md)"
-       for sid in ("synth-cyclist_merging-5-00019", "synth-lead_vehicle_hard_braking-5-00017",
-                   "synth-high_magnitude_speed-5-00005", "synth-stopping_with_lead-5-00003",
-                   "synth-unprotected_left_turn_oncoming-5-00018", "synth-starting_left_turn-5-00000",
-                   "synth-starting_right_turn-5-00001")},
-    ("pdm-closed", "synth-starting_right_turn-5-00001", "cls"):
-        "1.000 vs 0.966 after a 4.7 m drift in the turn (same causes as the position drift)",
-    # Real logs measured after the suite comparison (docs/planners.md): CLS ours vs original.
-    ("pdm-closed", "av2-log-adcf7d18", "cls"):
-        "0.998 vs 0.978, paths 4.5 m apart from step 81 (same causes as the suite drift)",
-    ("pdm-closed", "commonroad-USA_Lanker-1_1_T-1", "cls"):
-        "0.827 vs 0.951, paths 0.56 m apart from step 19; untraced",
+    **{("pdm-closed", sid, "position"): "same CLS, positions drift after a switch between nearly "
+                                        "tied proposals (docs/planners.md)"
+       for sid in ("synth-lead_vehicle_hard_braking-5-00017", "synth-starting_left_turn-5-00000",
+                   "synth-unprotected_left_turn_oncoming-5-00018")},
+    # Real logs (docs/planners.md): CLS ours vs original.
     ("pdm-closed", "nuscenes-scene-0655", "cls"):
         "1.000 vs 0.963, paths 34 m apart from step 29; untraced",
-    ("pdm-closed", "nuscenes-scene-1094", "cls"):
-        "0.953 vs 0.965, paths 4.8 m apart; untraced",
 }
 
 

@@ -200,3 +200,33 @@ def test_separating_axis_matches_shapely():
     seg = shapely.linestrings(np.stack([a[:, 0], a[:, 3]], 1))
     assert np.array_equal(segment_intersects_box(a[:, 0], a[:, 3], b),
                           shapely.intersects(seg, shapely.polygons(b)))
+
+
+def test_the_lead_gap_is_shapelys_polygon_distance_between_boxes():
+    """tuplan measures the gap as ``ego_polygon.distance(object_polygon)``: 0 where boxes meet."""
+    import shapely
+
+    from dualad_cli.planners.pdm_closed import quad_distances
+
+    rng = np.random.default_rng(3)
+    a = box_corners(rng.uniform(-5, 5, 6), rng.uniform(-5, 5, 6), rng.uniform(-3, 3, 6), 4.8, 1.9)
+    b = box_corners(rng.uniform(-8, 8, 9), rng.uniform(-8, 8, 9), rng.uniform(-3, 3, 9),
+                    rng.uniform(0.5, 12, 9), rng.uniform(0.5, 3, 9))
+    want = shapely.distance(shapely.polygons(a)[:, None], shapely.polygons(b)[None])
+    got = quad_distances(a, b)
+    np.testing.assert_allclose(got, want, atol=1e-9)
+    assert (got == 0).any() and (got > 0).any()
+
+
+def test_offset_paths_keep_the_centrelines_heading_as_tuplans_parallel_path():
+    from dualad_cli.geometry import Polyline
+    from dualad_cli.planners.pdm_closed import parallel_path
+
+    t = np.linspace(0, np.pi / 2, 12)
+    center = Polyline.from_xy(np.column_stack([10 * np.cos(t), 10 * np.sin(t)]))
+    left = parallel_path(center, 1.0)
+    np.testing.assert_array_equal(left.heading, center.heading)
+    moved = left.xy - center.xy
+    np.testing.assert_allclose(np.hypot(*moved.T), 1.0)
+    np.testing.assert_allclose(moved[:, 0] * np.cos(center.heading) + moved[:, 1] * np.sin(center.heading),
+                               0.0, atol=1e-12)
