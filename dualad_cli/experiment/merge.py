@@ -27,6 +27,7 @@ from dualad_cli.experiment import sets as set_names
 from dualad_cli.experiment.results import results_lock
 from dualad_cli.experiment.resume import merge_run_record
 from dualad_cli.experiment.shards import parse_shard
+from dualad_cli.metrics.score import METRIC_NAMES
 
 #: Columns that must agree for two rows of one job to count as the same result.
 SAME_RESULT_COLUMNS = ("status", "score")
@@ -144,7 +145,7 @@ def merge_runs(out: str | Path, folders: Sequence[str | Path]) -> MergeResult:
     with results_lock(out):
         record = _merged_record(records, out, dirs)
         store = runner.ResultsStore(out / runner.RESULTS_FILE,
-                                    first_columns=(set_names.SETS_COLUMN, *runner.metric_names()))
+                                    first_columns=(set_names.SETS_COLUMN, *METRIC_NAMES))
         try:
             for key, row in kept.items():
                 store.append(row)
