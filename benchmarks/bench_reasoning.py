@@ -22,10 +22,14 @@ from pathlib import Path
 
 from dualad_cli.planners.base import PlannerContext, build_planner
 from dualad_cli.reasoning.advisor import ReasoningConfig, wrap_planner
+from dualad_cli.reasoning.resources import WorkerResources
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.synth import generate_scenario, parse_types
 from dualad_cli.sim.engine import rollout
 from dualad_cli.sim.state import Mode
+
+#: The benchmark process is one worker: its clients and cache connections, shared by every run.
+RESOURCES = WorkerResources()
 
 REPEATS = 5
 NUM_TYPES = 6
@@ -50,7 +54,7 @@ class _Answer8(BaseHTTPRequestHandler):
 def _run(scenario, ctx, cfg: ReasoningConfig | None) -> tuple[float, dict]:
     planner = build_planner("idm", ctx)
     if cfg is not None:
-        planner = wrap_planner(planner, cfg, ctx)
+        planner = wrap_planner(planner, cfg, ctx, RESOURCES)
     t0 = time.perf_counter()
     rollout(scenario, planner, mode=Mode.NON_REACTIVE, map_index=ctx.map_index)
     dt = time.perf_counter() - t0

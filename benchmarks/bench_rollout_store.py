@@ -33,6 +33,7 @@ from dualad_cli.experiment import rollout_store
 from dualad_cli.experiment.config import RunConfig
 from dualad_cli.experiment.rollout_store import rollout_path
 from dualad_cli.experiment.runner import plan_jobs, run_job, scan_scenarios
+from dualad_cli.reasoning.resources import WorkerResources
 from dualad_cli.experiment.scenario_sets import resolve_scenarios
 from dualad_cli.scenario.synth import ensure_default_suite
 
@@ -63,15 +64,15 @@ def main() -> None:
             save_cpu[0] += time.process_time() - t
 
     rollout_store.save_rollout = timed_save
-    with tempfile.TemporaryDirectory() as tmp:
-        run_job(jobs[0], cfg)  # imports and caches out of the timing
+    with tempfile.TemporaryDirectory() as tmp, WorkerResources() as resources:
+        run_job(jobs[0], cfg, resources)  # imports and caches out of the timing
         for i, job in enumerate(jobs):
             path = rollout_path(tmp, job.key)
             # Alternate which run goes first, so warm caches favour neither.
             order = (False, True) if i % 2 == 0 else (True, False)
             for save in order:
                 t0 = time.process_time()
-                row = run_job(replace(job, rollout_file=str(path)) if save else job, cfg)
+                row = run_job(replace(job, rollout_file=str(path)) if save else job, cfg, resources)
                 dt = time.process_time() - t0
                 assert row["status"] == "ok", row["failure_reason"]
                 if save:

@@ -47,7 +47,7 @@ def _grid_run(files, planners, workers, executor, out):
     return res, wall, sum(runtimes) / max(1, len(runtimes))
 
 
-def noop_job(job, cfg) -> dict[str, str]:
+def noop_job(job, cfg, resources) -> dict[str, str]:
     """A job function that does nothing: what remains is the executor's own cost per job."""
     return {"scenario_id": job.scenario_id, "planner": job.planner, "llm": job.llm,
             "encoder": job.encoder, "mode": job.mode.value, "status": "ok"}

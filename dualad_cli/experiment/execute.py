@@ -16,6 +16,7 @@ from dualad_cli.experiment import sets as set_names
 from dualad_cli.experiment.config import NO_LLM, RunConfig
 from dualad_cli.experiment.grid import Job
 from dualad_cli.experiment.results import BASE_COLUMNS, LLM_COLUMNS, TAIL_COLUMNS
+from dualad_cli.reasoning.resources import WorkerResources
 
 
 def reasoning_config(cfg: RunConfig, job: Job):
@@ -64,8 +65,12 @@ def job_meta(job: Job, row: Mapping[str, object]) -> dict[str, object]:
             "score": row.get("score")}
 
 
-def run_job(job: Job, cfg: RunConfig) -> dict[str, str]:
-    """Run one job and return its results row (CSV-ready strings). Never raises an Exception."""
+def run_job(job: Job, cfg: RunConfig, resources: WorkerResources) -> dict[str, str]:
+    """Run one job and return its results row (CSV-ready strings). Never raises an Exception.
+
+    ``resources`` are the worker's (model clients, cache connections; see
+    ``reasoning.resources``): the job uses them and leaves them open for the worker's next job.
+    """
     t0 = time.perf_counter()
     row: dict[str, object] = {
         "scenario_id": job.scenario_id, "scenario_type": job.scenario_type, "planner": job.planner,
@@ -88,7 +93,7 @@ def run_job(job: Job, cfg: RunConfig) -> dict[str, str]:
         if job.llm != NO_LLM:
             from dualad_cli.reasoning.advisor import wrap_planner
 
-            planner = wrap_planner(planner, reasoning_config(cfg, job), ctx)
+            planner = wrap_planner(planner, reasoning_config(cfg, job), ctx, resources)
         ro = rollout(scenario, planner, mode=job.mode, controller=cfg.controller, map_index=map_index)
         result = score_rollout(ro, map_index)
         _check_model_answered(planner)

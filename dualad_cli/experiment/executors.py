@@ -12,6 +12,10 @@ handing out work, yields the rows of the jobs that finish meanwhile, and re-rais
 - ``SerialExecutor``: in this process, one job after the other (``workers: 1``).
 - ``LocalPool``: a spawn process pool on this machine, at most ``2 * workers`` jobs in flight.
 
+Every worker has one ``WorkerResources`` (``reasoning.resources``: model clients, cache
+connections, the embedded model) that it passes to each job and closes when it ends: the serial
+executor one per ``run``, a pool process one from its initialiser to its exit.
+
 A new executor (a cluster, say) is a sibling class here or in its own module with the same
 ``run``; ``local_executor`` is where the runner picks one.
 """
@@ -27,16 +31,18 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from multiprocessing import get_context
+from multiprocessing.util import Finalize
 from typing import Callable, Iterator, Protocol, Sequence
 
 from dualad_cli.errors import DualadError
 from dualad_cli.experiment.config import RunConfig
 from dualad_cli.experiment.execute import run_job
 from dualad_cli.experiment.grid import Job
+from dualad_cli.reasoning.resources import WorkerResources
 
 Row = dict[str, str]
-#: The job function: ``(job, cfg) -> row``; module-level, so a pool can pickle it.
-JobFn = Callable[[Job, RunConfig], Row]
+#: The job function: ``(job, cfg, resources) -> row``; module-level, so a pool can pickle it.
+JobFn = Callable[[Job, RunConfig, WorkerResources], Row]
 
 #: Thread pools of numerical libraries are pinned to one thread in pool workers: N processes
 #: on N cores each starting N BLAS threads only thrash.
@@ -73,13 +79,16 @@ def drain(rows: Iterator[Row], sink: Callable[[Row], None]) -> None:
 
 @dataclass(frozen=True)
 class SerialExecutor:
-    """Every job in this process, in order (one worker: no pool to start)."""
+    """Every job in this process, in order (one worker: no pool to start). Each ``run`` is a
+    worker of its own: its resources are opened for it and closed when it ends (finished,
+    interrupted or abandoned by the consumer)."""
 
     fn: JobFn = run_job
 
     def run(self, jobs: Sequence[Job], cfg: RunConfig) -> Iterator[Row]:
-        for job in jobs:
-            yield self.fn(job, cfg)
+        with WorkerResources() as resources:
+            for job in jobs:
+                yield self.fn(job, cfg, resources)
 
 
 @dataclass(frozen=True)
@@ -108,7 +117,7 @@ class LocalPool:
         try:
             while pending_jobs or in_flight:
                 while pending_jobs and len(in_flight) < 2 * self.workers:
-                    in_flight.add(pool.submit(self.fn, pending_jobs.pop(), cfg))
+                    in_flight.add(pool.submit(_pool_job, self.fn, pending_jobs.pop(), cfg))
                 done, in_flight = wait(in_flight, return_when=FIRST_COMPLETED)
                 for fut in done:
                     yield fut.result()
@@ -135,9 +144,24 @@ def local_executor(workers: int, fn: JobFn = run_job) -> Executor:
     return SerialExecutor(fn) if workers == 1 else LocalPool(workers, fn)
 
 
+#: The resources of this pool worker process: opened by ``init_worker``, closed at its exit.
+#: A pool hands its processes nothing but pickled calls, so the initialiser leaves them here
+#: for ``_pool_job``; None outside a pool worker.
+_POOL_RESOURCES: WorkerResources | None = None
+
+
+def _pool_job(fn: JobFn, job: Job, cfg: RunConfig) -> Row:
+    """What a pool process runs for a job: ``fn`` with this process's resources."""
+    if _POOL_RESOURCES is None:
+        raise RuntimeError("_pool_job runs in a pool worker started by init_worker")
+    return fn(job, cfg, _POOL_RESOURCES)
+
+
 def init_worker(parent_pid: int | None = None) -> None:
     """Pool worker start-up (spawn-safe): Ctrl-C is handled by the parent alone, which stops
-    handing out jobs and keeps finished rows; the registry is imported once per process.
+    handing out jobs and keeps finished rows; the registry is imported once per process; the
+    process's ``WorkerResources`` are opened, and closed when the process exits (the pool ends
+    its workers with a normal exit, which runs multiprocessing's exit finalisers).
 
     The one-thread settings come from the parent's environment (see ``LocalPool``): by the time
     the initializer runs, unpickling it has imported numpy and its BLAS pool already exists.
@@ -145,6 +169,9 @@ def init_worker(parent_pid: int | None = None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.update({k: "1" for k in THREAD_ENV})
     exit_with_parent(parent_pid)
+    global _POOL_RESOURCES
+    _POOL_RESOURCES = WorkerResources()
+    Finalize(_POOL_RESOURCES, _POOL_RESOURCES.close, exitpriority=10)
     from dualad_cli.planners.base import planner_names
 
     planner_names()

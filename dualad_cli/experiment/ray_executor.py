@@ -99,14 +99,17 @@ def ray_session(address: str | None, workers: int) -> Iterator[object]:
 
 
 def _task(job, cfg, budget_handle, fn):
-    """A Ray task: the run's budget for the advisors this process builds, then the job."""
-    from dualad_cli.reasoning import budget
+    """A Ray task: the job with resources of its own that carry the run's budget, closed when
+    the job ends (a Ray worker process is reused across tasks and runs and is never told it
+    ends, so the task is the lifetime with a sure close; the cost is a model client, a cache
+    connection and, for ``--llm local``, the model load per job)."""
     from dualad_cli.reasoning.local import available_cores, configure_workers
+    from dualad_cli.reasoning.resources import WorkerResources
 
-    budget.activate(budget_handle)
     # Ray runs one task per CPU of a node: the embedded model gets one thread per task.
     configure_workers(available_cores())
-    return fn(job, cfg)
+    with WorkerResources(budget=budget_handle) as resources:
+        return fn(job, cfg, resources)
 
 
 def start_budget(ray, cfg, namespace: str):

@@ -21,7 +21,6 @@ consultation gave a usable speed is never a model row: the runner fails it with 
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -38,7 +37,8 @@ from dualad_cli.reasoning.cache import (
     cache_key,
     default_cache_dir,
 )
-from dualad_cli.reasoning.encoder import ENCODERS, EncoderConfig, SelectedAgents, select_agents
+from dualad_cli.reasoning.encoder import (
+    ENCODERS, EncoderConfig, ReferenceMemo, SelectedAgents, select_agents)
 from dualad_cli.reasoning.llm import (
     Advice,
     ChatModel,
@@ -52,6 +52,7 @@ from dualad_cli.reasoning.llm import (
 from dualad_cli.reasoning.parse import LLMFormatError, parse_reply
 from dualad_cli.reasoning.prompt import build_messages, retry_messages
 from dualad_cli.reasoning import budget
+from dualad_cli.reasoning.resources import WorkerResources
 from dualad_cli.reasoning.rules import RulesAdvisor, conflict_mask
 from dualad_cli.scenario.model import VehicleParams
 from dualad_cli.sim.state import Observation, Trajectory
@@ -352,6 +353,7 @@ class ReasoningPlanner:
         self.llm_label = cfg.label
         self.params = params
         self._encoder_cfg = cfg.encoder_config()
+        self._references = ReferenceMemo()  # the encoder's prepared path, for this job only
         self._cap = cfg.initial_cap if advisor is not None else math.inf
         self._timer = 0  # planning iterations so far (the reference's LOCAL_TIMER)
         self._stats = LLMStats()
@@ -405,7 +407,7 @@ class ReasoningPlanner:
             # first step; plan once with the held cap so the encoder sees the current path.
             self.inner.plan(obs, min(speed_cap, self._cap))
             path = self.inner.reference_path()
-        agents = select_agents(obs, path, self.params, self._encoder_cfg)
+        agents = select_agents(obs, path, self.params, self._encoder_cfg, self._references)
         if self.cfg.trigger == "danger" and not conflict_mask(agents).any():
             self._stats.calls_saved += 1
             self._cap = self.cfg.initial_cap
@@ -426,41 +428,33 @@ class ReasoningPlanner:
 
 
 # ------------------------------------------------------------------------------------ building
-# One model client and one cache connection per process, shared by the jobs it runs
-# (the embedded model is expensive to load; sqlite connections must not cross a fork).
-_SHARED: dict[tuple, object] = {}
-
-
-def _shared(key: tuple, build):
-    key = (os.getpid(), *key)
-    if key not in _SHARED:
-        _SHARED[key] = build()
-    return _SHARED[key]
-
-
-def build_advisor(cfg: ReasoningConfig) -> SpeedAdvisor | None:
-    """The advisor for a config (None for ``none``); checks keys and packages up front."""
+# The model clients and cache connections a job uses are the worker's (``WorkerResources``):
+# shared by the jobs it runs (the embedded model is expensive to load), closed when it ends.
+def build_advisor(cfg: ReasoningConfig, resources: WorkerResources) -> SpeedAdvisor | None:
+    """The advisor for a config (None for ``none``); checks keys and packages up front.
+    Clients and cache connections come from (and stay with) ``resources``."""
     if not cfg.enabled:
         return None
     if cfg.llm == "rules":
         return RulesAdvisor()
     cache_dir = cfg.resolved_cache_dir()
-    cache = _shared(("cache", str(cache_dir), cfg.cache_mode),
-                    lambda: ReplyCache(cache_dir, cfg.cache_mode))
-    limiter, flight = budget.for_run(cache_dir, cfg.max_concurrency, cfg.requests_per_minute)
+    cache = resources.get(("cache", str(cache_dir), cfg.cache_mode),
+                          lambda: ReplyCache(cache_dir, cfg.cache_mode))
+    limiter, flight = budget.for_run(cache_dir, cfg.max_concurrency, cfg.requests_per_minute,
+                                     resources.budget)
     if cfg.llm == "local":
         from dualad_cli.reasoning.local import LocalModel, gguf_path
 
         if cfg.cache_mode != "only":
             gguf_path()  # a missing package is reported before the first job starts
-        chat: ChatModel = _shared(("local",), LocalModel)
+        chat: ChatModel = resources.get(("local",), LocalModel)
     else:
         settings = HttpSettings(timeout_s=cfg.timeout_s, max_retries=cfg.max_retries)
         if cfg.cache_mode == "only":
             chat = _OfflineModel(*_identity(cfg.llm, cfg.model))
         else:
-            chat = _shared(("http", cfg.llm, cfg.model, settings, limiter),
-                           lambda: make_http_model(cfg.llm, cfg.model, settings, limiter))
+            chat = resources.get(("http", cfg.llm, cfg.model, settings, limiter),
+                                 lambda: make_http_model(cfg.llm, cfg.model, settings, limiter))
     return LLMAdvisor(chat, cache, cfg, flight)
 
 
@@ -487,6 +481,8 @@ class _OfflineModel:
         raise LLMCacheMiss(f"--cache-mode only: {self.provider} model {self.model!r} not cached")
 
 
-def wrap_planner(planner: Planner, cfg: ReasoningConfig, ctx: PlannerContext) -> ReasoningPlanner:
-    """Wrap a freshly built planner for one job with the upper layer described by ``cfg``."""
-    return ReasoningPlanner(planner, build_advisor(cfg), cfg, ctx.scenario.ego.params)
+def wrap_planner(planner: Planner, cfg: ReasoningConfig, ctx: PlannerContext,
+                 resources: WorkerResources) -> ReasoningPlanner:
+    """Wrap a freshly built planner for one job with the upper layer described by ``cfg``;
+    its model client and cache connection are the worker's ``resources``."""
+    return ReasoningPlanner(planner, build_advisor(cfg, resources), cfg, ctx.scenario.ego.params)

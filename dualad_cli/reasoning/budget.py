@@ -146,6 +146,9 @@ class BudgetActor:
         return {"granted": self.granted, "peak": self.peak, "shared": self.shared}
 
 
+#: Actor handles by (name, namespace): a lookup memo (``ray.get_actor`` is a round trip to
+#: the cluster), not run state: a handle only names the actor, and each run has its own name
+#: space, so a handle of one run can never serve another.
 _HANDLES: dict[tuple[str, str], object] = {}
 
 
@@ -188,21 +191,13 @@ class RayBudget:
         ray.get(_actor(self.name, self.namespace).end.remote(key, reply, entry))
 
 
-#: The Ray budget of the run this worker serves (set by the Ray executor's task), else None.
-_ACTIVE: RayBudget | None = None
-
-
-def activate(budget: RayBudget | None) -> None:
-    """Make ``budget`` the one every advisor built in this process uses (None = one machine)."""
-    global _ACTIVE
-    _ACTIVE = budget
-
-
-def for_run(cache_dir: Path, max_concurrency: int, requests_per_minute: float | None):
-    """(budget, single flight) of this process: the Ray actor's when one is active, else the
-    lock files under ``cache_dir/ratelimit``."""
-    if _ACTIVE is not None:
-        return _ACTIVE, _ACTIVE
+def for_run(cache_dir: Path, max_concurrency: int, requests_per_minute: float | None,
+            ray_budget: RayBudget | None = None):
+    """(budget, single flight) of a worker: the run's Ray actor when the worker is a Ray task
+    (``ray_budget``, held by its ``WorkerResources``), else the lock files under
+    ``cache_dir/ratelimit``."""
+    if ray_budget is not None:
+        return ray_budget, ray_budget
     state = Path(cache_dir) / "ratelimit"
     return (RateLimiter(state, max_concurrency, requests_per_minute),
             FileFlight(state / "inflight"))

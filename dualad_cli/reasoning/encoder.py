@@ -86,6 +86,7 @@ class SelectedAgents:
         return len(self.ids)
 
 
+# A memo of a pure function of a frozenset (no state of a run), so process-wide is fine.
 @lru_cache(maxsize=8)
 def _kept_kinds(excluded: frozenset[AgentKind]) -> np.ndarray:
     """Lookup table by AgentKind value: True for the kinds the encoder keeps.
@@ -136,23 +137,27 @@ class _Reference:
         return Polyline(line.xy[cut], line.s[cut], line.heading[cut])
 
 
-#: The last reference prepared. Planners hand out the same path array until they replan (a fixed
-#: route is asked for ~15 times per rollout), so it is prepared once per path, not per call.
-_LAST_REFERENCE: list[_Reference] = []
+class ReferenceMemo:
+    """The last reference path prepared, kept by whoever consults the encoder (one per job:
+    ``ReasoningPlanner`` holds one). Planners hand out the same path array until they replan (a
+    fixed route is asked for ~15 times per rollout), so it is prepared once per path, not per
+    call. Keyed by the array's identity and held with it (the array cannot be freed and its id
+    reused while it is the key); per job, since the path belongs to that job's planner."""
 
+    __slots__ = ("_last",)
 
-def _reference(path: np.ndarray, extend_back: float) -> _Reference:
-    if _LAST_REFERENCE:
-        ref = _LAST_REFERENCE[0]
-        if ref.source is path and ref.extend_back == extend_back:
-            return ref
-    ref = _Reference.build(path, extend_back)
-    _LAST_REFERENCE[:] = [ref]
-    return ref
+    def __init__(self) -> None:
+        self._last: _Reference | None = None
+
+    def get(self, path: np.ndarray, extend_back: float) -> _Reference:
+        ref = self._last
+        if ref is None or ref.source is not path or ref.extend_back != extend_back:
+            ref = self._last = _Reference.build(path, extend_back)
+        return ref
 
 
 def _path_polyline(path: np.ndarray | None, obs: Observation, cfg: EncoderConfig,
-                   centre: tuple[float, float]) -> Polyline:
+                   centre: tuple[float, float], memo: ReferenceMemo | None) -> Polyline:
     """The Frenet reference; a straight line along the ego heading when the planner has none."""
     if path is None or len(path) < 2:
         e = obs.ego
@@ -164,15 +169,19 @@ def _path_polyline(path: np.ndarray | None, obs: Observation, cfg: EncoderConfig
     if path.ndim != 2 or path.shape[1] < 2 or not np.all(np.isfinite(path[:, :2])):
         raise DualadError(f"planner reference path must be a finite (P, 3) array, got shape "
                           f"{path.shape}")
-    return _reference(path, cfg.extend_back).window(centre, 2.0 * cfg.radius)
+    ref = memo.get(path, cfg.extend_back) if memo is not None else _Reference.build(path, cfg.extend_back)
+    return ref.window(centre, 2.0 * cfg.radius)
 
 
 def select_agents(obs: Observation, path: np.ndarray | None, params: VehicleParams,
-                  cfg: EncoderConfig = EncoderConfig()) -> SelectedAgents:
+                  cfg: EncoderConfig = EncoderConfig(),
+                  memo: ReferenceMemo | None = None) -> SelectedAgents:
     """Select and transform the agents the language model is told about.
 
     ``path`` is the planner's reference path (P, 3) x, y, heading or None. All agents are
     projected in one vectorised call; the ego is projected with its centre pose (reference).
+    ``memo`` (the caller's, one per job) saves preparing the same path array again; without
+    one the path is prepared at every call (same result).
     """
     ag = obs.agents
     cx, cy = obs.ego.center(params)
@@ -183,7 +192,7 @@ def select_agents(obs: Observation, path: np.ndarray | None, params: VehiclePara
     keep_kind = _kept_kinds(cfg.excluded_kinds)[kind]
     cand = np.flatnonzero(near & keep_kind)
 
-    line = _path_polyline(path, obs, cfg, (cx, cy))
+    line = _path_polyline(path, obs, cfg, (cx, cy), memo)
     pts = np.vstack([[cx, cy], np.stack([ag.x[cand], ag.y[cand]], -1)])
     s_all, d_all, k_all = line.project(pts)
     seg_heading = line.heading[k_all]

@@ -205,6 +205,9 @@ class _LaneCache:
         return p[:, 0], p[:, 1], hd[rows, i]
 
 
+#: Lane tables by map and spacing: a memo of a pure function of the (immutable) map, held weakly
+#: by the map, so it lives exactly as long as the map and carries no state of a job or a run;
+#: it stays process-wide (not in the worker's resources) for that reason.
 _CACHES: "weakref.WeakKeyDictionary[MapIndex, dict[float, _LaneCache]]" = weakref.WeakKeyDictionary()
 
 

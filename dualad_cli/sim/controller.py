@@ -116,6 +116,8 @@ def _velocity_bands(m: int, dt: float, jerk_penalty: float) -> np.ndarray:
     return np.stack([off2, off1, diag])
 
 
+# The lru_caches of this module memoise pure functions of their (hashable) arguments and hand
+# out read-only arrays: no state of a job or a run, so process-wide memos are fine.
 @lru_cache(maxsize=512)
 def _fit_factors(m: int, dt: float, jerk_penalty: float,
                  rate_penalty: float) -> tuple[np.ndarray, np.ndarray]:

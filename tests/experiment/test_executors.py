@@ -8,7 +8,7 @@ from dualad_cli.experiment.config import RunConfig
 from dualad_cli.experiment.executors import LocalPool, SerialExecutor, drain, local_executor
 
 
-def echo(job, cfg):
+def echo(job, cfg, resources):
     return {"scenario_id": str(job)}
 
 

@@ -179,7 +179,7 @@ def test_pool_workers_exit_when_the_main_process_dies(tmp_path, sig):
         from dualad_cli.experiment.executors import LocalPool, drain
         from dualad_cli.experiment.config import RunConfig
 
-        def slow(job, cfg):
+        def slow(job, cfg, resources):
             time.sleep(60)
             return {}
 

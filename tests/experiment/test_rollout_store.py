@@ -13,6 +13,7 @@ from dualad_cli.experiment.rollout_store import (AUTO_MAX_JOBS, load_rollout, ro
 from dualad_cli.experiment.runner import load_results, row_key, run_experiment
 from dualad_cli.planners.base import PlannerContext, build_planner
 from dualad_cli.reasoning.advisor import ReasoningConfig, wrap_planner
+from dualad_cli.reasoning.resources import WorkerResources
 from dualad_cli.scenario.io import load_scenario
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.sim.engine import rollout
@@ -38,7 +39,7 @@ def test_a_saved_rollout_loads_back_equal_to_the_one_in_memory(two_scenes, tmp_p
     sc = load_scenario(two_scenes / "lead.json")
     index = MapIndex(sc.map)
     ctx = PlannerContext(sc, index)
-    planner = wrap_planner(build_planner("idm", ctx), ReasoningConfig(llm="rules"), ctx)
+    planner = wrap_planner(build_planner("idm", ctx), ReasoningConfig(llm="rules"), ctx, WorkerResources())
     ro = rollout(sc, planner, mode=mode, map_index=index)
     assert "llm_cap" in ro.planner_info and planner.answers
     path = save_rollout(tmp_path / "r.npz", ro, planner, {"scenario_id": sc.id, "llm": "rules"})

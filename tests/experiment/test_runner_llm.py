@@ -46,7 +46,7 @@ def test_every_llm_statistic_is_in_its_column(two_scenes, tmp_path, trigger):
     assert res.rows == load_results(tmp_path)
 
 
-def report_thread_env(job, cfg):
+def report_thread_env(job, cfg, resources):
     """A job function for the pool: the worker's thread settings as a results row."""
     row = {"scenario_id": job.scenario_id, "planner": job.planner, "llm": job.llm,
            "encoder": job.encoder, "mode": job.mode.value, "status": "ok"}

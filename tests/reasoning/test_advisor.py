@@ -20,6 +20,7 @@ from dualad_cli.reasoning.advisor import (
 )
 from dualad_cli.reasoning.cache import LLMCacheMiss, ReplyCache
 from dualad_cli.reasoning.llm import ChatReply, LLMError
+from dualad_cli.reasoning.resources import WorkerResources
 from dualad_cli.reasoning.rules import RulesAdvisor
 from dualad_cli.reasoning.parse import LLMFormatError
 from dualad_cli.scenario.map_index import MapIndex
@@ -164,10 +165,10 @@ def scenario_ctx():
 
 
 def test_rules_go_through_the_same_cadence_and_accounting():
-    planner = wrap_planner(RecordingPlanner(), ReasoningConfig(llm="rules"), scenario_ctx())
+    planner = wrap_planner(RecordingPlanner(), ReasoningConfig(llm="rules"), scenario_ctx(), WorkerResources())
     drive(planner, 20, STOPPED_AHEAD)
     assert planner.cap < 5.0
-    clear = wrap_planner(RecordingPlanner(), ReasoningConfig(llm="rules"), scenario_ctx())
+    clear = wrap_planner(RecordingPlanner(), ReasoningConfig(llm="rules"), scenario_ctx(), WorkerResources())
     drive(clear, 20)
     assert clear.cap == 15.0
     s = planner.llm_stats()
@@ -176,7 +177,7 @@ def test_rules_go_through_the_same_cadence_and_accounting():
 
 def test_none_is_a_pass_through_with_zero_stats():
     inner = RecordingPlanner()
-    planner = wrap_planner(inner, ReasoningConfig(llm="none"), scenario_ctx())
+    planner = wrap_planner(inner, ReasoningConfig(llm="none"), scenario_ctx(), WorkerResources())
     drive(planner, 3, STOPPED_AHEAD)
     assert inner.caps == [math.inf] * 3 and planner.llm_stats()["llm_calls"] == 0
     assert planner.name == "recorder" and planner.reference_path() is inner.path
@@ -195,9 +196,9 @@ def test_a_provisional_plan_gives_the_encoder_a_path_when_the_planner_has_none_y
 
 def test_end_to_end_over_http_with_the_key_kept_out_of_cache_and_stats(tmp_path, monkeypatch):
     monkeypatch.setenv("DUALAD_LLM_API_KEY", "sk-SECRET-987")
-    with ChatServer([ok("6.5")]) as srv:
+    with ChatServer([ok("6.5")]) as srv, WorkerResources() as resources:
         cfg = ReasoningConfig(llm=srv.url, model="qwen", cache_dir=tmp_path, max_retries=0)
-        planner = wrap_planner(RecordingPlanner(), cfg, scenario_ctx())
+        planner = wrap_planner(RecordingPlanner(), cfg, scenario_ctx(), resources)
         drive(planner, 11, STOPPED_AHEAD)
     # The scene at step 10 is the same text as at step 0: asked once, then a cache hit.
     assert planner.inner.caps == [6.5] * 11 and len(srv.requests) == 1

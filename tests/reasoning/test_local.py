@@ -20,6 +20,7 @@ from dualad_cli.reasoning.advisor import ReasoningConfig, wrap_planner  # noqa: 
 from dualad_cli.reasoning.llm import ChatRequest  # noqa: E402
 from dualad_cli.reasoning.local import GGUF_NAME, LocalModel, gguf_path  # noqa: E402
 from dualad_cli.reasoning.prompt import build_messages  # noqa: E402
+from dualad_cli.reasoning.resources import WorkerResources  # noqa: E402
 from dualad_cli.scenario.map_index import MapIndex  # noqa: E402
 from dualad_cli.sim.state import Mode  # noqa: E402
 from tests.factories import AgentSpec, straight_road_scenario  # noqa: E402
@@ -51,11 +52,14 @@ def test_local_model_drives_a_short_scenario_and_the_warm_cache_replays_it(tmp_p
     ctx = PlannerContext(sc, MapIndex(sc.map))
     cfg = ReasoningConfig(llm="local", parse="faithful", cache_dir=tmp_path)
     caps, stats = [], []
+    resources = WorkerResources()
     for mode in ("use", "only"):
-        planner = wrap_planner(build_planner("idm", ctx), replace(cfg, cache_mode=mode), ctx)
+        planner = wrap_planner(build_planner("idm", ctx), replace(cfg, cache_mode=mode), ctx,
+                               resources)
         ro = rollout(sc, planner, mode=Mode.NON_REACTIVE, map_index=ctx.map_index)
         caps.append(ro.planner_info["llm_cap"])
         stats.append(planner.llm_stats())
+    resources.close()
     assert stats[0]["llm_calls"] == 2 and stats[0]["llm_failures"] == 0  # steps 0 and 10
     assert np.all((caps[0] >= 0) & (caps[0] <= 15))
     assert stats[1]["llm_cache_hits"] == 2 and stats[1]["llm_requests"] == 0
