@@ -24,6 +24,7 @@ ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'dual
 # whole module, so the instance starts once (make test uses --dist loadgroup).
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]
 
+from dualad_cli import paths  # noqa: E402
 from dualad_cli.experiment import ray_executor  # noqa: E402
 from dualad_cli.experiment.config import ReasoningSettings, RunConfig  # noqa: E402
 from dualad_cli.experiment.runner import (RESULTS_FILE, load_results, plan_jobs, row_key,  # noqa: E402
@@ -140,8 +141,9 @@ def test_one_request_budget_holds_across_ray_workers_and_a_prompt_is_asked_once(
     asked = sum(int(r["llm_calls"]) for r in rows)
     assert sum(int(r["llm_requests"]) for r in rows) == sent
     assert sum(int(r["llm_cache_hits"]) for r in rows) == asked - sent > 0
-    for folder in (worker_cache, driver_cache):
-        assert ReplyCache(folder).stats()["entries"] == sent, folder
+    for root in (worker_cache, driver_cache):  # each the DUALAD_CACHE_DIR of its side
+        monkeypatch.setenv(paths.CACHE_ENV, str(root))
+        assert ReplyCache(paths.llm_cache_dir()).stats()["entries"] == sent, root
 
 
 def test_ctrl_c_under_ray_keeps_finished_rows_and_exits_130(cluster, two_scenes, tmp_path):
