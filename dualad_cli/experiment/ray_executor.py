@@ -21,6 +21,8 @@ Ray is an optional dependency (``pip install 'dualad[ray]'``), imported only her
 
 from __future__ import annotations
 
+import atexit
+
 import contextlib
 import os
 import sys
@@ -98,18 +100,42 @@ def ray_session(address: str | None, workers: int) -> Iterator[object]:
         ray.shutdown()
 
 
-def _task(job, cfg, budget_handle, fn):
-    """A Ray task: the job with resources of its own that carry the run's budget, closed when
-    the job ends (a Ray worker process is reused across tasks and runs and is never told it
-    ends, so the task is the lifetime with a sure close; the cost is a model client, a cache
-    connection and, for ``--llm local``, the model load per job)."""
-    from dualad_cli.reasoning.local import available_cores, configure_workers
+#: This Ray worker process's resources for the run its last task belonged to (the budget handle
+#: names the run). Tasks of one run that land in the same process share them, so the embedded
+#: model loads once per process and run; a task of another run closes them and opens its own;
+#: the process's exit closes the last ones (a Ray worker is reused across tasks and runs and is
+#: never told that a run ended).
+_TASK_RESOURCES = None
+
+
+def _task_resources(budget_handle):
+    """The resources a task of the run named by ``budget_handle`` runs with in this process."""
+    global _TASK_RESOURCES
     from dualad_cli.reasoning.resources import WorkerResources
+
+    current = _TASK_RESOURCES
+    if current is not None and current.budget == budget_handle:
+        return current
+    if current is not None:
+        current.close()
+    else:
+        atexit.register(_close_task_resources)
+    _TASK_RESOURCES = WorkerResources(budget=budget_handle)
+    return _TASK_RESOURCES
+
+
+def _close_task_resources() -> None:
+    if _TASK_RESOURCES is not None:
+        _TASK_RESOURCES.close()
+
+
+def _task(job, cfg, budget_handle, fn):
+    """A Ray task: the job with this process's resources of the run (``_task_resources``)."""
+    from dualad_cli.reasoning.local import available_cores, configure_workers
 
     # Ray runs one task per CPU of a node: the embedded model gets one thread per task.
     configure_workers(available_cores())
-    with WorkerResources(budget=budget_handle) as resources:
-        return fn(job, cfg, resources)
+    return fn(job, cfg, _task_resources(budget_handle))
 
 
 def start_budget(ray, cfg, namespace: str):

@@ -26,7 +26,8 @@ class WorkerResources:
 
     Lifetime: from the worker's start to its end. The serial executor opens one per run; a
     local pool process opens one in its initialiser and closes it when the process exits; a
-    Ray task opens one for its job (a Ray worker process has no end we are told of). ``close``
+    Ray worker process holds one per run for the run's tasks it gets, closed when a task of
+    another run arrives or the process exits (``ray_executor._task_resources``). ``close``
     closes every SQLite connection and HTTP client and releases the model; the object can
     still be used afterwards (what it builds then is closed by the next ``close``).
     """
