@@ -127,3 +127,29 @@ def test_closing_closes_what_is_held_and_later_use_builds_anew(tmp_path):
     again = resources.get(("cache",), lambda: ReplyCache(tmp_path))
     assert again is not first
     resources.close()
+
+
+class _Closable:
+    closed = False
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_ray_tasks_of_one_run_share_their_process_resources_and_another_run_gets_new_ones(
+        monkeypatch):
+    # The per-process choice of the Ray task function, without Ray: the budget handle names the
+    # run (a frozen dataclass, equal for every task of one run).
+    from dualad_cli.experiment import ray_executor
+    from dualad_cli.reasoning.budget import RayBudget
+
+    monkeypatch.setattr(ray_executor, "_TASK_RESOURCES", None)
+    monkeypatch.setattr(ray_executor.atexit, "register", lambda fn: fn)
+    run_a, run_b = RayBudget("budget", "run-a"), RayBudget("budget", "run-b")
+    first = ray_executor._task_resources(run_a)
+    model = first.get("model", _Closable)
+    assert ray_executor._task_resources(RayBudget("budget", "run-a")) is first
+    assert first.get("model", _Closable) is model and not model.closed
+    second = ray_executor._task_resources(run_b)
+    assert second is not first and second.budget == run_b and len(second) == 0
+    assert model.closed
