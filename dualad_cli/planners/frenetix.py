@@ -66,15 +66,15 @@ import numpy as np
 
 from dualad_cli.geometry import Polyline, box_polygons, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
-from dualad_cli.planners.frenet_sampling import SampleLayout
-from dualad_cli.planners.frenetix_cost import predicted_boxes, prediction, sample_cost
-from dualad_cli.planners.frenetix_feasibility import (
+from dualad_cli.planners.parts.frenet_sampling import SampleLayout
+from dualad_cli.planners.parts.frenetix_cost import predicted_boxes, prediction, sample_cost
+from dualad_cli.planners.parts.frenetix_feasibility import (
     RoadCheck,
     cartesian_feasible,
     longitudinal_feasible,
 )
 from dualad_cli.planners.idm import connector_intervals
-from dualad_cli.planners.route import PathProjector, plan_route
+from dualad_cli.planners.parts.route import PathProjector, plan_route
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import Scenario
 from dualad_cli.sim.engine import initial_ego_state

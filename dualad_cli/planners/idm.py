@@ -37,7 +37,7 @@ import shapely
 
 from dualad_cli.geometry import Polyline, box_polygons, resample_polyline, wrap_angle
 from dualad_cli.planners.base import PlannerContext, register
-from dualad_cli.planners.route import (
+from dualad_cli.planners.parts.route import (
     PathProjector,
     RoutePath,
     chain_path,

@@ -53,7 +53,7 @@ from scipy.interpolate import CubicSpline
 
 from dualad_cli.geometry import Polyline, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
-from dualad_cli.planners.bezier import cubic_bezier, discrete_curvature
+from dualad_cli.planners.parts.bezier import cubic_bezier, discrete_curvature
 from dualad_cli.planners.idm import (
     CorridorObstacles,
     IDMPlannerConfig,
@@ -63,7 +63,7 @@ from dualad_cli.planners.idm import (
     project_ego_and_agents,
     trajectory_on_path,
 )
-from dualad_cli.planners.route import ExactProjector, routable_roadblocks, straightest_successor
+from dualad_cli.planners.parts.route import ExactProjector, routable_roadblocks, straightest_successor
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import STATIC_KINDS, AgentKind, Scenario
 from dualad_cli.sim.engine import initial_ego_state

@@ -38,14 +38,14 @@ import shapely
 from dualad_cli.geometry import Polyline, box_corners, box_polygons, resample_polyline, wrap_angle
 from dualad_cli.planners.base import PlannerContext, register
 from dualad_cli.planners.idm import connector_intervals, strip_extent
-from dualad_cli.planners.pdm_scorer import (
+from dualad_cli.planners.parts.pdm_scorer import (
     Forecast,
     PDMScorer,
     PDMScorerConfig,
     ProposalStates,
     boxes_intersect,
 )
-from dualad_cli.planners.route import PathProjector, chain_path, extend_chain, starting_lane
+from dualad_cli.planners.parts.route import PathProjector, chain_path, extend_chain, starting_lane
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, Scenario, VehicleParams
 from dualad_cli.sim.controller import ControllerConfig, velocity_curvature_profiles

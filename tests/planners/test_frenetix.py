@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dualad_cli.metrics.score import score_rollout
-from dualad_cli.planners.frenet_sampling import quartic_velocity_keeping, quintic
+from dualad_cli.planners.parts.frenet_sampling import quartic_velocity_keeping, quintic
 from dualad_cli.planners.frenetix import FrenetixConfig, FrenetixPlanner
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.sim.engine import initial_ego_state, rollout
@@ -191,7 +191,7 @@ def test_curve_speed_profile_brakes_towards_the_curve():
     """On an arc of radius R the profile is min(sqrt(a_lat R), omega_max R); before the arc it
     rises as sqrt(v_c^2 + 2 b x) with the distance x to the arc."""
     from dualad_cli.geometry import Polyline
-    from dualad_cli.planners.frenetix_feasibility import curve_speed_profile
+    from dualad_cli.planners.parts.frenetix_feasibility import curve_speed_profile
 
     R = 20.0
     straight = np.stack([np.arange(-60.0, 0.0, 1.0), np.zeros(60)], -1)
@@ -234,7 +234,7 @@ def test_drivable_raster_agrees_with_the_area_away_from_its_edge():
     cell diagonal of the boundary."""
     import shapely
 
-    from dualad_cli.planners.frenetix_feasibility import DrivableRaster
+    from dualad_cli.planners.parts.frenetix_feasibility import DrivableRaster
 
     scene = left_turn_scenario()
     mi = MapIndex(scene.map)
@@ -283,7 +283,7 @@ def test_oncoming_run_is_closed_by_lanes_beyond_90_and_connectors_beyond_135_deg
     """The lateral run free of oncoming lanes ends at the edge of a lane more than 90 deg off the
     path; connectors close it only beyond 135 deg, because inside an intersection connectors of
     crossing directions overlap the ego's own, and walled in by them the ego stops mid-turn."""
-    from dualad_cli.planners.frenetix_feasibility import direction_extent
+    from dualad_cli.planners.parts.frenetix_feasibility import direction_extent
 
     scene = beside_lane_scenario(heading, is_connector, full_length)
     mi = MapIndex(scene.map)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from dualad_cli.planners.bezier import cubic_bezier, discrete_curvature
+from dualad_cli.planners.parts.bezier import cubic_bezier, discrete_curvature
 from dualad_cli.planners.lattice_idm import LatticeIDMConfig, LatticeIDMPlanner
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import LightStatus, TrafficLights

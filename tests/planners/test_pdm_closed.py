@@ -9,7 +9,7 @@ import pytest
 from dualad_cli.geometry import box_corners
 from dualad_cli.metrics.score import score_rollout
 from dualad_cli.planners.pdm_closed import PDMClosedPlanner, PDMConfig, dijkstra_chain
-from dualad_cli.planners.pdm_scorer import (
+from dualad_cli.planners.parts.pdm_scorer import (
     Forecast,
     PDMScorer,
     ProposalStates,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dualad_cli.geometry import Polyline, box_polygons, resample_polyline
-from dualad_cli.planners.route import ExactProjector, PathProjector, plan_route
+from dualad_cli.planners.parts.route import ExactProjector, PathProjector, plan_route
 from dualad_cli.scenario.map_index import MapIndex
 from tests.factories import intersection_scenario, straight_road_scenario
 
@@ -108,7 +108,7 @@ def _fork_map():
 
 
 def test_routable_roadblocks_drop_side_branches_that_cannot_reach_the_route_end():
-    from dualad_cli.planners.route import routable_roadblocks
+    from dualad_cli.planners.parts.route import routable_roadblocks
 
     mi = _fork_map()
     assert routable_roadblocks(mi, ("R0", "CSIDE", "CGO", "R1")) == ("R0", "CGO", "R1")
@@ -119,7 +119,7 @@ def test_routable_roadblocks_drop_side_branches_that_cannot_reach_the_route_end(
 def test_routable_roadblocks_keep_a_broken_route_whole():
     """When the start cannot reach the end (a gap in the map), branches cannot be told from
     pieces of the route: nothing is dropped."""
-    from dualad_cli.planners.route import routable_roadblocks
+    from dualad_cli.planners.parts.route import routable_roadblocks
 
     mi = _fork_map()
     assert routable_roadblocks(mi, ("R0", "CSIDE", "R1")) == ("R0", "CSIDE", "R1")
@@ -143,7 +143,7 @@ def _graph_map(edges: dict[str, tuple[str, tuple[str, ...]]]):
 def test_nuplan_bfs_finds_the_goal_only_at_the_route_depth():
     """Route A, B, C: the goal must be reached at depth 3. a1 -> c1 skips B (depth 2), so it is
     not a route; a1 -> b1 -> c2 is."""
-    from dualad_cli.planners.route import nuplan_bfs_chain
+    from dualad_cli.planners.parts.route import nuplan_bfs_chain
 
     mi = _graph_map({"a1": ("A", ("c1", "b1")), "b1": ("B", ("c2",)), "c1": ("C", ()), "c2": ("C", ())})
     chain, found = nuplan_bfs_chain(mi, mi.index_of["a1"], ("A", "B", "C"))
@@ -153,7 +153,7 @@ def test_nuplan_bfs_finds_the_goal_only_at_the_route_depth():
 def test_nuplan_bfs_falls_back_to_the_last_edge_queued_and_later_parents_win():
     """No edge of C at depth 3: the chain ends at the last edge queued (x2, queued after x1 at
     depth 3), and x2's parent at depth 3 is the later of its two parents (b2)."""
-    from dualad_cli.planners.route import nuplan_bfs_chain
+    from dualad_cli.planners.parts.route import nuplan_bfs_chain
 
     mi = _graph_map({"a1": ("A", ("b1", "b2")), "b1": ("B", ("x1", "x2")), "b2": ("B", ("x2",)),
                      "x1": ("B", ()), "x2": ("B", ()), "c1": ("C", ())})

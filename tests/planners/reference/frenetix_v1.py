@@ -68,7 +68,7 @@ import shapely
 from dualad_cli.geometry import Polyline, box_corners, box_polygons, resample_polyline
 from tests.planners.reference.frenet_sampling_v1 import quartic_velocity_keeping, quintic, third_difference
 from dualad_cli.planners.idm import connector_intervals
-from dualad_cli.planners.route import PathProjector, plan_route
+from dualad_cli.planners.parts.route import PathProjector, plan_route
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, Scenario
 from dualad_cli.sim.state import AgentsView, EgoState, Observation, Trajectory

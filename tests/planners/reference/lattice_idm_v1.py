@@ -67,7 +67,7 @@ from dualad_cli.planners.idm import (
     project_ego_and_agents,
     trajectory_on_path,
 )
-from dualad_cli.planners.route import ExactProjector, routable_roadblocks, straightest_successor
+from dualad_cli.planners.parts.route import ExactProjector, routable_roadblocks, straightest_successor
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import STATIC_KINDS, AgentKind, Scenario
 from dualad_cli.sim.state import AgentsView, Observation, Trajectory

@@ -49,7 +49,7 @@ from tests.planners.reference.pdm_scorer_v1 import (
     ProposalStates,
     boxes_intersect,
 )
-from dualad_cli.planners.route import PathProjector, chain_path, extend_chain, starting_lane
+from dualad_cli.planners.parts.route import PathProjector, chain_path, extend_chain, starting_lane
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, Scenario, VehicleParams
 from dualad_cli.sim.controller import ControllerConfig, velocity_curvature_profiles

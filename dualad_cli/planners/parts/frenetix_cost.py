@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from dualad_cli.geometry import box_corners
-from dualad_cli.planners.frenet_sampling import third_difference
+from dualad_cli.planners.parts.frenet_sampling import third_difference
 from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, VehicleParams
 from dualad_cli.sim.state import AgentsView
 
