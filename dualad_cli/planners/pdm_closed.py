@@ -49,6 +49,7 @@ from dualad_cli.planners.parts.route import PathProjector, chain_path, extend_ch
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, Scenario, VehicleParams
 from dualad_cli.sim.controller import ControllerConfig, velocity_curvature_profiles
+from dualad_cli.sim.engine import initial_ego_state
 from dualad_cli.sim.state import AgentsView, EgoState, Observation, Trajectory
 
 
@@ -404,7 +405,6 @@ class PDMClosedPlanner:
         self._scenario = scenario
         self._map = map_index
         self._params = scenario.ego.params
-        self._paths: _Paths | None = None
         self._collided: set[str] = set()
         self._collided_red: set[str] = set()
         self.last_info: dict[str, float] = {}
@@ -412,6 +412,9 @@ class PDMClosedPlanner:
         n_frac = len(c.speed_limit_fractions)
         self._path_of = np.repeat(np.arange(1 + len(c.lateral_offsets)), n_frac)  # lateral-major
         self._fraction = np.tile(np.asarray(c.speed_limit_fractions), 1 + len(c.lateral_offsets))
+        # Ready when built: the lane chain, the proposal paths, their projectors and the scorer's
+        # route lanes come from the log's ego at step 0 (the first observation of every rollout).
+        self._initialise(initial_ego_state(scenario))
 
     # ------------------------------------------------------------------ initialisation
     def _initialise(self, ego: EgoState) -> None:
@@ -538,8 +541,6 @@ class PDMClosedPlanner:
     def plan(self, obs: Observation, speed_cap: float = math.inf) -> Trajectory:
         c, p = self.cfg, self._params
         ego = obs.ego
-        if self._paths is None:
-            self._initialise(ego)
         cap = max(float(speed_cap), 0.0)
         cx, cy = ego.center(p)
         self._update_collided(obs, (cx, cy))
@@ -854,8 +855,8 @@ class PDMClosedPlanner:
                           heading=np.full(tau.shape, ego.heading), v=np.zeros(tau.shape))
 
     def reference_path(self) -> np.ndarray | None:
-        """The centreline (P, 3) x, y, heading; None before the first plan."""
-        return None if self._paths is None else self._poses
+        """The centreline (P, 3) x, y, heading (built with the planner)."""
+        return self._poses
 
 
 @register("pdm-closed", options=PDMOptions)
