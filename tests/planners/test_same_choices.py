@@ -12,8 +12,11 @@ For PDM-Closed the diagnostics include the chosen proposal index, its score and 
 brake flag, so a different choice fails even where the trajectories happen to agree.
 
 Scenes: a handful of built-in suite types (seed 0) in the fast suite (three for PDM-Closed, the
-slowest planner); every suite type in both modes and every shared real log (``../shared/data``,
-skipped when absent) under ``-m slow``.
+slowest planner); under ``-m slow`` every suite type in both modes and every shared real log
+(``../shared/data``, skipped when absent), for PDM-Closed every suite type non-reactive only.
+A PDM-Closed lockstep runs two PDM-Closed planners for 150 steps (about a CPU-minute); its
+reactive suite runs and real logs would add about 40 CPU-minutes to every CI run, and the real
+logs are driven against tuplan_garage's own rollouts in ``test_originals.py``.
 """
 
 from __future__ import annotations
@@ -92,10 +95,16 @@ def test_same_choices_as_the_reference_on_suite_scenes(planner, scenario_type):
     assert run_lockstep(sc, planner, Mode.NON_REACTIVE) == sc.num_steps - 1
 
 
+#: The slow suite cases (see the module docstring): PDM-Closed non-reactive only.
+SLOW_SUITE_CASES = [(t, planner, mode) for t in SCENARIO_TYPES for planner in PLANNERS
+                    for mode in (Mode.NON_REACTIVE, Mode.REACTIVE)
+                    if not (planner == "pdm-closed" and mode is Mode.REACTIVE)]
+#: Real-log lockstep planners: PDM-Closed's real logs are compared with tuplan_garage's rollouts.
+REAL_LOG_PLANNERS = [p for p in PLANNERS if p != "pdm-closed"]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("mode", [Mode.NON_REACTIVE, Mode.REACTIVE])
-@pytest.mark.parametrize("planner", PLANNERS)
-@pytest.mark.parametrize("scenario_type", SCENARIO_TYPES)
+@pytest.mark.parametrize(("scenario_type", "planner", "mode"), SLOW_SUITE_CASES)
 def test_same_choices_as_the_reference_on_every_suite_type(planner, scenario_type, mode):
     sc = generate_scenario(scenario_type, seed=0, index=0)
     assert run_lockstep(sc, planner, mode) == sc.num_steps - 1
@@ -106,7 +115,7 @@ REAL = real_inputs()
 
 @pytest.mark.slow
 @pytest.mark.skipif(not REAL, reason="shared real data (../shared/data) not found")
-@pytest.mark.parametrize("planner", PLANNERS)
+@pytest.mark.parametrize("planner", REAL_LOG_PLANNERS)
 @pytest.mark.parametrize("fmt,path", REAL, ids=[p.name for _, p in REAL])
 def test_same_choices_as_the_reference_on_real_logs(planner, fmt, path):
     from dualad_cli.scenario.importers.batch import FORMATS
