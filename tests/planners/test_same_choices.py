@@ -13,9 +13,10 @@ brake flag, so a different choice fails even where the trajectories happen to ag
 
 Scenes: a handful of built-in suite types (seed 0) in the fast suite (three for PDM-Closed, the
 slowest planner); under ``-m slow`` every suite type in both modes and every shared real log
-(``../shared/data``, skipped when absent), for PDM-Closed every suite type non-reactive only.
-A PDM-Closed lockstep runs two PDM-Closed planners for 150 steps (about a CPU-minute); its
-reactive suite runs and real logs would add about 40 CPU-minutes to every CI run, and the real
+(``../shared/data``, skipped when absent); for PDM-Closed, non-reactive, the types where its
+choices turn on a lead, a red light, cross traffic or pedestrians (``SLOW_TYPES_PDM``). A
+PDM-Closed lockstep runs two PDM-Closed planners for 150 steps (about a CPU-minute): every type
+in both modes and the real logs would add about an hour of CPU to every CI run, and the real
 logs are driven against tuplan_garage's own rollouts in ``test_originals.py``.
 """
 
@@ -30,7 +31,7 @@ from dualad_cli.planners.frenetix import FrenetixPlanner
 from dualad_cli.planners.lattice_idm import LatticeIDMPlanner
 from dualad_cli.planners.pdm_closed import PDMClosedPlanner
 from dualad_cli.scenario.map_index import MapIndex
-from dualad_cli.scenario.synth import SCENARIO_TYPES, generate_scenario
+from dualad_cli.scenario.synth import REACTIVE_TYPES, SCENARIO_TYPES, generate_scenario
 from dualad_cli.sim.engine import rollout
 from dualad_cli.sim.state import Mode, Observation, Trajectory
 from tests.importers.conftest import real_inputs
@@ -95,10 +96,14 @@ def test_same_choices_as_the_reference_on_suite_scenes(planner, scenario_type):
     assert run_lockstep(sc, planner, Mode.NON_REACTIVE) == sc.num_steps - 1
 
 
-#: The slow suite cases (see the module docstring): PDM-Closed non-reactive only.
-SLOW_SUITE_CASES = [(t, planner, mode) for t in SCENARIO_TYPES for planner in PLANNERS
-                    for mode in (Mode.NON_REACTIVE, Mode.REACTIVE)
-                    if not (planner == "pdm-closed" and mode is Mode.REACTIVE)]
+#: PDM-Closed's slow set (non-reactive): leads, red lights, cross traffic, pedestrians, and
+#: every type whose danger survives the reactive rule.
+SLOW_TYPES_PDM = ("stopping_with_lead", "lead_vehicle_hard_braking", "red_light_runner",
+                  "unprotected_left_turn_oncoming", *REACTIVE_TYPES)
+#: The slow suite cases (see the module docstring).
+SLOW_SUITE_CASES = ([(t, planner, mode) for t in SCENARIO_TYPES for planner in PLANNERS
+                     if planner != "pdm-closed" for mode in (Mode.NON_REACTIVE, Mode.REACTIVE)]
+                    + [(t, "pdm-closed", Mode.NON_REACTIVE) for t in SLOW_TYPES_PDM])
 #: Real-log lockstep planners: PDM-Closed's real logs are compared with tuplan_garage's rollouts.
 REAL_LOG_PLANNERS = [p for p in PLANNERS if p != "pdm-closed"]
 
