@@ -31,8 +31,8 @@ from __future__ import annotations
 
 import math
 import weakref
-from dataclasses import dataclass
-from typing import Protocol
+from dataclasses import dataclass, fields
+from typing import Protocol, TypeVar
 
 import numpy as np
 import shapely
@@ -40,7 +40,7 @@ import shapely
 from dualad_cli.errors import DualadError
 from dualad_cli.geometry import Polyline, box_polygons, wrap_angle
 from dualad_cli.scenario.map_index import MapIndex
-from dualad_cli.scenario.model import AgentKind, LightStatus, Scenario, Tracks, TrafficLights
+from dualad_cli.scenario.model import AgentKind, EgoTrack, LightStatus, Scenario, Tracks, TrafficLights
 from dualad_cli.sim import agents_kernel as kernel
 from dualad_cli.sim.state import AgentsView, EgoState
 
@@ -288,27 +288,211 @@ def _lane_lights(tl: TrafficLights, map_index: MapIndex) -> _LaneLights:
                        np.concatenate([[0], np.cumsum(changed)]))
 
 
-class ReactiveAgents:
-    """nuPlan's IDM agents (spec C.5) on padded path arrays. K = live (not deleted) vehicles.
+@dataclass(frozen=True, slots=True)
+class _EgoBox:
+    """The ego's footprint as the agents see it: half length and half width (m), and the
+    offset (m) from its rear axle, where its state is given, forward to the box centre."""
 
-    Paths are stored once per route change, so a step only gathers from them:
-    ``_pz`` (K, G) complex points x + iy, ``_ps`` (K, G) arc length (m), ``_ph`` (K, G) heading
-    of the segment leaving each point (rad) and ``_pu`` = exp(i ``_ph``); rows are padded with
-    their last point. Complex points make a rotation into an agent's frame one multiplication.
-    State per agent: ``progress`` (m along the path), ``v`` (m/s), ``v_target``, ``extension``
-    (the headway extension v T of the footprint stored at the last step), route deque ``route``
-    (K, R) lane indices with each segment's stop-line arc length ``stop_s`` (K, R) (NaN for
-    lanes) in the current path's coordinates. Deleted agents are dropped from every array, so
-    no step spends work on them. The compiled step (``agents_kernel``) updates ``progress``,
-    ``v``, ``extension`` and the pose arrays in place (all C-contiguous float64 / complex128 /
-    int64, one kernel signature) and keeps the step's leaders in ``gap`` (gap - l_rear, m) and
-    ``v_lead`` (m/s), (K,).
+    half_length: float
+    half_width: float
+    rear_to_center: float
+
+
+# Per-agent state. K = live (not deleted) agents, G = points of the longest stored path,
+# R = route segments. Each group is a frozen value of C-contiguous float64 / complex128 / int64
+# arrays (one kernel signature): a group is replaced as a whole (deletion keeps some rows of
+# every array, a longer path widens every path row), while the arrays are written in place, by
+# the kernels at every step and by Python when a route is extended.
+@dataclass(frozen=True, slots=True)
+class _AgentBodies:
+    """What never changes about an agent (K,): the log column ``cols`` its boxes are recorded
+    in, its box ``length`` and ``width`` (m) and their halves ``half_length``, ``half_width``."""
+
+    cols: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+    half_length: np.ndarray
+    half_width: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class _IDMState:
+    """The IDM state of every agent (K,): ``progress`` (m) along its path, speed ``v`` (m/s),
+    ``extension`` (m) = v T, the headway extension of its footprint stored at the last step
+    (``agents_kernel.idm`` advances these three), and its desired speed ``v_target`` (m/s): the
+    speed limit of its route's last lane, kept from earlier lanes when that one has none,
+    ``IDMAgentsConfig.target_velocity`` when no lane had one."""
+
+    progress: np.ndarray
+    v: np.ndarray
+    extension: np.ndarray
+    v_target: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class _AgentPaths:
+    """Every agent's path, resampled at ``path_resolution`` and stored once per route change:
+    points ``z`` = x + iy (K, G) complex, arc length ``s`` (K, G) m, ``heading`` (K, G) of the
+    segment leaving each point (rad) and its unit ``u`` = exp(i heading); each row is padded
+    with its last point. ``n`` (K,) points of each row, ``length`` (K,) m. Complex points make a
+    rotation into an agent's frame one multiplication."""
+
+    z: np.ndarray
+    u: np.ndarray
+    s: np.ndarray
+    heading: np.ndarray
+    n: np.ndarray
+    length: np.ndarray
+
+    def widened(self, extra: int) -> _AgentPaths:
+        """The same paths with ``extra`` more padding points in every row."""
+        z, u, s, hd = (np.pad(a, ((0, 0), (0, extra)), mode="edge") for a in (self.z, self.u, self.s, self.heading))
+        return _AgentPaths(z, u, s, hd, self.n, self.length)
+
+    def store(self, row: int, path: Polyline) -> None:
+        """Write ``path`` (at most G points) into row ``row``, padded with its last point."""
+        n = len(path.s)
+        z = path.xy[:, 0] + 1j * path.xy[:, 1]
+        self.z[row, :n], self.z[row, n:] = z, z[-1]
+        self.s[row, :n], self.s[row, n:] = path.s, path.s[-1]
+        self.heading[row, :n], self.heading[row, n:] = path.heading, path.heading[-1]
+        self.u[row] = np.exp(1j * self.heading[row])
+        self.n[row] = n
+        self.length[row] = path.s[-1]
+
+
+@dataclass(frozen=True, slots=True)
+class _AgentRoutes:
+    """Every agent's route deque (nuPlan idm_agent.py): ``lanes`` (K, R) lane indices, oldest
+    first, -1 for unused slots; ``stop_s`` (K, R) the arc length (m) of each segment's stop
+    line in the current path's coordinates (NaN for lanes and unused slots); ``blocked`` (K,)
+    the light epoch (``_LaneLights.epoch``) at which the route was found blocked, else -1."""
+
+    lanes: np.ndarray
+    stop_s: np.ndarray
+    blocked: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class _KernelViews:
+    """What the kernels read that follows from the paths and routes, rebuilt on every route
+    change (``_kernel_views``). The paths flattened to (K * G,) views ``z``, ``u``, ``s``,
+    ``heading`` (row a starts at ``off[a]``; the last segment index a pose may use is
+    ``imax[a]``, the last point ``ilast[a]``, (K,) int64); the length ``seg_len`` (m, floored at
+    1e-12) and complex delta ``seg_dz`` of the segment leaving every flat point; ``need`` (K,) m:
+    the route is extended while less path than this is left (-inf for a route ending in a
+    dead end); ``route_slot`` (K, R) int64: the light column of each route segment in
+    ``_LaneLights.status`` (the never-RED column for lanes without a light); ``route_lit``:
+    some route has a light (without one no stop line can lead, and the step skips them)."""
+
+    off: np.ndarray
+    imax: np.ndarray
+    ilast: np.ndarray
+    z: np.ndarray
+    u: np.ndarray
+    s: np.ndarray
+    heading: np.ndarray
+    seg_len: np.ndarray
+    seg_dz: np.ndarray
+    need: np.ndarray
+    route_slot: np.ndarray
+    route_lit: bool
+
+
+@dataclass(frozen=True, slots=True)
+class _StepState:
+    """The step's outputs, written in place by the kernels (K,): the centre pose ``cz`` complex
+    (m), ``heading`` (rad) and ``u`` = exp(i heading), the flat segment index ``j``, the
+    progress clamped to the path ``p`` (m) and the path left ``togo`` (m)
+    (``agents_kernel.pose``); the leaders' ``gap`` (gap - l_rear, m) and ``v_lead`` (m/s)
+    (``agents_kernel.leaders``)."""
+
+    cz: np.ndarray
+    u: np.ndarray
+    heading: np.ndarray
+    j: np.ndarray
+    p: np.ndarray
+    togo: np.ndarray
+    gap: np.ndarray
+    v_lead: np.ndarray
+
+    @staticmethod
+    def zeros(k: int) -> _StepState:
+        return _StepState(np.zeros(k, dtype=complex), np.ones(k, dtype=complex), np.zeros(k),
+                          np.zeros(k, dtype=np.int64), np.zeros(k), np.zeros(k), np.zeros(k), np.zeros(k))
+
+
+_PerAgent = TypeVar("_PerAgent", _AgentBodies, _IDMState, _AgentPaths, _AgentRoutes)
+
+
+def _rows(value: _PerAgent, keep: np.ndarray) -> _PerAgent:
+    """``value`` with only the agents (rows) ``keep`` (K,) bool of every array."""
+    return type(value)(*(np.ascontiguousarray(getattr(value, f.name)[keep]) for f in fields(value)))
+
+
+def _kernel_views(paths: _AgentPaths, routes: _AgentRoutes, need: np.ndarray, lights: _LaneLights
+                  ) -> _KernelViews:
+    """The kernels' views of ``paths`` and ``routes``; ``need`` (K,) m as in ``_KernelViews``."""
+    k, g = paths.z.shape
+    off = np.arange(k, dtype=np.int64) * g
+    zf, uf, sf, hf = paths.z.reshape(-1), paths.u.reshape(-1), paths.s.reshape(-1), paths.heading.reshape(-1)
+    # The segment leaving a row's last point is never used: the index stops before it.
+    seg_len = np.ones(k * g)
+    seg_dz = np.zeros(k * g, dtype=complex)
+    if k * g > 1:
+        seg_len[:-1] = np.maximum(sf[1:] - sf[:-1], 1e-12)
+        seg_dz[:-1] = zf[1:] - zf[:-1]
+    unlit = lights.status.shape[1] - 1
+    slot = np.where(routes.lanes >= 0, lights.slot[np.maximum(routes.lanes, 0)], unlit).astype(np.int64)
+    return _KernelViews(off, off + np.maximum(paths.n - 2, 0), off + paths.n - 1, zf, uf, sf, hf,
+                        seg_len, seg_dz, need, slot, bool(np.any(slot != unlit)))
+
+
+class ReactiveAgents:
+    """nuPlan's IDM agents (spec C.5) on padded path arrays, ready when built (agents spawned
+    and recorded at step 0).
+
+    The per-agent state is six values over the K live agents (deleted agents are dropped from
+    every array, so no step spends work on them): ``bodies`` (columns and box sizes), ``idm``
+    (progress, speed, headway extension, desired speed), ``paths`` (padded (K, G) path rows),
+    ``routes`` (route deque, stop lines, blocked epochs), ``flat`` (the kernels' flat views of
+    paths and routes) and ``now`` (the step's pose and leaders). A step is one pass of the
+    compiled kernels (``agents_kernel``), which take the fields of these values as flat arrays.
     """
+
+    __slots__ = ("cfg", "map_index", "lanes", "_log", "_num_samples", "_rec", "_valid", "_views",
+                 "_ego", "_obstacles", "_lights", "_win_offsets",
+                 "bodies", "idm", "paths", "routes", "flat", "now")
+
+    cfg: IDMAgentsConfig
+    map_index: MapIndex
+    #: The map's lane tables at ``cfg.path_resolution`` (shared by every model on this map).
+    lanes: _LaneCache
+    #: The scenario's agents (N columns) and the number of recorded samples S.
+    _log: Tracks
+    _num_samples: int
+    #: Recorded tracks (S, 5, N) = x, y, heading, vx, vy and their validity (S, N): open-loop
+    #: classes straight from the log, the rest written by the agents; one fancy assignment
+    #: records a whole step.
+    _rec: np.ndarray
+    _valid: np.ndarray
+    #: Static parts of the views, by set of visible columns (``_agents_view``).
+    _views: dict[bytes, tuple]
+    _ego: _EgoBox
+    _obstacles: _OpenLoopObstacles
+    _lights: _LaneLights
+    #: Flat-index offsets (H,) int64 of the corridor window's points ahead of an agent.
+    _win_offsets: np.ndarray
+    bodies: _AgentBodies
+    idm: _IDMState
+    paths: _AgentPaths
+    routes: _AgentRoutes
+    flat: _KernelViews
+    now: _StepState
 
     def __init__(self, scenario: Scenario, map_index: MapIndex, num_samples: int,
                  cfg: IDMAgentsConfig | None = None):
         self.cfg = cfg = cfg or IDMAgentsConfig()
-        self.scenario = scenario
         self.map_index = map_index
         self.lanes = _lane_cache(map_index, cfg.path_resolution)
         log = scenario.agents
@@ -316,28 +500,25 @@ class ReactiveAgents:
         s = num_samples
         self._num_samples = s
         params = scenario.ego.params
-        self._ego_half = (0.5 * params.length, 0.5 * params.width)
-        self._ego_offset = params.rear_axle_to_center
+        self._ego = _EgoBox(0.5 * params.length, 0.5 * params.width, params.rear_axle_to_center)
 
-        # Recorded tracks (S, 5, N) = x, y, heading, vx, vy: open-loop classes straight from the
-        # log, the rest written by the agents; one fancy assignment records a whole step.
-        self._open_loop = np.isin(log.kind, np.array([int(k) for k in OPEN_LOOP_KINDS]))
-        self._valid = log.valid[:s] & self._open_loop[None, :]
+        open_loop = np.isin(log.kind, np.array([int(k) for k in OPEN_LOOP_KINDS]))
+        self._valid = log.valid[:s] & open_loop[None, :]
         rec = np.stack([log.x[:s], log.y[:s], log.heading[:s], log.vx[:s], log.vy[:s]], 1)
         self._rec = np.where(self._valid[:, None, :], rec, 0.0)
-        self._views: dict[bytes, tuple] = {}
+        self._views = {}
 
-        self._obstacles = _open_loop_obstacles(log, self._open_loop)
+        self._obstacles = _open_loop_obstacles(log, open_loop)
         self._lights = _lane_lights(scenario.traffic_lights, map_index)
 
         h = max(1, int(math.ceil(cfg.corridor_horizon / (cfg.path_resolution * cfg.corridor_stride))))
         self._win_offsets = cfg.corridor_stride * np.arange(1, h + 1, dtype=np.int64)
-        self._spawn()
+        self._spawn(scenario.ego, open_loop)
         if num_samples > 0:
             self._write(0)
 
     # ------------------------------------------------------------------------------ spawning
-    def _spawn(self) -> None:
+    def _spawn(self, ego: EgoTrack, open_loop: np.ndarray) -> None:
         """Place every VEHICLE valid at step 0 on its lane (spec C.5 "Spawning").
 
         The starting segment is a lane containing the centre, else a lane connector containing
@@ -345,12 +526,11 @@ class ReactiveAgents:
         (wrapped difference: nuPlan takes the plain absolute difference, which picks the
         opposite lane for headings near +-pi). Our maps do not always have intersection
         polygons, so a connector is used whenever no lane contains the centre. The snapped box
-        must not intersect the ego's initial box, an open-loop object at step 0, or an already
-        spawned agent. All projections and intersection tests are batched; only the
-        first-come-first-served choice runs in Python, on precomputed overlaps.
+        must not intersect the ego's initial box, an open-loop object (``open_loop`` (N,) bool)
+        at step 0, or an already spawned agent. All projections and intersection tests are
+        batched; only the first-come-first-served choice runs in Python, on precomputed overlaps.
         """
         cfg, log, mi, lanes = self.cfg, self._log, self.map_index, self.lanes
-        ego = self.scenario.ego
         p = ego.params
         cols = np.flatnonzero((log.kind == int(AgentKind.VEHICLE)) & log.valid[0])
         centres = np.stack([log.x[0, cols], log.y[0, cols]], -1)
@@ -379,7 +559,7 @@ class ReactiveAgents:
             boxes = box_polygons(x, y, h, log.length[c], log.width[c])
             ecx, ecy = ego.center_xy[0]
             fixed = [box_polygons(ecx, ecy, ego.heading[0], p.length, p.width)]
-            ol0 = np.flatnonzero(self._open_loop & log.valid[0])
+            ol0 = np.flatnonzero(open_loop & log.valid[0])
             if ol0.size:
                 fixed.extend(box_polygons(log.x[0, ol0], log.y[0, ol0], log.heading[0, ol0],
                                           log.length[ol0], log.width[ol0]))
@@ -401,108 +581,57 @@ class ReactiveAgents:
                 chosen.append((col, int(pl[q]), float(s_proj[q]), ego_speed if math.isnan(speed) else speed))
 
         k = len(chosen)
-        self.cols = np.array([c[0] for c in chosen], dtype=int)
-        self.length = log.length[self.cols].astype(float)
-        self.width = log.width[self.cols].astype(float)
-        self.progress = np.array([c[2] for c in chosen], dtype=float)  # updated in place
-        self.v = np.array([c[3] for c in chosen], dtype=float)
+        agent_cols = np.array([c[0] for c in chosen], dtype=int)
+        length = log.length[agent_cols].astype(float)
+        width = log.width[agent_cols].astype(float)
+        self.bodies = _AgentBodies(agent_cols, length, width, 0.5 * length, 0.5 * width)
         limits = mi.speed_limits[[c[1] for c in chosen]] if k else np.zeros(0)
-        self.v_target = np.where(np.isfinite(limits) & (limits > 0), limits, cfg.target_velocity)
-        self.extension = np.zeros(k)
-        self._blocked = np.full(k, -1)  # light epoch at which a route was found blocked, or -1
-        self.route = np.full((k, cfg.max_route_segments), -1, dtype=int)
-        self.stop_s = np.full((k, cfg.max_route_segments), np.nan)
+        self.idm = _IDMState(progress=np.array([c[2] for c in chosen], dtype=float),
+                             v=np.array([c[3] for c in chosen], dtype=float), extension=np.zeros(k),
+                             v_target=np.where(np.isfinite(limits) & (limits > 0), limits, cfg.target_velocity))
         # Every path is its starting lane's: one gather from the map's padded paths.
         first = np.array([c[1] for c in chosen], dtype=np.int64)
+        route = np.full((k, cfg.max_route_segments), -1, dtype=int)
+        route[:, 0] = first
+        self.routes = _AgentRoutes(route, np.full((k, cfg.max_route_segments), np.nan), np.full(k, -1))
         g = int(lanes.n[first].max()) if k else 2
-        self.route[:, 0] = first
-        self.npts = lanes.n[first]
-        self._pz = np.ascontiguousarray(lanes.z[first, :g])
-        self._ps = np.ascontiguousarray(lanes.s[first, :g])
-        self._ph = np.ascontiguousarray(lanes.hd[first, :g])
-        self._pu = np.exp(1j * self._ph)
-        self._plen = self._ps[np.arange(k), self.npts - 1] if k else np.zeros(0)
+        n = lanes.n[first]
+        ps = np.ascontiguousarray(lanes.s[first, :g])
+        ph = np.ascontiguousarray(lanes.hd[first, :g])
+        self.paths = _AgentPaths(np.ascontiguousarray(lanes.z[first, :g]), np.exp(1j * ph), ps, ph, n,
+                                 ps[np.arange(k), n - 1] if k else np.zeros(0))
         self._route_changed()
 
     # ------------------------------------------------------------------------------ paths
     def _set_path(self, row: int, path: Polyline) -> None:
         """Store a resampled path in row ``row``; pad with its last point; grow G when needed."""
-        n = len(path.s)
-        if n > self._pz.shape[1]:
-            extra = n - self._pz.shape[1] + 32
-            self._pz, self._pu, self._ps, self._ph = (
-                np.pad(a, ((0, 0), (0, extra)), mode="edge") for a in (self._pz, self._pu, self._ps, self._ph))
-        z = path.xy[:, 0] + 1j * path.xy[:, 1]
-        self._pz[row, :n], self._pz[row, n:] = z, z[-1]
-        self._ps[row, :n], self._ps[row, n:] = path.s, path.s[-1]
-        self._ph[row, :n], self._ph[row, n:] = path.heading, path.heading[-1]
-        self._pu[row] = np.exp(1j * self._ph[row])
-        self.npts[row] = n
-        self._plen[row] = path.s[-1]
-
-    @property
-    def path_length(self) -> np.ndarray:
-        """Length (m) of every agent's current path, shape (K,)."""
-        return self._plen
-
-    @property
-    def cx(self) -> np.ndarray:
-        """Centre x (m) of every agent, shape (K,)."""
-        return self._cz.real
-
-    @property
-    def cy(self) -> np.ndarray:
-        """Centre y (m) of every agent, shape (K,)."""
-        return self._cz.imag
+        g = self.paths.z.shape[1]
+        if len(path.s) > g:
+            self.paths = self.paths.widened(len(path.s) - g + 32)
+        self.paths.store(row, path)
 
     def _route_changed(self) -> None:
         """Refresh everything derived from the paths and routes (after spawning, extension or
-        deletion): flat views, per-agent constants, step buffers, and the pose."""
-        cfg = self.cfg
-        k, g = self._pz.shape
-        self._off = np.arange(k, dtype=np.int64) * g
-        self._imax = self._off + np.maximum(self.npts - 2, 0)
-        self._ilast = self._off + self.npts - 1
-        self._pzf, self._puf = self._pz.reshape(-1), self._pu.reshape(-1)
-        self._psf, self._phf = self._ps.reshape(-1), self._ph.reshape(-1)
-        # Length (floored at 1e-12 m) and complex delta of the segment leaving every flat point
-        # (the one leaving a row's last point is never used: the index stops before it).
-        self._seg_len = np.ones(k * g)
-        self._seg_dz = np.zeros(k * g, dtype=complex)
-        if k * g > 1:
-            self._seg_len[:-1] = np.maximum(self._psf[1:] - self._psf[:-1], 1e-12)
-            self._seg_dz[:-1] = self._pzf[1:] - self._pzf[:-1]
-        last = self.route[np.arange(k), np.sum(self.route >= 0, axis=1) - 1]
+        deletion): the desired speeds, the kernels' views, the step buffers, and the pose."""
+        cfg, idm, routes = self.cfg, self.idm, self.routes
+        k = routes.lanes.shape[0]
+        last = routes.lanes[np.arange(k), np.sum(routes.lanes >= 0, axis=1) - 1]
         lim = self.map_index.speed_limits[last] if k else np.zeros(0)
-        self.v_target = np.where(np.isfinite(lim) & (lim > 0), lim, self.v_target)
-        # Path left below which the route is extended; never for a route ending in a dead end
-        # (no outgoing lane can ever be appended, whatever the lights).
-        self._need = np.where(self.lanes.dead_end[last], -np.inf,
-                              cfg.minimum_path_length + self.v_target * cfg.headway_time)
-        self._route_slot = np.where(self.route >= 0, self._lights.slot[np.maximum(self.route, 0)],
-                                    self._lights.status.shape[1] - 1).astype(np.int64)
-        # Without a light on any route no stop line can lead, and the step skips them.
-        self._route_lit = bool(np.any(self._route_slot != self._lights.status.shape[1] - 1))
-        self._half_l = 0.5 * self.length
-        self._half_w = 0.5 * self.width
-        # Per-step outputs of the kernels, written in place: pose, then lead gap and speed.
-        self._cz = np.zeros(k, dtype=complex)
-        self._u = np.ones(k, dtype=complex)
-        self.heading = np.zeros(k)
-        self._j = np.zeros(k, dtype=np.int64)
-        self._p = np.zeros(k)
-        self._togo = np.zeros(k)
-        self.gap = np.zeros(k)
-        self.v_lead = np.zeros(k)
+        np.copyto(idm.v_target, lim, where=np.isfinite(lim) & (lim > 0))
+        # Never extend a route ending in a dead end: no outgoing lane can ever be appended,
+        # whatever the lights.
+        need = np.where(self.lanes.dead_end[last], -np.inf, cfg.minimum_path_length + idm.v_target * cfg.headway_time)
+        self.flat = _kernel_views(self.paths, routes, need, self._lights)
+        self.now = _StepState.zeros(k)
         self._pose()
 
     def _pose(self) -> None:
-        """Centre pose of every agent at its progress clamped to the path: ``_cz`` (K,) complex,
-        ``heading`` (K,) rad, ``_u`` = exp(i heading), segment index ``_j`` into the flat paths,
-        clamped progress ``_p`` and the path left ``_togo`` (m) (``agents_kernel.pose``)."""
-        kernel.pose(self.progress, self._plen, float(self.cfg.path_resolution), self._off, self._imax,
-                    self._pzf, self._psf, self._phf, self._puf, self._seg_len, self._seg_dz,
-                    self._cz, self._u, self.heading, self._j, self._p, self._togo)
+        """Centre pose of every agent at its progress clamped to its path, into ``now``
+        (``agents_kernel.pose``)."""
+        f, now = self.flat, self.now
+        kernel.pose(self.idm.progress, self.paths.length, float(self.cfg.path_resolution), f.off, f.imax,
+                    f.z, f.s, f.heading, f.u, f.seg_len, f.seg_dz,
+                    now.cz, now.u, now.heading, now.j, now.p, now.togo)
 
     def _extend_routes(self, next_step: int) -> None:
         """Append outgoing segments while less than min_path_length + v_target T is left.
@@ -511,12 +640,12 @@ class ReactiveAgents:
         light always (they cannot be RED); the straightest (smallest |curvature at 0|) wins. The
         path is rebuilt from the current progress, which becomes 0 (nuPlan idm_agent.py).
         """
-        cfg = self.cfg
-        if not kernel.needs_route(self._togo, self._need):  # the common case
+        cfg, routes, idm = self.cfg, self.routes, self.idm
+        togo, need = self.now.togo, self.flat.need
+        if not kernel.needs_route(togo, need):  # the common case
             return
-        need = self._togo < self._need
         epoch = int(self._lights.epoch[min(next_step, self._lights.epoch.size - 1)])
-        rows = np.flatnonzero(need & (self._blocked != epoch))
+        rows = np.flatnonzero((togo < need) & (routes.blocked != epoch))
         if rows.size == 0:
             return
         status = self._lane_status(next_step)
@@ -524,7 +653,7 @@ class ReactiveAgents:
         for row in rows.tolist():
             first = True
             while True:
-                last = self.route[row, self.route[row] >= 0][-1]
+                last = routes.lanes[row, routes.lanes[row] >= 0][-1]
                 cand = self.lanes.outgoing[last]
                 if cand.size:
                     lit = self._lights.has_light[cand]
@@ -532,14 +661,14 @@ class ReactiveAgents:
                     cand = cand[ok]
                 if cand.size == 0:
                     if first:  # nothing changed: the same lights give the same answer
-                        self._blocked[row] = epoch
+                        routes.blocked[row] = epoch
                     break
                 first = False
                 nxt = int(cand[np.argmin(np.abs(self.lanes.start_curvature[cand]))])
                 self._append_segment(row, nxt)
                 appended = True
-                if self.path_length[row] - self.progress[row] >= (
-                        cfg.minimum_path_length + self.v_target[row] * cfg.headway_time):
+                if self.paths.length[row] - idm.progress[row] >= (
+                        cfg.minimum_path_length + idm.v_target[row] * cfg.headway_time):
                     break
         # v_target of the new last segments applies from this step's IDM on, as in nuPlan. An
         # agent at a dead end asks again at every step; it changes nothing, so nothing is rebuilt.
@@ -548,9 +677,10 @@ class ReactiveAgents:
 
     def _append_segment(self, row: int, lane: int) -> None:
         """Path := path-to-go from the current progress + the lane's baseline; progress := 0."""
-        n = self.npts[row]
-        p = float(np.clip(self.progress[row], 0.0, self._ps[row, n - 1]))
-        zs, ss = self._pz[row, :n], self._ps[row, :n]
+        paths, routes, idm = self.paths, self.routes, self.idm
+        n = paths.n[row]
+        p = float(np.clip(idm.progress[row], 0.0, paths.s[row, n - 1]))
+        zs, ss = paths.z[row, :n], paths.s[row, :n]
         ahead = ss > p
         start = np.array([[np.interp(p, ss, zs.real), np.interp(p, ss, zs.imag)]])
         old = np.vstack([start, np.stack([zs.real[ahead], zs.imag[ahead]], -1)])
@@ -558,17 +688,17 @@ class ReactiveAgents:
         togo = float(ss[n - 1] - p)
         path = _resampled(np.vstack([old, seg.xy]), self.cfg.path_resolution)
         # Route deque: drop the oldest segment when full; arc lengths shift by -p.
-        route, stop_s = self.route[row], self.stop_s[row] - p
+        route, stop_s = routes.lanes[row], routes.stop_s[row] - p
         used = int(np.sum(route >= 0))
         if used == len(route):
             route[:-1], stop_s[:-1] = route[1:].copy(), stop_s[1:].copy()
             used -= 1
         route[used] = lane
         stop_s[used] = self._stop_line_s(lane, togo, path) if self.map_index.is_connector[lane] else np.nan
-        self.stop_s[row] = stop_s
-        self._blocked[row] = -1
+        routes.stop_s[row] = stop_s
+        routes.blocked[row] = -1
         self._set_path(row, path)
-        self.progress[row] = 0.0
+        idm.progress[row] = 0.0
 
     def _stop_line_s(self, lane: int, entry_s: float, path: Polyline) -> float:
         """Arc length of a connector's stop line on the path: its nearest vertex, else the entry."""
@@ -585,9 +715,8 @@ class ReactiveAgents:
 
     def _drop(self, keep: np.ndarray) -> None:
         """Delete agents for good (nuPlan removes them from the agent manager)."""
-        for name in ("cols", "length", "width", "progress", "v", "v_target", "extension", "route",
-                     "stop_s", "_pz", "_pu", "_ps", "_ph", "npts", "_plen", "_blocked"):
-            setattr(self, name, np.ascontiguousarray(getattr(self, name)[keep]))
+        self.bodies, self.idm = _rows(self.bodies, keep), _rows(self.idm, keep)
+        self.paths, self.routes = _rows(self.paths, keep), _rows(self.routes, keep)
         self._route_changed()
 
     # ------------------------------------------------------------------------------ stepping
@@ -597,13 +726,13 @@ class ReactiveAgents:
         Python handles the rare events (deletion, route extension); the per-step work is one
         pass of the compiled kernels (``_step``)."""
         nxt = step + 1
-        if self.cols.size:
-            d = self._ego_offset
+        if self.bodies.cols.size:
+            d = self._ego.rear_to_center
             c, s = math.cos(ego.heading), math.sin(ego.heading)
             ecz = complex(ego.x + d * c, ego.y + d * s)
-            if kernel.farthest(self._cz, ecz) > self.cfg.radius:
-                self._drop(np.abs(self._cz - ecz) <= self.cfg.radius)
-        if self.cols.size:
+            if kernel.farthest(self.now.cz, ecz) > self.cfg.radius:
+                self._drop(np.abs(self.now.cz - ecz) <= self.cfg.radius)
+        if self.bodies.cols.size:
             self._extend_routes(nxt)
             self._step(nxt, ecz, complex(c, s), math.hypot(ego.vx, ego.vy), dt)
         if nxt < self._num_samples:
@@ -616,27 +745,28 @@ class ReactiveAgents:
         agents' headway-extended boxes from the previous step, open-loop objects at the next
         step, and RED stop lines on the route. An obstacle is a leader when its box meets the
         path-to-go corridor (+-width/2); the nearest one by gap wins. Without one, the free
-        road: (remaining path, 0, l_rear = length/2). ``gap`` (K,) (gap - l_rear, m) and
-        ``v_lead`` (K,) (m/s) keep the leaders of the step.
+        road: (remaining path, 0, l_rear = length/2). ``now.gap`` (K,) (gap - l_rear, m) and
+        ``now.v_lead`` (K,) (m/s) keep the leaders of the step.
         """
-        cfg = self.cfg
-        ob = self._obstacles
+        cfg, ob, lights = self.cfg, self._obstacles, self._lights
+        b, idm, f, now = self.bodies, self.idm, self.flat, self.now
         t_ol = min(nxt, ob.z.shape[0] - 1)
-        kernel.leaders(ecz, eu, e_speed, self._ego_half[0], self._ego_half[1],
-                       self._cz, self._u, self.v, self.extension, self._half_l, self._half_w,
-                       self._togo, self._p, self._j, self._ilast, self._pzf, self._psf,
+        kernel.leaders(ecz, eu, e_speed, self._ego.half_length, self._ego.half_width,
+                       now.cz, now.u, idm.v, idm.extension, b.half_length, b.half_width,
+                       now.togo, now.p, now.j, f.ilast, f.z, f.s,
                        self._win_offsets, t_ol, ob.z, ob.u, ob.valid,
-                       ob.half_length, ob.half_width, self.stop_s,
-                       self._lights.status[min(nxt, self._lights.status.shape[0] - 1)], self._route_slot,
-                       self._route_lit, cfg.leader_prefilter, cfg.prefilter_slack, self.gap, self.v_lead)
-        kernel.idm(self.gap, self.v_lead, self.v, self.v_target, self.progress, self.extension, dt,
+                       ob.half_length, ob.half_width, self.routes.stop_s,
+                       lights.status[min(nxt, lights.status.shape[0] - 1)], f.route_slot,
+                       f.route_lit, cfg.leader_prefilter, cfg.prefilter_slack, now.gap, now.v_lead)
+        kernel.idm(now.gap, now.v_lead, idm.v, idm.v_target, idm.progress, idm.extension, dt,
                    cfg.min_gap_to_lead_agent, cfg.headway_time, cfg.accel_max, cfg.decel_max, cfg.exponent)
         self._pose()
 
     def _write(self, step: int) -> None:
         """Record the agents' boxes at ``step``: path pose, velocity v (cos, sin) heading."""
-        if self.cols.size:
-            kernel.record(self._rec, self._valid, step, self.cols, self._cz, self.heading, self._u, self.v)
+        if self.bodies.cols.size:
+            now = self.now
+            kernel.record(self._rec, self._valid, step, self.bodies.cols, now.cz, now.heading, now.u, self.idm.v)
 
     # ------------------------------------------------------------------------------ output
     def view(self, step: int) -> AgentsView:

@@ -244,7 +244,7 @@ def _leaders_after_one_step(specs):
 
     sc = straight_road_scenario(specs, ego_speed=0.0, num_steps=11)
     m = ReactiveAgents(sc, MapIndex(sc.map), 10)
-    before = m.progress.copy()
+    before = m.idm.progress.copy()
     m.advance(0, initial_ego_state(sc), 0.1)
     return m, before
 
@@ -255,9 +255,9 @@ def test_the_leader_is_the_nearest_box_meeting_the_corridor_with_its_gap_from_th
     # so the gap runs from the follower's front (10 + 2.25) to the leader's rear (40 - 2.25).
     m, _ = _leaders_after_one_step([AgentSpec("follower", 10.0, 3.5, 0.0), AgentSpec("lead", 40.0, 3.5, 5.0)])
     f, lead = 0, 1  # spawn order = log order
-    assert m.gap[f] == pytest.approx(40.0 - 2.25 - (10.0 + 2.25), abs=1e-9)
-    assert m.v_lead[f] == pytest.approx(5.0, abs=1e-12)  # its speed along the follower's path
-    assert m.v_lead[lead] == 0.0  # the road ahead of the leader is free
+    assert m.now.gap[f] == pytest.approx(40.0 - 2.25 - (10.0 + 2.25), abs=1e-9)
+    assert m.now.v_lead[f] == pytest.approx(5.0, abs=1e-12)  # its speed along the follower's path
+    assert m.now.v_lead[lead] == 0.0  # the road ahead of the leader is free
 
 
 @pytest.mark.parametrize("dy, leads", [(1.24, True), (1.26, False), (-1.24, True), (-1.26, False)])
@@ -268,10 +268,10 @@ def test_a_box_leads_only_when_it_overlaps_the_corridor_of_half_the_agents_width
                                          AgentSpec("cone", 40.0, 3.5 + dy, kind=AgentKind.TRAFFIC_CONE,
                                                    length=0.5, width=0.5)])
     if leads:
-        assert m.gap[0] == pytest.approx(40.0 - 0.25 - (10.0 + 2.25), abs=1e-9)
+        assert m.now.gap[0] == pytest.approx(40.0 - 0.25 - (10.0 + 2.25), abs=1e-9)
     else:  # the free road: the whole path left, minus l_rear
-        assert m.gap[0] == pytest.approx(m.path_length[0] - before[0] - 2.25, abs=1e-9)
-    assert m.v_lead[0] == 0.0
+        assert m.now.gap[0] == pytest.approx(m.paths.length[0] - before[0] - 2.25, abs=1e-9)
+    assert m.now.v_lead[0] == 0.0
 
 
 # ------------------------------------------------------------------ the corridor prefilter is exact
@@ -289,7 +289,7 @@ class _RecordingAgents:
         m = self.model
         for i, (ego, dt) in enumerate(zip(egos, dts)):
             m.advance(i, ego, dt)
-            self.leads.append((m.gap.copy(), m.v_lead.copy()))
+            self.leads.append((m.now.gap.copy(), m.now.v_lead.copy()))
         return m.tracks()
 
 
