@@ -31,8 +31,8 @@ from __future__ import annotations
 
 import math
 import weakref
-from dataclasses import dataclass, fields
-from typing import Protocol, TypeVar
+from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import shapely
@@ -40,8 +40,11 @@ import shapely
 from dualad_cli.errors import DualadError
 from dualad_cli.geometry import Polyline, box_polygons, wrap_angle
 from dualad_cli.scenario.map_index import MapIndex
-from dualad_cli.scenario.model import AgentKind, EgoTrack, LightStatus, Scenario, Tracks, TrafficLights
+from dualad_cli.scenario.model import AgentKind, EgoTrack, LightStatus, Scenario, Tracks
 from dualad_cli.sim import agents_kernel as kernel
+from dualad_cli.sim.agents_state import (AgentBodies, AgentPaths, AgentRoutes, EgoBox, IDMState, KernelViews,
+                                         LaneLights, OpenLoopObstacles, StepState, kernel_views, lane_lights,
+                                         open_loop_obstacles, rows_kept)
 from dualad_cli.sim.state import AgentsView, EgoState
 
 #: Classes replayed from the log in the reactive simulation (nuPlan idm_agents_observation.yaml:
@@ -238,216 +241,6 @@ def _start_curvature(path: Polyline) -> float:
 
 
 # ----------------------------------------------------------------------------------- reactive
-@dataclass(frozen=True, slots=True)
-class _OpenLoopObstacles:
-    """The open-loop objects (L of them) of every step, fixed when the model is built: centre
-    ``z`` = x + iy (T, L), heading unit ``u`` (T, L), ``valid`` (T, L), half sizes (L,) m.
-    float64 / complex128 whatever the log's dtype: the compiled kernels take one signature."""
-
-    z: np.ndarray
-    u: np.ndarray
-    valid: np.ndarray
-    half_length: np.ndarray
-    half_width: np.ndarray
-
-
-def _open_loop_obstacles(log: Tracks, open_loop: np.ndarray) -> _OpenLoopObstacles:
-    ol = np.flatnonzero(open_loop)
-    ox, oy = log.x[:, ol].astype(float), log.y[:, ol].astype(float)
-    return _OpenLoopObstacles(ox + 1j * oy, np.exp(1j * log.heading[:, ol].astype(float)),
-                              np.ascontiguousarray(log.valid[:, ol]),
-                              np.ascontiguousarray(0.5 * log.length[ol], dtype=float),
-                              np.ascontiguousarray(0.5 * log.width[ol], dtype=float))
-
-
-@dataclass(frozen=True, slots=True)
-class _LaneLights:
-    """Traffic lights by lane index. ``status`` (T, C + 1) int64: the light table with one
-    extra never-RED column, so that lanes without a light index it directly; ``slot`` (lanes,)
-    the column of each lane; ``has_light`` (lanes,) bool; ``epoch`` (T,) grows whenever any
-    status changes: a route blocked by its lights stays blocked while the epoch is the same,
-    so it is not asked again."""
-
-    status: np.ndarray
-    slot: np.ndarray
-    has_light: np.ndarray
-    epoch: np.ndarray
-
-
-def _lane_lights(tl: TrafficLights, map_index: MapIndex) -> _LaneLights:
-    light_col = np.full(len(map_index.lanes), -1, dtype=int)
-    for c, cid in enumerate(tl.lane_connector_ids):
-        if cid in map_index.index_of:
-            light_col[map_index.index_of[cid]] = c
-    has_light = light_col >= 0
-    nl = tl.status.shape[1]
-    status = np.full((max(tl.status.shape[0], 1), nl + 1), -1, dtype=np.int64)
-    status[:tl.status.shape[0], :nl] = tl.status
-    changed = np.any(status[1:] != status[:-1], axis=1)
-    return _LaneLights(status, np.where(has_light, light_col, nl), has_light,
-                       np.concatenate([[0], np.cumsum(changed)]))
-
-
-@dataclass(frozen=True, slots=True)
-class _EgoBox:
-    """The ego's footprint as the agents see it: half length and half width (m), and the
-    offset (m) from its rear axle, where its state is given, forward to the box centre."""
-
-    half_length: float
-    half_width: float
-    rear_to_center: float
-
-
-# Per-agent state. K = live (not deleted) agents, G = points of the longest stored path,
-# R = route segments. Each group is a frozen value of C-contiguous float64 / complex128 / int64
-# arrays (one kernel signature): a group is replaced as a whole (deletion keeps some rows of
-# every array, a longer path widens every path row), while the arrays are written in place, by
-# the kernels at every step and by Python when a route is extended.
-@dataclass(frozen=True, slots=True)
-class _AgentBodies:
-    """What never changes about an agent (K,): the log column ``cols`` its boxes are recorded
-    in, its box ``length`` and ``width`` (m) and their halves ``half_length``, ``half_width``."""
-
-    cols: np.ndarray
-    length: np.ndarray
-    width: np.ndarray
-    half_length: np.ndarray
-    half_width: np.ndarray
-
-
-@dataclass(frozen=True, slots=True)
-class _IDMState:
-    """The IDM state of every agent (K,): ``progress`` (m) along its path, speed ``v`` (m/s),
-    ``extension`` (m) = v T, the headway extension of its footprint stored at the last step
-    (``agents_kernel.idm`` advances these three), and its desired speed ``v_target`` (m/s): the
-    speed limit of its route's last lane, kept from earlier lanes when that one has none,
-    ``IDMAgentsConfig.target_velocity`` when no lane had one."""
-
-    progress: np.ndarray
-    v: np.ndarray
-    extension: np.ndarray
-    v_target: np.ndarray
-
-
-@dataclass(frozen=True, slots=True)
-class _AgentPaths:
-    """Every agent's path, resampled at ``path_resolution`` and stored once per route change:
-    points ``z`` = x + iy (K, G) complex, arc length ``s`` (K, G) m, ``heading`` (K, G) of the
-    segment leaving each point (rad) and its unit ``u`` = exp(i heading); each row is padded
-    with its last point. ``n`` (K,) points of each row, ``length`` (K,) m. Complex points make a
-    rotation into an agent's frame one multiplication."""
-
-    z: np.ndarray
-    u: np.ndarray
-    s: np.ndarray
-    heading: np.ndarray
-    n: np.ndarray
-    length: np.ndarray
-
-    def widened(self, extra: int) -> _AgentPaths:
-        """The same paths with ``extra`` more padding points in every row."""
-        z, u, s, hd = (np.pad(a, ((0, 0), (0, extra)), mode="edge") for a in (self.z, self.u, self.s, self.heading))
-        return _AgentPaths(z, u, s, hd, self.n, self.length)
-
-    def store(self, row: int, path: Polyline) -> None:
-        """Write ``path`` (at most G points) into row ``row``, padded with its last point."""
-        n = len(path.s)
-        z = path.xy[:, 0] + 1j * path.xy[:, 1]
-        self.z[row, :n], self.z[row, n:] = z, z[-1]
-        self.s[row, :n], self.s[row, n:] = path.s, path.s[-1]
-        self.heading[row, :n], self.heading[row, n:] = path.heading, path.heading[-1]
-        self.u[row] = np.exp(1j * self.heading[row])
-        self.n[row] = n
-        self.length[row] = path.s[-1]
-
-
-@dataclass(frozen=True, slots=True)
-class _AgentRoutes:
-    """Every agent's route deque (nuPlan idm_agent.py): ``lanes`` (K, R) lane indices, oldest
-    first, -1 for unused slots; ``stop_s`` (K, R) the arc length (m) of each segment's stop
-    line in the current path's coordinates (NaN for lanes and unused slots); ``blocked`` (K,)
-    the light epoch (``_LaneLights.epoch``) at which the route was found blocked, else -1."""
-
-    lanes: np.ndarray
-    stop_s: np.ndarray
-    blocked: np.ndarray
-
-
-@dataclass(frozen=True, slots=True)
-class _KernelViews:
-    """What the kernels read that follows from the paths and routes, rebuilt on every route
-    change (``_kernel_views``). The paths flattened to (K * G,) views ``z``, ``u``, ``s``,
-    ``heading`` (row a starts at ``off[a]``; the last segment index a pose may use is
-    ``imax[a]``, the last point ``ilast[a]``, (K,) int64); the length ``seg_len`` (m, floored at
-    1e-12) and complex delta ``seg_dz`` of the segment leaving every flat point; ``need`` (K,) m:
-    the route is extended while less path than this is left (-inf for a route ending in a
-    dead end); ``route_slot`` (K, R) int64: the light column of each route segment in
-    ``_LaneLights.status`` (the never-RED column for lanes without a light); ``route_lit``:
-    some route has a light (without one no stop line can lead, and the step skips them)."""
-
-    off: np.ndarray
-    imax: np.ndarray
-    ilast: np.ndarray
-    z: np.ndarray
-    u: np.ndarray
-    s: np.ndarray
-    heading: np.ndarray
-    seg_len: np.ndarray
-    seg_dz: np.ndarray
-    need: np.ndarray
-    route_slot: np.ndarray
-    route_lit: bool
-
-
-@dataclass(frozen=True, slots=True)
-class _StepState:
-    """The step's outputs, written in place by the kernels (K,): the centre pose ``cz`` complex
-    (m), ``heading`` (rad) and ``u`` = exp(i heading), the flat segment index ``j``, the
-    progress clamped to the path ``p`` (m) and the path left ``togo`` (m)
-    (``agents_kernel.pose``); the leaders' ``gap`` (gap - l_rear, m) and ``v_lead`` (m/s)
-    (``agents_kernel.leaders``)."""
-
-    cz: np.ndarray
-    u: np.ndarray
-    heading: np.ndarray
-    j: np.ndarray
-    p: np.ndarray
-    togo: np.ndarray
-    gap: np.ndarray
-    v_lead: np.ndarray
-
-    @staticmethod
-    def zeros(k: int) -> _StepState:
-        return _StepState(np.zeros(k, dtype=complex), np.ones(k, dtype=complex), np.zeros(k),
-                          np.zeros(k, dtype=np.int64), np.zeros(k), np.zeros(k), np.zeros(k), np.zeros(k))
-
-
-_PerAgent = TypeVar("_PerAgent", _AgentBodies, _IDMState, _AgentPaths, _AgentRoutes)
-
-
-def _rows(value: _PerAgent, keep: np.ndarray) -> _PerAgent:
-    """``value`` with only the agents (rows) ``keep`` (K,) bool of every array."""
-    return type(value)(*(np.ascontiguousarray(getattr(value, f.name)[keep]) for f in fields(value)))
-
-
-def _kernel_views(paths: _AgentPaths, routes: _AgentRoutes, need: np.ndarray, lights: _LaneLights
-                  ) -> _KernelViews:
-    """The kernels' views of ``paths`` and ``routes``; ``need`` (K,) m as in ``_KernelViews``."""
-    k, g = paths.z.shape
-    off = np.arange(k, dtype=np.int64) * g
-    zf, uf, sf, hf = paths.z.reshape(-1), paths.u.reshape(-1), paths.s.reshape(-1), paths.heading.reshape(-1)
-    # The segment leaving a row's last point is never used: the index stops before it.
-    seg_len = np.ones(k * g)
-    seg_dz = np.zeros(k * g, dtype=complex)
-    if k * g > 1:
-        seg_len[:-1] = np.maximum(sf[1:] - sf[:-1], 1e-12)
-        seg_dz[:-1] = zf[1:] - zf[:-1]
-    unlit = lights.status.shape[1] - 1
-    slot = np.where(routes.lanes >= 0, lights.slot[np.maximum(routes.lanes, 0)], unlit).astype(np.int64)
-    return _KernelViews(off, off + np.maximum(paths.n - 2, 0), off + paths.n - 1, zf, uf, sf, hf,
-                        seg_len, seg_dz, need, slot, bool(np.any(slot != unlit)))
-
-
 class ReactiveAgents:
     """nuPlan's IDM agents (spec C.5) on padded path arrays, ready when built (agents spawned
     and recorded at step 0).
@@ -456,8 +249,9 @@ class ReactiveAgents:
     every array, so no step spends work on them): ``bodies`` (columns and box sizes), ``idm``
     (progress, speed, headway extension, desired speed), ``paths`` (padded (K, G) path rows),
     ``routes`` (route deque, stop lines, blocked epochs), ``flat`` (the kernels' flat views of
-    paths and routes) and ``now`` (the step's pose and leaders). A step is one pass of the
-    compiled kernels (``agents_kernel``), which take the fields of these values as flat arrays.
+    paths and routes) and ``now`` (the step's pose and leaders), all defined with their shapes
+    and units in ``sim.agents_state``. A step is one pass of the compiled kernels
+    (``agents_kernel``), which take the fields of these values as flat arrays.
     """
 
     __slots__ = ("cfg", "map_index", "lanes", "_log", "_num_samples", "_rec", "_valid", "_views",
@@ -478,17 +272,20 @@ class ReactiveAgents:
     _valid: np.ndarray
     #: Static parts of the views, by set of visible columns (``_agents_view``).
     _views: dict[bytes, tuple]
-    _ego: _EgoBox
-    _obstacles: _OpenLoopObstacles
-    _lights: _LaneLights
+    _ego: EgoBox
+    _obstacles: OpenLoopObstacles
+    _lights: LaneLights
     #: Flat-index offsets (H,) int64 of the corridor window's points ahead of an agent.
     _win_offsets: np.ndarray
-    bodies: _AgentBodies
-    idm: _IDMState
-    paths: _AgentPaths
-    routes: _AgentRoutes
-    flat: _KernelViews
-    now: _StepState
+    #: Per agent (K live agents): log columns and box sizes; progress, speed, headway extension
+    #: and desired speed; padded path rows (K, G); route deque; the kernels' flat views of
+    #: paths and routes; the step's pose and leaders.
+    bodies: AgentBodies
+    idm: IDMState
+    paths: AgentPaths
+    routes: AgentRoutes
+    flat: KernelViews
+    now: StepState
 
     def __init__(self, scenario: Scenario, map_index: MapIndex, num_samples: int,
                  cfg: IDMAgentsConfig | None = None):
@@ -500,7 +297,7 @@ class ReactiveAgents:
         s = num_samples
         self._num_samples = s
         params = scenario.ego.params
-        self._ego = _EgoBox(0.5 * params.length, 0.5 * params.width, params.rear_axle_to_center)
+        self._ego = EgoBox(0.5 * params.length, 0.5 * params.width, params.rear_axle_to_center)
 
         open_loop = np.isin(log.kind, np.array([int(k) for k in OPEN_LOOP_KINDS]))
         self._valid = log.valid[:s] & open_loop[None, :]
@@ -508,8 +305,8 @@ class ReactiveAgents:
         self._rec = np.where(self._valid[:, None, :], rec, 0.0)
         self._views = {}
 
-        self._obstacles = _open_loop_obstacles(log, open_loop)
-        self._lights = _lane_lights(scenario.traffic_lights, map_index)
+        self._obstacles = open_loop_obstacles(log, open_loop)
+        self._lights = lane_lights(scenario.traffic_lights, map_index)
 
         h = max(1, int(math.ceil(cfg.corridor_horizon / (cfg.path_resolution * cfg.corridor_stride))))
         self._win_offsets = cfg.corridor_stride * np.arange(1, h + 1, dtype=np.int64)
@@ -584,22 +381,22 @@ class ReactiveAgents:
         agent_cols = np.array([c[0] for c in chosen], dtype=int)
         length = log.length[agent_cols].astype(float)
         width = log.width[agent_cols].astype(float)
-        self.bodies = _AgentBodies(agent_cols, length, width, 0.5 * length, 0.5 * width)
+        self.bodies = AgentBodies(agent_cols, length, width, 0.5 * length, 0.5 * width)
         limits = mi.speed_limits[[c[1] for c in chosen]] if k else np.zeros(0)
-        self.idm = _IDMState(progress=np.array([c[2] for c in chosen], dtype=float),
-                             v=np.array([c[3] for c in chosen], dtype=float), extension=np.zeros(k),
-                             v_target=np.where(np.isfinite(limits) & (limits > 0), limits, cfg.target_velocity))
+        self.idm = IDMState(progress=np.array([c[2] for c in chosen], dtype=float),
+                            v=np.array([c[3] for c in chosen], dtype=float), extension=np.zeros(k),
+                            v_target=np.where(np.isfinite(limits) & (limits > 0), limits, cfg.target_velocity))
         # Every path is its starting lane's: one gather from the map's padded paths.
         first = np.array([c[1] for c in chosen], dtype=np.int64)
         route = np.full((k, cfg.max_route_segments), -1, dtype=int)
         route[:, 0] = first
-        self.routes = _AgentRoutes(route, np.full((k, cfg.max_route_segments), np.nan), np.full(k, -1))
+        self.routes = AgentRoutes(route, np.full((k, cfg.max_route_segments), np.nan), np.full(k, -1))
         g = int(lanes.n[first].max()) if k else 2
         n = lanes.n[first]
         ps = np.ascontiguousarray(lanes.s[first, :g])
         ph = np.ascontiguousarray(lanes.hd[first, :g])
-        self.paths = _AgentPaths(np.ascontiguousarray(lanes.z[first, :g]), np.exp(1j * ph), ps, ph, n,
-                                 ps[np.arange(k), n - 1] if k else np.zeros(0))
+        self.paths = AgentPaths(np.ascontiguousarray(lanes.z[first, :g]), np.exp(1j * ph), ps, ph, n,
+                                ps[np.arange(k), n - 1] if k else np.zeros(0))
         self._route_changed()
 
     # ------------------------------------------------------------------------------ paths
@@ -621,8 +418,8 @@ class ReactiveAgents:
         # Never extend a route ending in a dead end: no outgoing lane can ever be appended,
         # whatever the lights.
         need = np.where(self.lanes.dead_end[last], -np.inf, cfg.minimum_path_length + idm.v_target * cfg.headway_time)
-        self.flat = _kernel_views(self.paths, routes, need, self._lights)
-        self.now = _StepState.zeros(k)
+        self.flat = kernel_views(self.paths, routes, need, self._lights)
+        self.now = StepState.zeros(k)
         self._pose()
 
     def _pose(self) -> None:
@@ -715,8 +512,8 @@ class ReactiveAgents:
 
     def _drop(self, keep: np.ndarray) -> None:
         """Delete agents for good (nuPlan removes them from the agent manager)."""
-        self.bodies, self.idm = _rows(self.bodies, keep), _rows(self.idm, keep)
-        self.paths, self.routes = _rows(self.paths, keep), _rows(self.routes, keep)
+        self.bodies, self.idm = rows_kept(self.bodies, keep), rows_kept(self.idm, keep)
+        self.paths, self.routes = rows_kept(self.paths, keep), rows_kept(self.routes, keep)
         self._route_changed()
 
     # ------------------------------------------------------------------------------ stepping
