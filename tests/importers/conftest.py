@@ -16,7 +16,8 @@ SOURCES = (("av2", "av2"), ("scenarionet", "nuscenes_scenarionet"),
 def require(folder: str) -> Path:
     path = DATA / folder
     if not path.is_dir():
-        pytest.skip(f"shared real data not found at {path.resolve()} (CI puts shared/ beside the repo)")
+        pytest.skip(f"shared real data (../shared/data/{folder}) not found at {path.resolve()} "
+                    "(CI puts shared/ beside the repository)")
     return path
 
 
