@@ -1,4 +1,4 @@
-"""The sped-up Frenetix-style, Lattice-IDM and PDM-Closed planners choose exactly what they chose
+"""The sped-up IDM, Frenetix-style, Lattice-IDM and PDM-Closed planners choose exactly what they chose
 before.
 
 ``tests/planners/reference/`` keeps the implementations as they were before the speed-up. In a
@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 
 from dualad_cli.planners.frenetix import FrenetixPlanner
+from dualad_cli.planners.idm import IDMPlanner
 from dualad_cli.planners.lattice_idm import LatticeIDMPlanner
 from dualad_cli.planners.pdm_closed import PDMClosedPlanner
 from dualad_cli.scenario.map_index import MapIndex
@@ -36,10 +37,12 @@ from dualad_cli.sim.engine import rollout
 from dualad_cli.sim.state import Mode, Observation, Trajectory
 from tests.importers.conftest import real_inputs
 from tests.planners.reference.frenetix_v1 import FrenetixPlanner as ReferenceFrenetix
+from tests.planners.reference.idm_v1 import IDMPlanner as ReferenceIDM
 from tests.planners.reference.lattice_idm_v1 import LatticeIDMPlanner as ReferenceLatticeIDM
 from tests.planners.reference.pdm_closed_v1 import PDMClosedPlanner as ReferencePDMClosed
 
-PLANNERS = {"frenetix": (FrenetixPlanner, ReferenceFrenetix),
+PLANNERS = {"idm": (IDMPlanner, ReferenceIDM),
+            "frenetix": (FrenetixPlanner, ReferenceFrenetix),
             "lattice-idm": (LatticeIDMPlanner, ReferenceLatticeIDM),
             "pdm-closed": (PDMClosedPlanner, ReferencePDMClosed)}
 #: m, rad, m/s: far below any change of choice (see the module docstring).

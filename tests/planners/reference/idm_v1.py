@@ -1,0 +1,623 @@
+"""Reference copy of the planner as it chose before the speed-up (issue 16); tests compare
+the shipped planner against it step by step. Not registered, never imported by the package.
+
+Original module docstring follows.
+
+nuPlan's IDM planner with DualAD's settings: follow the route's lane centrelines at an IDM speed.
+
+Behaviour (nuPlan ``abstract_idm_planner.py`` / ``idm_planner.py``, spec section E):
+
+* At the first call the route path is planned (``route.plan_route``) and the target velocity is
+  fixed to max(speed limit of the first route lane, or 10 m/s; current ego speed).
+* Every call: the objects whose centre lies within ``occupancy_radius`` of the ego centre, plus
+  every RED route connector, are obstacles; the ego's progress is the projection of its centre
+  onto the path; 16 forward-Euler IDM steps of 0.5 s give 17 states along the path. The lead of
+  each step is the nearest obstacle intersecting the corridor (the path from the progress to
+  progress + v_target x 8 s, +-width/2, unioned with the ego footprint); without one the path's
+  end is a standing lead ``length/2`` behind the front (nuPlan's free road).
+* The DualAD upper layer's speed cap clamps v after each Euler step: v = max(0, min(v, cap)),
+  as DualAD's ``_propagate`` does, together with its 30 m/s ``DESIRED_SPEED`` default.
+
+The occupancy radius is DualAD's 50 m (``idm_planner.yaml``; nuPlan's own default is 40 m).
+
+Geometry without shapely (a 150-step rollout must stay well under 50 ms): every candidate box is
+expressed in Frenet coordinates of the path (its corners' arc length s and offset d). A box meets
+the corridor when its Frenet quadrilateral meets the strip |d| <= width/2 over the corridor's
+s-range, and the gap is the arc-length distance from the ego's front to the box's part inside the
+strip. On a straight road this is nuPlan's polygon test exactly; on curves the corners are exact
+and the edges between them are taken straight in (s, d), an error of (length/2)^2 / (2 R), about
+0.15 m for a car on a 20 m radius. One deliberate difference: nuPlan's gap is the polygon
+distance to the whole box, which for a box straddling the corridor edge can be shorter than the
+distance to its part inside the corridor; we use the latter, the distance the ego actually drives.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_right
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import shapely
+
+from dualad_cli.geometry import Polyline, box_polygons, resample_polyline, wrap_angle
+from dualad_cli.planners.parts.route import (
+    PathProjector,
+    RoutePath,
+    chain_path,
+    discrete_path_xy,
+    extend_chain,
+    nuplan_bfs_chain,
+    nuplan_starting_lane,
+    search_route,
+    starting_lane,
+)
+from dualad_cli.scenario.map_index import MapIndex
+from dualad_cli.scenario.model import STATIC_KINDS, AgentKind, Scenario, VehicleParams
+from dualad_cli.sim.engine import initial_ego_state
+from dualad_cli.sim.state import AgentsView, EgoState, Observation, Trajectory
+
+
+@dataclass(frozen=True, slots=True)
+class IDMPlannerConfig:
+    """Constants of the IDM planner, each with its source. SI units."""
+
+    #: nuPlan idm_planner.yaml target_velocity: used when the first route lane has no limit.
+    target_velocity: float = 10.0
+    #: nuPlan idm_planner.yaml min_gap_to_lead_agent (m).
+    min_gap: float = 1.0
+    #: nuPlan idm_planner.yaml headway_time (s).
+    headway: float = 1.5
+    #: nuPlan idm_planner.yaml accel_max (m/s^2).
+    accel_max: float = 1.0
+    #: nuPlan idm_planner.yaml decel_max (m/s^2).
+    decel_max: float = 3.0
+    #: nuPlan idm_policy.py: the IDM exponent delta.
+    exponent: float = 4.0
+    #: nuPlan idm_planner.yaml planned_trajectory_samples.
+    num_samples: int = 16
+    #: nuPlan idm_planner.yaml planned_trajectory_sample_interval (s): 16 x 0.5 s = 8 s.
+    sample_interval: float = 0.5
+    #: DualAD idm_planner.yaml occupancy_map_radius (m); nuPlan's default is 40.
+    occupancy_radius: float = 50.0
+    #: DualAD abstract_idm_planner.py DESIRED_SPEED / CURVE_SPEED_LIMIT default (m/s).
+    max_speed: float = 30.0
+    #: Ours: even spacing (m) of the resampled route path and the projector's raster.
+    path_spacing: float = 1.0
+    #: Ours: margin (m) of the projector's band beyond half the width plus the largest box.
+    band_margin: float = 1.0
+
+    @property
+    def horizon(self) -> float:
+        return self.num_samples * self.sample_interval
+
+
+@dataclass(frozen=True, slots=True)
+class IDMOptions:
+    """Named options of ``idm`` (planner spec ``idm:key=value``). The defaults drive as nuPlan's
+    IDMPlanner; each option switches one of our improvements on (docs/planners.md)."""
+
+    extend_route: bool = field(default=False, metadata={
+        "help": "extend the route path along the straightest successors to cover the scenario "
+                "plus one horizon (nuPlan: the path ends with the route and the ego stops there)"})
+    route_search: str = field(default="nuplan", metadata={
+        "choices": ("nuplan", "lenient"),
+        "help": "nuplan: nuPlan's breadth-first search (found only at depth = route length, else "
+                "the last edge queued); lenient: any depth, first parent, deepest edge, start lane "
+                "by heading match"})
+    gap: str = field(default="polygon", metadata={
+        "choices": ("polygon", "corridor"),
+        "help": "polygon: the lead gap is the polygon distance between the boxes (nuPlan's "
+                "occupancy map); corridor: the arc length to the lead's part inside the corridor"})
+    lead_heading: str = field(default="ego", metadata={
+        "choices": ("ego", "path"),
+        "help": "project the lead's speed on the ego heading (nuPlan) or on the path heading"})
+    keep_last_vertex: bool = field(default=False, metadata={
+        "help": "keep the route's last baseline vertex (nuPlan's create_path_from_se2 drops it)"})
+    resample_path: bool = field(default=False, metadata={
+        "help": "plan poses on the path resampled every 1 m with segment headings (nuPlan: the "
+                "baseline vertices, headings interpolated between them)"})
+
+
+@dataclass(slots=True)
+class CorridorObstacles:
+    """Obstacles meeting the corridor strip, as plain Python lists for the Euler loop.
+
+    ``s_lo``/``s_hi``: arc-length extent (m) of each obstacle's part inside the strip;
+    ``speed`` |v| (m/s) and ``heading`` (rad) for agents; static objects and red lights have
+    ``speed`` 0, so their projected lead speed is 0.
+    """
+
+    s_lo: list[float] = field(default_factory=list)
+    s_hi: list[float] = field(default_factory=list)
+    speed: list[float] = field(default_factory=list)
+    heading: list[float] = field(default_factory=list)
+    #: Per obstacle, the row in ``frenet`` of a box whose polygon distance to the ego can be
+    #: shorter than the corridor gap (a corner outside the strip lies behind its strip part), and
+    #: the row in ``world`` of an agent box (for the Euclidean gap on curves); None otherwise (red
+    #: lights, aligned boxes). Rows are read lazily: most calls never need them.
+    corners: list[int | None] = field(default_factory=list)
+    world: list[int | None] = field(default_factory=list)
+    #: Frenet corners (s (K, 4), d (K, 4)) and world corners (K, 4) complex of the agent boxes.
+    frenet: tuple[np.ndarray, np.ndarray] | None = None
+    world_corners: np.ndarray | None = None
+    #: How far (m) any recorded box reaches behind its strip part (0 if none).
+    reach: float = 0.0
+
+    def frenet_tuple(self, row: int) -> tuple[float, ...]:
+        """(s0, d0, .., s3, d3) of a recorded box."""
+        s, d = self.frenet
+        return tuple(np.column_stack([s[row], d[row]]).ravel().tolist())
+
+    def world_tuple(self, row: int) -> tuple[float, ...]:
+        """(x0, y0, .., x3, y3) of a recorded agent box."""
+        c = self.world_corners[row]
+        return tuple(np.column_stack([c.real, c.imag]).ravel().tolist())
+
+    def add(self, s_lo: float, s_hi: float, speed: float = 0.0, heading: float = 0.0) -> None:
+        self.s_lo.append(s_lo)
+        self.s_hi.append(s_hi)
+        self.speed.append(speed)
+        self.heading.append(heading)
+        self.corners.append(None)
+        self.world.append(None)
+
+
+_NEXT_CORNER = np.array([1, 2, 3, 0])  # ring successor of each box corner
+#: Box corners FL, RL, RR, FR (geometry.box_corners' order) as multiples of (length/2, width/2).
+_CORNER_LON = np.array([1.0, -1.0, -1.0, 1.0])
+_CORNER_LAT = np.array([1.0, 1.0, -1.0, -1.0])
+
+
+def strip_extent(s: np.ndarray, d: np.ndarray, half_width: float) -> tuple[np.ndarray, np.ndarray]:
+    """Arc-length extent of convex quadrilaterals' parts inside the strip |d| <= half_width.
+
+    ``s``, ``d``: (K, 4) Frenet corners in ring order. The clipped polygon's vertices are the
+    corners inside the strip and the edge crossings of d = +-half_width, so its s-range is the
+    min/max over those. Returns (s_lo, s_hi), each (K,); +inf / -inf where a box misses the strip.
+    A box with a non-finite corner (``PathProjector``'s d = inf outside its band) is a miss: the
+    band is wider than half the strip plus any box diagonal, so such a box cannot reach it.
+    """
+    bad = ~np.isfinite(d).all(1)
+    if bad.any():
+        s, d = np.where(bad[:, None], 0.0, s), np.where(bad[:, None], 1e9, d)
+    dd = d[:, _NEXT_CORNER] - d
+    ds = s[:, _NEXT_CORNER] - s
+    safe = np.where(dd == 0.0, np.nan, dd)  # an edge parallel to the strip crosses nothing
+    t_hi = (half_width - d) / safe
+    t_lo = (-half_width - d) / safe
+    cand = np.hstack([s, s + t_hi * ds, s + t_lo * ds])  # (K, 12)
+    ok = np.hstack([np.abs(d) <= half_width, (t_hi >= 0.0) & (t_hi <= 1.0),
+                    (t_lo >= 0.0) & (t_lo <= 1.0)])
+    return np.where(ok, cand, np.inf).min(1), np.where(ok, cand, -np.inf).max(1)
+
+
+#: Lookup by AgentKind value: static objects, whose lead speed is 0 (nuPlan).
+_IS_STATIC = np.zeros(max(int(k) for k in AgentKind) + 1, bool)
+_IS_STATIC[[int(k) for k in STATIC_KINDS]] = True
+
+
+def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center: tuple[float, float],
+                           radius: float, half_width: float, out: CorridorObstacles,
+                           keep_corners: bool = False) -> float:
+    """Project the ego centre and add the agents that meet the corridor strip; returns the ego's
+    progress (m), or nan when the ego is outside the projector's band.
+
+    One projector call serves the ego centre and the corners of every box whose centre lies
+    within ``radius`` of it. A box with a corner outside the band cannot meet the strip (the band
+    is wider than half the corridor plus any box diagonal), so it is dropped whole. A box whose
+    corners all lie on one side of the strip misses it and skips the clipping. ``keep_corners``
+    records the corners of the boxes whose polygon distance can differ from the corridor gap.
+    """
+    zc = complex(center[0], center[1])
+    z = agents.x + 1j * agents.y
+    near = np.flatnonzero(np.abs(z - zc) < radius)
+    if near.size == 0:
+        return float(projector.project_complex(np.array([zc]))[0][0])
+    # Corners as complex numbers: centre + e^{i heading} (lon + i lat).
+    local = (agents.length[near, None] * (0.5 * _CORNER_LON)
+             + 1j * (agents.width[near, None] * (0.5 * _CORNER_LAT)))
+    corners = z[near, None] + np.exp(1j * agents.heading[near])[:, None] * local  # (K, 4)
+    pts = np.empty(4 * near.size + 1, complex)
+    pts[0] = zc
+    pts[1:] = corners.ravel()
+    s, d, _ = projector.project_complex(pts)
+    p0 = float(s[0])
+    s, d = s[1:].reshape(-1, 4), d[1:].reshape(-1, 4)
+    # Boxes with every corner on one side of the strip miss it (cheap test before clipping);
+    # d = inf (outside the band) is handled by strip_extent.
+    meets = (d.min(1) <= half_width) & (d.max(1) >= -half_width)
+    if not meets.any():
+        return p0
+    idx = near[meets]
+    s_lo, s_hi = strip_extent(s[meets], d[meets], half_width)
+    hit = np.isfinite(s_lo)
+    idx, s_lo, s_hi = idx[hit], s_lo[hit], s_hi[hit]
+    speed = np.where(_IS_STATIC[agents.kind[idx]], 0.0, np.hypot(agents.vx[idx], agents.vy[idx]))
+    out.s_lo.extend(s_lo.tolist())
+    out.s_hi.extend(s_hi.tolist())
+    out.speed.extend(speed.tolist())
+    out.heading.extend(agents.heading[idx].tolist())
+    if not keep_corners:
+        out.corners.extend([None] * len(idx))
+        out.world.extend([None] * len(idx))
+        return p0
+    k = len(idx)
+    sm = s[meets][hit]
+    ext = s_lo - sm.min(1)
+    tilted = ext > 1e-9
+    out.frenet, out.world_corners = (sm, d[meets][hit]), corners[meets][hit]
+    out.corners.extend([i if t else None for i, t in enumerate(tilted.tolist())])
+    out.world.extend(range(k))
+    if tilted.any():
+        out.reach = float(ext[tilted].max())
+    return p0
+
+
+def quad_distance(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    """Euclidean distance (m) between two convex quadrilaterals given by their corners
+    (x0, y0, .., x3, y3) that do not overlap: the nearest vertex-edge pair either way."""
+    best = math.inf
+    for p, q in ((a, b), (b, a)):
+        for i in range(0, 8, 2):
+            px, py = p[i], p[i + 1]
+            for j in range(0, 8, 2):
+                k = (j + 2) % 8
+                ax, ay = q[j], q[j + 1]
+                ex, ey = q[k] - ax, q[k + 1] - ay
+                l2 = ex * ex + ey * ey
+                t = ((px - ax) * ex + (py - ay) * ey) / l2 if l2 > 0.0 else 0.0
+                t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+                dx, dy = ax + t * ex - px, ay + t * ey - py
+                dd = dx * dx + dy * dy
+                if dd < best:
+                    best = dd
+    return math.sqrt(best)
+
+
+def ego_quad(x: float, y: float, heading: float, half_length: float,
+             half_width: float) -> tuple[float, ...]:
+    """Corners (FL, RL, RR, FR as x, y) of the ego box centred at (x, y)."""
+    c, s = math.cos(heading), math.sin(heading)
+    out = []
+    for lon, lat in ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)):
+        out += [x + lon * half_length * c - lat * half_width * s,
+                y + lon * half_length * s + lat * half_width * c]
+    return tuple(out)
+
+
+#: Heading change (rad) of the path between the ego and its lead above which the gap is the
+#: Euclidean box distance (nuPlan's) rather than the Frenet one, which equals it on straight paths.
+CURVED_GAP_RAD = 1e-3
+
+
+def box_gap(front: float, back: float, half_width: float, c: tuple[float, ...]) -> float:
+    """Polygon distance (m) between the ego box [back, front] x [-w, w] in Frenet coordinates and
+    a box given by its Frenet corners ``c`` (s0, d0, .., s3, d3), which must not overlap it.
+
+    The minimum over the box corners' distances to the ego rectangle and the ego corners'
+    distances to the box edges (the two polygons' nearest features). Plain floats: called only for
+    the rare lead whose corner outside the corridor is nearer than its part inside."""
+    best = math.inf
+    for i in range(0, 8, 2):
+        s, d = c[i], c[i + 1]
+        dx = back - s if s < back else (s - front if s > front else 0.0)
+        dy = abs(d) - half_width
+        dd = dx * dx + (dy * dy if dy > 0.0 else 0.0)
+        if dd < best:
+            best = dd
+    for ps, pd in ((front, half_width), (front, -half_width), (back, half_width), (back, -half_width)):
+        for i in range(0, 8, 2):
+            k = (i + 2) % 8
+            a_s, a_d = c[i], c[i + 1]
+            es, ed = c[k] - a_s, c[k + 1] - a_d
+            l2 = es * es + ed * ed
+            t = ((ps - a_s) * es + (pd - a_d) * ed) / l2 if l2 > 0.0 else 0.0
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            qx, qy = a_s + t * es - ps, a_d + t * ed - pd
+            dd = qx * qx + qy * qy
+            if dd < best:
+                best = dd
+    return math.sqrt(best)
+
+
+def corridor_strip(path: Polyline, half_width: float) -> shapely.Geometry:
+    """The corridor strip as a polygon: the path buffered by +-half_width, flat caps."""
+    return path.linestring().buffer(half_width, cap_style="flat")
+
+
+def connector_overlap(strip: shapely.Geometry, connector: shapely.Geometry,
+                      path: Polyline) -> tuple[float, float] | None:
+    """Arc-length extent (m) on ``path`` of a connector polygon's overlap with the corridor
+    strip, or None when they do not overlap."""
+    inter = shapely.intersection(strip, connector)
+    if inter.is_empty or inter.area <= 0.0:
+        return None
+    s, _, _ = path.project(shapely.get_coordinates(inter))
+    return float(s.min()), float(s.max())
+
+
+def connector_intervals(route: RoutePath, map_index: MapIndex, route_roadblock_ids: tuple[str, ...],
+                        path: Polyline, half_width: float) -> dict[str, tuple[float, float]]:
+    """Arc-length extent on ``path`` of each route connector's overlap with the corridor strip.
+
+    Computed once (shapely at initialisation), so a RED light costs a dictionary lookup per call.
+    Route connectors are all connectors of the route roadblocks, as nuPlan's red-light filter.
+    """
+    strip = corridor_strip(path, half_width)
+    out: dict[str, tuple[float, float]] = {}
+    for i in map_index.route_lanes(route_roadblock_ids) + [map_index.index_of[l] for l in route.lane_ids]:
+        lane = map_index.lanes[i]
+        if not lane.is_connector or lane.id in out:
+            continue
+        iv = connector_overlap(strip, map_index.lane_polygons[i], path)
+        if iv is not None:
+            out[lane.id] = iv
+    return out
+
+
+@dataclass(slots=True)
+class IDMProfile:
+    """The result of the Euler integration: progress (m) and speed (m/s) at 17 states."""
+
+    progress: list[float]
+    speed: list[float]
+    lead_gap: float
+    lead_speed: float
+
+
+def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list[float],
+                path_heading: list[float], path_length: float, v_target: float,
+                speed_cap: float, half_length: float, cfg: IDMPlannerConfig, *,
+                polygon_gap: bool = False, half_width: float = 0.0,
+                ego_heading0: float | None = None, path_xy: tuple[list[float], list[float]] | None = None,
+                path_turn: list[float] | None = None,
+                ego_pose0: tuple[float, float, float] | None = None) -> IDMProfile:
+    """Forward-Euler IDM along a path with a static occupancy (nuPlan's IDM planner loop).
+
+    Plain floats: 16 steps over a handful of obstacles cost microseconds, while numpy's per-call
+    overhead would dominate. ``path_s``/``path_heading`` are the path vertices' arc lengths and
+    headings, for the ego heading at each step (the lead speed is |v| cos(psi_obj - psi_ego));
+    ``ego_heading0`` (rad) replaces it at the first step (nuPlan: the real ego's heading).
+
+    The lead is the first obstacle in the corridor by arc length (ties at gap 0: the slowest).
+    With ``polygon_gap`` it is the nearest by polygon distance to the ego box (nuPlan's
+    occupancy map): boxes with recorded corners get ``box_gap``, and the corridor reaches
+    ``half_width`` past its end (nuPlan buffers the path with square caps). Where the path turns
+    between the ego and the lead (``CURVED_GAP_RAD``; ``path_turn``: the vertices' unwrapped
+    headings) and ``path_xy`` (the vertices' x and y lists) is given, the gap is the Euclidean
+    distance between the lead's box and the ego box on the path (at the first step the real
+    ego's, centre pose ``ego_pose0``), as nuPlan measures it.
+    """
+    dt, s0, T = cfg.sample_interval, cfg.min_gap, cfg.headway
+    a, b, delta = cfg.accel_max, cfg.decel_max, cfg.exponent
+    ab2 = 2.0 * math.sqrt(a * b)
+    v_des = max(v_target, 1e-3)
+    cap = min(speed_cap, cfg.max_speed)
+    lookahead = v_target * cfg.horizon
+    # Sorted by the start of their part in the corridor: the first obstacle not yet behind the
+    # ego's rear is the nearest lead, and the progress only grows, so passed ones drop for good.
+    order = sorted(range(len(obstacles.s_lo)), key=obstacles.s_lo.__getitem__)
+    s_lo = [obstacles.s_lo[j] for j in order]
+    s_hi = [obstacles.s_hi[j] for j in order]
+    spd = [obstacles.speed[j] for j in order]
+    hdg = [obstacles.heading[j] for j in order]
+    corners = [obstacles.corners[j] for j in order] if polygon_gap else []
+    world = [obstacles.world[j] for j in order] if polygon_gap and path_xy is not None else []
+    turn = path_turn
+    # How far a recorded box reaches behind its strip part: no later obstacle in s_lo order can be
+    # nearer than its s_lo minus this.
+    reach = obstacles.reach
+    end_margin = half_width if polygon_gap else 0.0
+    n_obs = len(order)
+    p, v = p0, v0
+    progress, speed = [p], [v]
+    first_gap, first_speed = math.inf, 0.0
+    for n in range(cfg.num_samples):
+        front, back = p + half_length, p - half_length
+        end = p + lookahead
+        if end > path_length:
+            end = path_length
+        end += end_margin
+        j_best = -1
+        gap = math.inf
+        if polygon_gap:
+            for j in range(n_obs):
+                if s_hi[j] < back:
+                    continue
+                g = s_lo[j] - front
+                if s_lo[j] > end or g - reach > gap:
+                    break
+                if g < 0.0:
+                    g = 0.0
+                elif corners[j] is not None:
+                    g = box_gap(front, back, half_width, obstacles.frenet_tuple(corners[j]))
+                if g < gap or (g == gap and spd[j] < spd[j_best]):
+                    gap, j_best = g, j
+            if j_best >= 0 and gap > 0.0 and world and world[j_best] is not None:
+                k0 = bisect_right(path_s, p) - 1
+                k1 = bisect_right(path_s, s_lo[j_best]) - 1
+                k0, k1 = (k0 if k0 >= 0 else 0), (k1 if k1 >= 0 else 0)
+                if abs(turn[k1] - turn[k0]) > CURVED_GAP_RAD:
+                    if n == 0 and ego_pose0 is not None:
+                        box = ego_quad(*ego_pose0, half_length, half_width)
+                    else:
+                        xs, ys = path_xy
+                        kk = k0 if k0 < len(xs) - 1 else len(xs) - 2
+                        f = (p - path_s[kk]) / ((path_s[kk + 1] - path_s[kk]) or 1.0)
+                        f = 0.0 if f < 0.0 else (1.0 if f > 1.0 else f)
+                        box = ego_quad(xs[kk] + f * (xs[kk + 1] - xs[kk]), ys[kk] + f * (ys[kk + 1] - ys[kk]),
+                                       path_heading[kk], half_length, half_width)
+                    gap = quad_distance(box, obstacles.world_tuple(world[j_best]))
+        else:
+            for j in range(n_obs):
+                if s_hi[j] < back:
+                    continue
+                if s_lo[j] <= end:
+                    j_best = j
+                    # Overlapping obstacles (gap 0) tie: the slowest is the lead.
+                    while j + 1 < n_obs and s_lo[j + 1] <= front and s_lo[j + 1] <= end:
+                        j += 1
+                        if s_hi[j] >= back and spd[j] < spd[j_best]:
+                            j_best = j
+                    gap = s_lo[j_best] - front
+                    if gap < 0.0:
+                        gap = 0.0
+                break
+        lead_v = 0.0
+        if j_best >= 0:
+            if spd[j_best] > 0.0:
+                if n == 0 and ego_heading0 is not None:
+                    ego_hd = ego_heading0
+                else:
+                    k = bisect_right(path_s, p) - 1
+                    ego_hd = path_heading[k if k >= 0 else 0]
+                lead_v = spd[j_best] * math.cos(hdg[j_best] - ego_hd)
+            s_alpha = gap if gap > s0 else s0
+        else:
+            gap = path_length - p  # free road: the path end, l_rear = length / 2
+            s_alpha = gap - half_length if gap - half_length > s0 else s0
+        if n == 0:
+            first_gap, first_speed = gap, lead_v
+        s_star = s0 + v * T + v * (v - lead_v) / ab2
+        dv = a * (1.0 - (v / v_des) ** delta - (s_star / s_alpha) ** 2)
+        dv = -b if dv < -b else (a if dv > a else dv)
+        p += v * dt
+        v += dv * dt
+        v = 0.0 if v < 0.0 else (cap if v > cap else v)
+        progress.append(p)
+        speed.append(v)
+    return IDMProfile(progress, speed, first_gap, first_speed)
+
+
+def trajectory_on_path(path: Polyline, t0: float, dt: float, progress: list[float],
+                       speed: list[float], speed_cap: float, params: VehicleParams,
+                       interpolate_heading: bool = False) -> Trajectory:
+    """Rear-axle trajectory from centre progress along ``path``.
+
+    The path poses are centre poses (the IDM state is the box centre); the rear axle lies
+    ``rear_axle_to_center`` behind. The first speed is reported capped too: the integration
+    keeps the current speed over the first 0.5 s (DualAD), the contract keeps v <= cap. A log
+    ego rolling back by millimetres per second starts the integration slightly below 0; the
+    reported speed is floored at 0 like every later IDM state (v = max(0, min(v, cap))).
+    ``interpolate_heading``: the heading runs linearly between the vertices' headings (nuPlan's
+    InterpolatedPath), else it is the segment's.
+    """
+    q = np.minimum(np.maximum(np.asarray(progress), 0.0), path.length)
+    i = np.minimum(np.searchsorted(path.s, q, side="right") - 1, len(path.s) - 2)
+    f = (q - path.s[i]) / np.maximum(path.s[i + 1] - path.s[i], 1e-12)
+    hd = path.heading[i]
+    if interpolate_heading:
+        hd = hd + f * wrap_angle(path.heading[i + 1] - hd)
+    off = params.rear_axle_to_center
+    x = path.xy[i, 0] + f * (path.xy[i + 1, 0] - path.xy[i, 0]) - off * np.cos(hd)
+    y = path.xy[i, 1] + f * (path.xy[i + 1, 1] - path.xy[i, 1]) - off * np.sin(hd)
+    v = np.clip(np.asarray(speed), 0.0, max(speed_cap, 0.0))
+    return Trajectory(t=t0 + dt * np.arange(len(progress)), x=x, y=y, heading=hd, v=v)
+
+
+class IDMPlanner:
+    """nuPlan's IDM planner (DualAD settings). Built per job and ready when built: the route, its
+    path and projector are made in the constructor from the log's ego at step 0 (the state of
+    the first observation of every rollout)."""
+
+    name = "idm"
+
+    def __init__(self, scenario: Scenario, map_index: MapIndex, cfg: IDMPlannerConfig | None = None,
+                 options: IDMOptions | None = None):
+        self.cfg = cfg or IDMPlannerConfig()
+        self.options = options or IDMOptions()
+        self._scenario = scenario
+        self._map = map_index
+        self._params = scenario.ego.params
+        self.last_info: dict[str, float] = {}
+        self._initialise(initial_ego_state(scenario))
+
+    # ------------------------------------------------------------------------ initialisation
+    def _route(self, ego: EgoState, center: np.ndarray, footprint: shapely.Geometry) -> RoutePath:
+        """The lane chain and its path (see ``route``), as the options ask."""
+        opts, p, mi = self.options, self._params, self._map
+        rb_ids = self._scenario.route_roadblock_ids
+        if opts.route_search == "nuplan":
+            start = nuplan_starting_lane(mi, rb_ids, center, footprint)
+            chain, _found = nuplan_bfs_chain(mi, start, rb_ids)
+        else:
+            start = starting_lane(mi, rb_ids, center, ego.heading, footprint)
+            chain = search_route(mi, start, rb_ids)
+        if opts.extend_route:
+            duration = float(self._scenario.timestamps[-1] - self._scenario.timestamps[0])
+            # Cover the scenario plus one horizon at the larger of the likely target speeds.
+            speed_guess = max(self.cfg.target_velocity, ego.speed, self._max_route_limit())
+            chain = extend_chain(mi, chain, center, speed_guess * (duration + self.cfg.horizon) + p.length)
+        route = chain_path(mi, chain)
+        xy = discrete_path_xy(mi, chain, opts.keep_last_vertex)
+        return replace(route, path=Polyline.from_xy(xy))
+
+    def _initialise(self, ego: EgoState) -> None:
+        p = self._params
+        cx, cy = ego.center(p)
+        center = np.array([cx, cy])
+        footprint = box_polygons(cx, cy, ego.heading, p.length, p.width)
+        route = self._route(ego, center, footprint)
+        first_limit = route.speed_limit
+        limit = first_limit if first_limit is not None and first_limit > 0 else self.cfg.target_velocity
+        # nuPlan: the target is never below the current speed (no braking to the limit); the
+        # speed is the rear axle's |v| (idm_planner.py _initialize_ego_path).
+        self.v_target = max(limit, math.hypot(ego.vx, ego.vy))
+        self.route = route
+        self._path = Polyline.from_xy(resample_polyline(route.path.xy, self.cfg.path_spacing))
+        agents = self._scenario.agents
+        max_diag = float(np.hypot(agents.length, agents.width).max()) if agents.num_agents else 0.0
+        self._projector = PathProjector(self._path, self.cfg.path_spacing,
+                                        p.width / 2.0 + max_diag + self.cfg.band_margin)
+        self._path_s = self._path.s.tolist()
+        self._path_heading = self._path.heading.tolist()
+        self._path_xy = (self._path.xy[:, 0].tolist(), self._path.xy[:, 1].tolist())
+        self._path_turn = np.unwrap(self._path.heading).tolist()
+        self._red_intervals = connector_intervals(route, self._map, self._scenario.route_roadblock_ids,
+                                                  self._path, p.width / 2.0)
+        self._poses = np.column_stack([self._path.xy, self._path.heading])
+
+    def _max_route_limit(self) -> float:
+        lanes = self._map.route_lanes(self._scenario.route_roadblock_ids)
+        lim = self._map.speed_limits[lanes] if lanes else np.array([])
+        lim = lim[np.isfinite(lim)]
+        return float(lim.max()) if lim.size else 0.0
+
+    # ------------------------------------------------------------------------ planning
+    def plan(self, obs: Observation, speed_cap: float = math.inf) -> Trajectory:
+        ego, p = obs.ego, self._params
+        cx, cy = ego.center(p)
+        half_w, half_l = p.width / 2.0, p.length / 2.0
+        polygon = self.options.gap == "polygon"
+        obstacles = CorridorObstacles()
+        p0 = project_ego_and_agents(self._projector, obs.agents, (cx, cy),
+                                    self.cfg.occupancy_radius, half_w, obstacles, polygon)
+        if math.isnan(p0):  # the ego left the projector's band: exact projection (slow, rare)
+            p0 = float(self._path.project(np.array([[cx, cy]]))[0][0])
+        for cid in obs.red_connectors:
+            iv = self._red_intervals.get(cid)
+            if iv is not None:
+                obstacles.add(iv[0], iv[1])
+        prof = idm_profile(p0, ego.center_velocity(p)[0], obstacles, self._path_s,
+                           self._path_heading, self._path.length, self.v_target, speed_cap,
+                           half_l, self.cfg, polygon_gap=polygon, half_width=half_w,
+                           ego_heading0=ego.heading if self.options.lead_heading == "ego" else None,
+                           path_xy=self._path_xy if polygon else None, path_turn=self._path_turn,
+                           ego_pose0=(cx, cy, ego.heading))
+        self.last_info = {
+            "idm_progress": p0,
+            "idm_lead_gap": prof.lead_gap,
+            "idm_lead_speed": prof.lead_speed,
+            "idm_target_velocity": self.v_target,
+        }
+        if self.options.resample_path:
+            return trajectory_on_path(self._path, obs.t, self.cfg.sample_interval, prof.progress,
+                                      prof.speed, speed_cap, p)
+        # nuPlan's poses: the route's own baseline vertices, headings interpolated between them.
+        return trajectory_on_path(self.route.path, obs.t, self.cfg.sample_interval, prof.progress,
+                                  prof.speed, speed_cap, p, interpolate_heading=True)
+
+    def reference_path(self) -> np.ndarray | None:
+        """The route path (P, 3) x, y, heading of the lane centrelines."""
+        return self._poses
