@@ -37,12 +37,14 @@ import shapely
 
 from dualad_cli.geometry import Polyline, box_polygons, resample_polyline, wrap_angle
 from dualad_cli.planners.base import PlannerContext, register
+from dualad_cli.planners.idm_kernel import corner_frenet, strip_parts
 from dualad_cli.planners.parts.route import (
     PathProjector,
     RoutePath,
     chain_path,
     discrete_path_xy,
     extend_chain,
+    extend_ends,
     nuplan_bfs_chain,
     nuplan_starting_lane,
     search_route,
@@ -199,34 +201,40 @@ def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center:
     """Project the ego centre and add the agents that meet the corridor strip; returns the ego's
     progress (m), or nan when the ego is outside the projector's band.
 
-    One projector call serves the ego centre and the corners of every box whose centre lies
+    One projector pass serves the ego centre and the corners of every box whose centre lies
     within ``radius`` of it. A box with a corner outside the band cannot meet the strip (the band
     is wider than half the corridor plus any box diagonal), so it is dropped whole. A box whose
     corners all lie on one side of the strip misses it and skips the clipping. ``keep_corners``
     records the corners of the boxes whose polygon distance can differ from the corridor gap.
+
+    The corners, their projection and the strip clipping run in ``idm_kernel`` (the same
+    arithmetic as ``PathProjector.project_complex`` and ``strip_extent``, bit for bit).
     """
     zc = complex(center[0], center[1])
     z = agents.x + 1j * agents.y
     near = np.flatnonzero(np.abs(z - zc) < radius)
     if near.size == 0:
         return float(projector.project_complex(np.array([zc]))[0][0])
-    # Corners as complex numbers: centre + e^{i heading} (lon + i lat).
-    local = (agents.length[near, None] * (0.5 * _CORNER_LON)
-             + 1j * (agents.width[near, None] * (0.5 * _CORNER_LAT)))
-    corners = z[near, None] + np.exp(1j * agents.heading[near])[:, None] * local  # (K, 4)
-    pts = np.empty(4 * near.size + 1, complex)
-    pts[0] = zc
-    pts[1:] = corners.ravel()
-    s, d, _ = projector.project_complex(pts)
+    rot = np.exp(1j * agents.heading[near])
+    n = 4 * near.size + 1
+    pts = np.empty(n, complex)
+    s, d, heading = np.empty(n), np.empty(n), np.empty(n)
+    far = np.empty(n, np.bool_)
+    k = projector.kernel_args()
+    corner_frenet(center[0], center[1], agents.x[near], agents.y[near], agents.length[near],
+                  agents.width[near], rot.real.copy(), rot.imag.copy(), *k, pts, s, d,
+                  heading, far)
+    extend_ends(projector.path, pts, s, d)
+    if far.any():
+        s[far], d[far] = np.nan, np.inf
     p0 = float(s[0])
     s, d = s[1:].reshape(-1, 4), d[1:].reshape(-1, 4)
-    # Boxes with every corner on one side of the strip miss it (cheap test before clipping);
-    # d = inf (outside the band) is handled by strip_extent.
-    meets = (d.min(1) <= half_width) & (d.max(1) >= -half_width)
+    s_lo, s_hi = np.empty(near.size), np.empty(near.size)
+    meets = np.empty(near.size, np.bool_)
+    strip_parts(s, d, half_width, s_lo, s_hi, meets)
     if not meets.any():
         return p0
-    idx = near[meets]
-    s_lo, s_hi = strip_extent(s[meets], d[meets], half_width)
+    idx, s_lo, s_hi = near[meets], s_lo[meets], s_hi[meets]
     hit = np.isfinite(s_lo)
     idx, s_lo, s_hi = idx[hit], s_lo[hit], s_hi[hit]
     speed = np.where(_IS_STATIC[agents.kind[idx]], 0.0, np.hypot(agents.vx[idx], agents.vy[idx]))
@@ -242,6 +250,7 @@ def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center:
     sm = s[meets][hit]
     ext = s_lo - sm.min(1)
     tilted = ext > 1e-9
+    corners = pts[1:].reshape(-1, 4)
     out.frenet, out.world_corners = (sm, d[meets][hit]), corners[meets][hit]
     out.corners.extend([i if t else None for i, t in enumerate(tilted.tolist())])
     out.world.extend(range(k))

@@ -349,6 +349,19 @@ class PathProjector:
         grid[cx[inside], cy[inside]] = np.minimum(k[inside], len(xy) - 2) + 2
         self._grid = grid
         self._max_ix, self._max_iy = self._shape[0] - 1, self._shape[1] - 1
+        self._kernel_args: tuple | None = None
+
+    def kernel_args(self) -> tuple:
+        """The raster and padded segment arrays as ``idm_kernel.corner_frenet`` takes them:
+        grid, origin x, origin y, cell, largest cell indices, segment start (re, im), direction
+        (re, im), length, squared length, start arc length, heading. Built once, then cached."""
+        if self._kernel_args is None:
+            c = np.ascontiguousarray
+            self._kernel_args = (
+                self._grid, float(self._origin[0]), float(self._origin[1]), float(self._cell),
+                int(self._max_ix), int(self._max_iy), c(self._a.real), c(self._a.imag),
+                c(self._ab.real), c(self._ab.imag), self._len, self._len2, self._s0, self._heading)
+        return self._kernel_args
 
     def project_complex(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``project`` for points given as complex numbers x + iy, shape (M,)."""

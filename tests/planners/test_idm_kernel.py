@@ -1,0 +1,70 @@
+"""The IDM planner's compiled corridor geometry (``idm_kernel``) is bit for bit the numpy code it
+replaced (kept in ``tests/planners/reference/idm_v1.py``): at every step of closed-loop rollouts,
+the progress and every recorded obstacle field are compared with ``==`` (no tolerance)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dualad_cli.planners.idm import CorridorObstacles, IDMPlanner, project_ego_and_agents
+from dualad_cli.scenario.map_index import MapIndex
+from dualad_cli.scenario.synth import generate_scenario
+from dualad_cli.sim.engine import rollout
+from dualad_cli.sim.state import Mode
+from tests.planners.reference import idm_v1
+
+TYPES = ("starting_left_turn", "near_multiple_vehicles", "pedestrian_behind_parked_vehicle",
+         "stopping_with_lead", "changing_lane", "blocked_lane")
+
+
+def same(a: float, b: float) -> bool:
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
+class Checked(IDMPlanner):
+    """Runs the new and the reference corridor geometry on every observation, then plans."""
+
+    checked = 0
+
+    def plan(self, obs, speed_cap=math.inf):
+        p = self._params
+        center = obs.ego.center(p)
+        for keep in (False, True):
+            got, want = CorridorObstacles(), idm_v1.CorridorObstacles()
+            radius = self.cfg.occupancy_radius
+            g = project_ego_and_agents(self._projector, obs.agents, center, radius, p.width / 2,
+                                       got, keep)
+            w = idm_v1.project_ego_and_agents(self._projector, obs.agents, center, radius,
+                                              p.width / 2, want, keep)
+            assert same(g, w), obs.step
+            for f in ("s_lo", "s_hi", "speed", "heading", "corners", "world"):
+                assert getattr(got, f) == getattr(want, f), (obs.step, f)
+            assert got.reach == want.reach, obs.step
+            if want.frenet is not None:
+                assert np.array_equal(got.frenet[0], want.frenet[0]), obs.step
+                assert np.array_equal(got.frenet[1], want.frenet[1]), obs.step
+                assert np.array_equal(got.world_corners, want.world_corners), obs.step
+            self.checked += len(want.s_lo)
+        return super().plan(obs, speed_cap)
+
+
+@pytest.mark.parametrize("scenario_type", TYPES)
+def test_corridor_geometry_is_the_numpy_code_bit_for_bit(scenario_type):
+    sc = generate_scenario(scenario_type, seed=0, index=0)
+    mi = MapIndex(sc.map)
+    planner = Checked(sc, mi)
+    rollout(sc, planner, mode=Mode.NON_REACTIVE, map_index=mi)
+    assert planner.checked > 0  # obstacles met the corridor, so the comparison had content
+
+
+def test_corridor_geometry_on_the_busy_road():
+    from benchmarks.bench_planners import busy_road
+
+    sc = busy_road()
+    mi = MapIndex(sc.map)
+    planner = Checked(sc, mi)
+    rollout(sc, planner, mode=Mode.NON_REACTIVE, map_index=mi)
+    assert planner.checked > 0
