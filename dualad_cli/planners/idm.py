@@ -37,7 +37,7 @@ import shapely
 
 from dualad_cli.geometry import Polyline, box_polygons, resample_polyline, wrap_angle
 from dualad_cli.planners.base import PlannerContext, register
-from dualad_cli.planners.idm_kernel import corner_frenet, strip_parts
+from dualad_cli.planners.idm_kernel import corner_frenet, strip_select
 from dualad_cli.planners.parts.route import (
     PathProjector,
     RoutePath,
@@ -220,23 +220,19 @@ def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center:
     pts = np.empty(n, complex)
     s, d, heading = np.empty(n), np.empty(n), np.empty(n)
     far = np.empty(n, np.bool_)
-    k = projector.kernel_args()
-    corner_frenet(center[0], center[1], agents.x[near], agents.y[near], agents.length[near],
-                  agents.width[near], rot.real.copy(), rot.imag.copy(), *k, pts, s, d,
-                  heading, far)
-    extend_ends(projector.path, pts, s, d)
-    if far.any():
-        s[far], d[far] = np.nan, np.inf
-    p0 = float(s[0])
-    s, d = s[1:].reshape(-1, 4), d[1:].reshape(-1, 4)
+    at_end = corner_frenet(center[0], center[1], agents.x[near], agents.y[near],
+                           agents.length[near], agents.width[near], rot.real.copy(),
+                           rot.imag.copy(), *projector.kernel_args(), pts, s, d, heading, far)
+    if at_end:
+        extend_ends(projector.path, pts, s, d)
     s_lo, s_hi = np.empty(near.size), np.empty(near.size)
-    meets = np.empty(near.size, np.bool_)
-    strip_parts(s, d, half_width, s_lo, s_hi, meets)
-    if not meets.any():
+    sel = np.empty(near.size, np.int64)
+    m, straddle = strip_select(s, d, far, half_width, s_lo, s_hi, sel)
+    p0 = float(s[0])
+    if not straddle:
         return p0
-    idx, s_lo, s_hi = near[meets], s_lo[meets], s_hi[meets]
-    hit = np.isfinite(s_lo)
-    idx, s_lo, s_hi = idx[hit], s_lo[hit], s_hi[hit]
+    sel, s_lo, s_hi = sel[:m], s_lo[:m], s_hi[:m]
+    idx = near[sel]
     speed = np.where(_IS_STATIC[agents.kind[idx]], 0.0, np.hypot(agents.vx[idx], agents.vy[idx]))
     out.s_lo.extend(s_lo.tolist())
     out.s_hi.extend(s_hi.tolist())
@@ -247,11 +243,10 @@ def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center:
         out.world.extend([None] * len(idx))
         return p0
     k = len(idx)
-    sm = s[meets][hit]
+    sm, dm = s[1:].reshape(-1, 4)[sel], d[1:].reshape(-1, 4)[sel]
     ext = s_lo - sm.min(1)
     tilted = ext > 1e-9
-    corners = pts[1:].reshape(-1, 4)
-    out.frenet, out.world_corners = (sm, d[meets][hit]), corners[meets][hit]
+    out.frenet, out.world_corners = (sm, dm), pts[1:].reshape(-1, 4)[sel]
     out.corners.extend([i if t else None for i, t in enumerate(tilted.tolist())])
     out.world.extend(range(k))
     if tilted.any():

@@ -51,7 +51,7 @@ _LAT = (1.0, 1.0, -1.0, -1.0)
 @njit(cache=True, nogil=True)
 def corner_frenet(zc_re, zc_im, x, y, length, width, cos_h, sin_h, grid, origin_x, origin_y,
                   cell, max_ix, max_iy, a_re, a_im, ab_re, ab_im, seg_len, seg_len2, seg_s0,
-                  seg_heading, pts, s, d, heading, far):
+                  seg_heading, path_length, pts, s, d, heading, far):
     """Ego centre and box corners, projected on the path (``PathProjector.project_complex``).
 
     Inputs: ego centre (``zc_re``, ``zc_im``) m; the K near boxes' centres ``x``, ``y``,
@@ -64,8 +64,12 @@ def corner_frenet(zc_re, zc_im, x, y, length, width, cos_h, sin_h, grid, origin_
     each box): the points ``pts`` (complex), arc length ``s``, signed offset ``d``, the
     segment ``heading`` and ``far`` (the point's cell lies outside the band: its s, d, heading
     are to be replaced by nan, inf, nan, as the projector does after extending the ends).
+
+    Returns True when a point's s lies within 1e-9 m of an end of the path (0 or
+    ``path_length``): only then has ``route.extend_ends`` anything to do.
     """
     pts[0] = complex(zc_re, zc_im)
+    at_end = False
     for k in range(x.size):
         for c in range(4):
             # local = length (0.5 lon) + 1j width (0.5 lat): numpy's (a + (+-0)) and b.
@@ -99,38 +103,49 @@ def corner_frenet(zc_re, zc_im, x, y, length, width, cos_h, sin_h, grid, origin_
         _, side = cmul(ab_re[best_j], -ab_im[best_j], best_rr, best_ri)
         d[m] = math.copysign(math.sqrt(best_d2), side)
         heading[m] = seg_heading[best_j]
+        if abs(s[m] - 0.0) < 1e-9 or abs(s[m] - path_length) < 1e-9:
+            at_end = True
+    return at_end
 
 
 @njit(cache=True, nogil=True)
-def strip_parts(s, d, half_width, s_lo, s_hi, meets):
-    """``idm.strip_extent`` of the boxes whose corners straddle the strip, in place.
+def strip_select(s, d, far, half_width, s_lo, s_hi, sel):
+    """The boxes that meet the corridor strip and their parts' arc-length extent, in place.
 
-    ``s``, ``d``: (K, 4) Frenet corners in ring order. ``meets[k]``: the box's corners are not
-    all on one side of the strip (``min d <= w and max d >= -w``); for those boxes ``s_lo``,
-    ``s_hi`` get the arc-length extent of the part inside |d| <= half_width (+inf / -inf when it
-    misses the strip, including a box with a non-finite corner), as ``strip_extent``.
+    ``s``, ``d``: the (1 + 4K,) projections of ``corner_frenet`` (ego centre first), after
+    ``extend_ends``; the ``far`` points get s = nan, d = inf first (the projector's outside).
+    A box meets the strip when its corners are not all on one side (``min d <= w`` and
+    ``max d >= -w``) and its part inside |d| <= half_width is not empty; a box with a corner
+    outside the band misses it (``idm.strip_extent``'s ``bad`` rows). For the m boxes that meet
+    it, in box order: ``sel[:m]`` their box indices, ``s_lo[:m]``, ``s_hi[:m]`` the extent (m)
+    as ``strip_extent`` computes it. Returns m and whether any box's corners straddled the
+    strip (the first test, before the clipping).
     """
-    for k in range(s.shape[0]):
-        dmin, dmax = d[k, 0], d[k, 0]
+    for m in range(s.size):
+        if far[m]:
+            s[m], d[m] = np.nan, np.inf
+    count = 0
+    straddle = False
+    for k in range((s.size - 1) // 4):
+        b = 1 + 4 * k
+        dmin, dmax = d[b], d[b]
+        finite = np.isfinite(d[b])
         for c in range(1, 4):
-            # np.min / np.max propagate nan; d is never nan here (inf outside the band).
-            dmin = min(dmin, d[k, c])
-            dmax = max(dmax, d[k, c])
-        meets[k] = (dmin <= half_width) and (dmax >= -half_width)
-        if not meets[k]:
+            dmin = min(dmin, d[b + c])
+            dmax = max(dmax, d[b + c])
+            finite = finite and np.isfinite(d[b + c])
+        if not (dmin <= half_width and dmax >= -half_width):
+            continue
+        straddle = True
+        if not finite:
             continue
         lo, hi = math.inf, -math.inf
-        finite = True
         for c in range(4):
-            if not np.isfinite(d[k, c]):
-                finite = False
-        # A box with a corner outside the band misses the strip (strip_extent's ``bad`` rows).
-        for c in range(4 if finite else 0):
-            n = (c + 1) % 4
-            sc, dc = s[k, c], d[k, c]
+            n = b + (c + 1) % 4
+            sc, dc = s[b + c], d[b + c]
             if abs(dc) <= half_width:
                 lo, hi = min(lo, sc), max(hi, sc)
-            dd, ds = d[k, n] - dc, s[k, n] - sc
+            dd, ds = d[n] - dc, s[n] - sc
             if dd != 0.0:  # an edge parallel to the strip crosses nothing
                 t_hi = (half_width - dc) / dd
                 t_lo = (-half_width - dc) / dd
@@ -140,4 +155,7 @@ def strip_parts(s, d, half_width, s_lo, s_hi, meets):
                 if 0.0 <= t_lo <= 1.0:
                     v = sc + t_lo * ds
                     lo, hi = min(lo, v), max(hi, v)
-        s_lo[k], s_hi[k] = lo, hi
+        if lo < math.inf:
+            s_lo[count], s_hi[count], sel[count] = lo, hi, k
+            count += 1
+    return count, straddle

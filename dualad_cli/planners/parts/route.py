@@ -354,13 +354,15 @@ class PathProjector:
     def kernel_args(self) -> tuple:
         """The raster and padded segment arrays as ``idm_kernel.corner_frenet`` takes them:
         grid, origin x, origin y, cell, largest cell indices, segment start (re, im), direction
-        (re, im), length, squared length, start arc length, heading. Built once, then cached."""
+        (re, im), length, squared length, start arc length, heading, the path's length. Built once,
+        then cached."""
         if self._kernel_args is None:
             c = np.ascontiguousarray
             self._kernel_args = (
                 self._grid, float(self._origin[0]), float(self._origin[1]), float(self._cell),
                 int(self._max_ix), int(self._max_iy), c(self._a.real), c(self._a.imag),
-                c(self._ab.real), c(self._ab.imag), self._len, self._len2, self._s0, self._heading)
+                c(self._ab.real), c(self._ab.imag), self._len, self._len2, self._s0, self._heading,
+                float(self.path.length))
         return self._kernel_args
 
     def project_complex(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
