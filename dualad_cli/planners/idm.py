@@ -35,10 +35,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import shapely
 
-from dualad_cli.geometry import Polyline, box_polygons, resample_polyline, wrap_angle
+from dualad_cli.geometry import Polyline, box_polygons, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
-from dualad_cli.planners.idm_kernel import corner_frenet, strip_select
+from dualad_cli.planners.idm_kernel import corner_frenet, poses_on_path, strip_select
 from dualad_cli.planners.parts.route import (
+    ExactProjector,
     PathProjector,
     RoutePath,
     chain_path,
@@ -195,7 +196,7 @@ _IS_STATIC = np.zeros(max(int(k) for k in AgentKind) + 1, bool)
 _IS_STATIC[[int(k) for k in STATIC_KINDS]] = True
 
 
-def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center: tuple[float, float],
+def project_ego_and_agents(projector: PathProjector | ExactProjector, agents: AgentsView, center: tuple[float, float],
                            radius: float, half_width: float, out: CorridorObstacles,
                            keep_corners: bool = False) -> float:
     """Project the ego centre and add the agents that meet the corridor strip; returns the ego's
@@ -210,6 +211,9 @@ def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center:
     The corners, their projection and the strip clipping run in ``idm_kernel`` (the same
     arithmetic as ``PathProjector.project_complex`` and ``strip_extent``, bit for bit).
     """
+    if not isinstance(projector, PathProjector):
+        return _project_ego_and_agents_numpy(projector, agents, center, radius, half_width, out,
+                                             keep_corners)
     zc = complex(center[0], center[1])
     z = agents.x + 1j * agents.y
     near = np.flatnonzero(np.abs(z - zc) < radius)
@@ -247,6 +251,56 @@ def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center:
     ext = s_lo - sm.min(1)
     tilted = ext > 1e-9
     out.frenet, out.world_corners = (sm, dm), pts[1:].reshape(-1, 4)[sel]
+    out.corners.extend([i if t else None for i, t in enumerate(tilted.tolist())])
+    out.world.extend(range(k))
+    if tilted.any():
+        out.reach = float(ext[tilted].max())
+    return p0
+
+
+def _project_ego_and_agents_numpy(projector: ExactProjector, agents: AgentsView,
+                                  center: tuple[float, float], radius: float, half_width: float,
+                                  out: CorridorObstacles, keep_corners: bool = False) -> float:
+    """``project_ego_and_agents`` in numpy, for a projector without a raster (``ExactProjector``:
+    Lattice-IDM's paths, rebuilt every step)."""
+    zc = complex(center[0], center[1])
+    z = agents.x + 1j * agents.y
+    near = np.flatnonzero(np.abs(z - zc) < radius)
+    if near.size == 0:
+        return float(projector.project_complex(np.array([zc]))[0][0])
+    # Corners as complex numbers: centre + e^{i heading} (lon + i lat).
+    local = (agents.length[near, None] * (0.5 * _CORNER_LON)
+             + 1j * (agents.width[near, None] * (0.5 * _CORNER_LAT)))
+    corners = z[near, None] + np.exp(1j * agents.heading[near])[:, None] * local  # (K, 4)
+    pts = np.empty(4 * near.size + 1, complex)
+    pts[0] = zc
+    pts[1:] = corners.ravel()
+    s, d, _ = projector.project_complex(pts)
+    p0 = float(s[0])
+    s, d = s[1:].reshape(-1, 4), d[1:].reshape(-1, 4)
+    # Boxes with every corner on one side of the strip miss it (cheap test before clipping);
+    # d = inf (outside the band) is handled by strip_extent.
+    meets = (d.min(1) <= half_width) & (d.max(1) >= -half_width)
+    if not meets.any():
+        return p0
+    idx = near[meets]
+    s_lo, s_hi = strip_extent(s[meets], d[meets], half_width)
+    hit = np.isfinite(s_lo)
+    idx, s_lo, s_hi = idx[hit], s_lo[hit], s_hi[hit]
+    speed = np.where(_IS_STATIC[agents.kind[idx]], 0.0, np.hypot(agents.vx[idx], agents.vy[idx]))
+    out.s_lo.extend(s_lo.tolist())
+    out.s_hi.extend(s_hi.tolist())
+    out.speed.extend(speed.tolist())
+    out.heading.extend(agents.heading[idx].tolist())
+    if not keep_corners:
+        out.corners.extend([None] * len(idx))
+        out.world.extend([None] * len(idx))
+        return p0
+    k = len(idx)
+    sm = s[meets][hit]
+    ext = s_lo - sm.min(1)
+    tilted = ext > 1e-9
+    out.frenet, out.world_corners = (sm, d[meets][hit]), corners[meets][hit]
     out.corners.extend([i if t else None for i, t in enumerate(tilted.tolist())])
     out.world.extend(range(k))
     if tilted.any():
@@ -503,15 +557,10 @@ def trajectory_on_path(path: Polyline, t0: float, dt: float, progress: list[floa
     ``interpolate_heading``: the heading runs linearly between the vertices' headings (nuPlan's
     InterpolatedPath), else it is the segment's.
     """
-    q = np.minimum(np.maximum(np.asarray(progress), 0.0), path.length)
-    i = np.minimum(np.searchsorted(path.s, q, side="right") - 1, len(path.s) - 2)
-    f = (q - path.s[i]) / np.maximum(path.s[i + 1] - path.s[i], 1e-12)
-    hd = path.heading[i]
-    if interpolate_heading:
-        hd = hd + f * wrap_angle(path.heading[i + 1] - hd)
-    off = params.rear_axle_to_center
-    x = path.xy[i, 0] + f * (path.xy[i + 1, 0] - path.xy[i, 0]) - off * np.cos(hd)
-    y = path.xy[i, 1] + f * (path.xy[i + 1, 1] - path.xy[i, 1]) - off * np.sin(hd)
+    n = len(progress)
+    x, y, hd = np.empty(n), np.empty(n), np.empty(n)
+    poses_on_path(path.s, path.xy[:, 0], path.xy[:, 1], path.heading, np.asarray(progress, dtype=float),
+                  interpolate_heading, params.rear_axle_to_center, x, y, hd)
     v = np.clip(np.asarray(speed), 0.0, max(speed_cap, 0.0))
     return Trajectory(t=t0 + dt * np.arange(len(progress)), x=x, y=y, heading=hd, v=v)
 

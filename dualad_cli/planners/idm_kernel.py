@@ -159,3 +159,30 @@ def strip_select(s, d, far, half_width, s_lo, s_hi, sel):
             s_lo[count], s_hi[count], sel[count] = lo, hi, k
             count += 1
     return count, straddle
+
+
+@njit(cache=True, nogil=True)
+def poses_on_path(path_s, path_x, path_y, path_heading, progress, interpolate_heading, offset,
+                  x, y, heading):
+    """Rear-axle poses at centre progress along a path (``idm.trajectory_on_path``), in place.
+
+    ``path_s``, ``path_x``, ``path_y``, ``path_heading``: the path's vertices (P,), m and rad;
+    ``progress`` (T,) m, clamped to [0, length]; ``offset``: rear axle to centre (m). Writes
+    ``x``, ``y``, ``heading`` (T,). The segment is the last vertex at or before the progress
+    (``searchsorted(side="right") - 1``, at most the last segment); with
+    ``interpolate_heading`` the heading runs linearly towards the next vertex's, the difference
+    wrapped into [-pi, pi) (``geometry.wrap_angle``).
+    """
+    last = path_s.size - 2
+    length = path_s[-1]
+    for n in range(progress.size):
+        q = min(max(progress[n], 0.0), length)
+        i = np.searchsorted(path_s, q, side="right") - 1
+        i = min(i, last)
+        f = (q - path_s[i]) / max(path_s[i + 1] - path_s[i], 1e-12)
+        hd = path_heading[i]
+        if interpolate_heading:
+            hd = hd + f * ((path_heading[i + 1] - hd + np.pi) % (2.0 * np.pi) - np.pi)
+        x[n] = path_x[i] + f * (path_x[i + 1] - path_x[i]) - offset * math.cos(hd)
+        y[n] = path_y[i] + f * (path_y[i + 1] - path_y[i]) - offset * math.sin(hd)
+        heading[n] = hd

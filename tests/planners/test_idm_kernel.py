@@ -68,3 +68,29 @@ def test_corridor_geometry_on_the_busy_road():
     planner = Checked(sc, mi)
     rollout(sc, planner, mode=Mode.NON_REACTIVE, map_index=mi)
     assert planner.checked > 0
+
+
+@pytest.mark.parametrize("interpolate", [False, True])
+def test_trajectory_on_path_is_the_numpy_code_bit_for_bit(interpolate):
+    from dualad_cli.geometry import Polyline
+    from dualad_cli.planners.idm import trajectory_on_path
+    from dualad_cli.scenario.model import VehicleParams
+
+    rng = np.random.default_rng(7)
+    params = VehicleParams()
+    for trial in range(40):
+        n = int(rng.integers(3, 60))
+        # Winding paths whose headings cross +-pi, uneven spacing, progress beyond both ends.
+        step = rng.uniform(0.2, 3.0, n)
+        turn = np.cumsum(rng.normal(0.0, 0.6, n)) + rng.uniform(-4, 4)
+        xy = np.cumsum(np.column_stack([step * np.cos(turn), step * np.sin(turn)]), axis=0)
+        path = Polyline.from_xy(xy)
+        progress = rng.uniform(-5.0, path.length + 5.0, 17).tolist()
+        progress[0] = 0.0
+        progress[1] = float(path.s[min(2, len(path.s) - 1)])  # exactly on a vertex
+        speed = rng.uniform(-0.1, 20.0, 17).tolist()
+        cap = float(rng.uniform(0.0, 25.0))
+        got = trajectory_on_path(path, 1.5, 0.5, progress, speed, cap, params, interpolate)
+        want = idm_v1.trajectory_on_path(path, 1.5, 0.5, progress, speed, cap, params, interpolate)
+        for f in ("t", "x", "y", "heading", "v"):
+            assert np.array_equal(getattr(got, f), getattr(want, f)), (trial, f)
