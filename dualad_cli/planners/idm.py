@@ -29,7 +29,6 @@ distance to its part inside the corridor; we use the latter, the distance the eg
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -37,7 +36,7 @@ import shapely
 
 from dualad_cli.geometry import Polyline, box_polygons, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
-from dualad_cli.planners.idm_kernel import corner_frenet, poses_on_path, strip_select
+from dualad_cli.planners.idm_kernel import corner_frenet, idm_steps, poses_on_path, strip_select
 from dualad_cli.planners.parts.route import (
     ExactProjector,
     PathProjector,
@@ -443,105 +442,47 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
     distance between the lead's box and the ego box on the path (at the first step the real
     ego's, centre pose ``ego_pose0``), as nuPlan measures it.
     """
-    dt, s0, T = cfg.sample_interval, cfg.min_gap, cfg.headway
-    a, b, delta = cfg.accel_max, cfg.decel_max, cfg.exponent
-    ab2 = 2.0 * math.sqrt(a * b)
-    v_des = max(v_target, 1e-3)
-    cap = min(speed_cap, cfg.max_speed)
-    lookahead = v_target * cfg.horizon
     # Sorted by the start of their part in the corridor: the first obstacle not yet behind the
     # ego's rear is the nearest lead, and the progress only grows, so passed ones drop for good.
-    order = sorted(range(len(obstacles.s_lo)), key=obstacles.s_lo.__getitem__)
-    s_lo = [obstacles.s_lo[j] for j in order]
-    s_hi = [obstacles.s_hi[j] for j in order]
-    spd = [obstacles.speed[j] for j in order]
-    hdg = [obstacles.heading[j] for j in order]
-    corners = [obstacles.corners[j] for j in order] if polygon_gap else []
-    world = [obstacles.world[j] for j in order] if polygon_gap and path_xy is not None else []
-    turn = path_turn
-    # How far a recorded box reaches behind its strip part: no later obstacle in s_lo order can be
-    # nearer than its s_lo minus this.
-    reach = obstacles.reach
-    end_margin = half_width if polygon_gap else 0.0
-    n_obs = len(order)
-    p, v = p0, v0
-    progress, speed = [p], [v]
-    first_gap, first_speed = math.inf, 0.0
-    for n in range(cfg.num_samples):
-        front, back = p + half_length, p - half_length
-        end = p + lookahead
-        if end > path_length:
-            end = path_length
-        end += end_margin
-        j_best = -1
-        gap = math.inf
-        if polygon_gap:
-            for j in range(n_obs):
-                if s_hi[j] < back:
-                    continue
-                g = s_lo[j] - front
-                if s_lo[j] > end or g - reach > gap:
-                    break
-                if g < 0.0:
-                    g = 0.0
-                elif corners[j] is not None:
-                    g = box_gap(front, back, half_width, obstacles.frenet_tuple(corners[j]))
-                if g < gap or (g == gap and spd[j] < spd[j_best]):
-                    gap, j_best = g, j
-            if j_best >= 0 and gap > 0.0 and world and world[j_best] is not None:
-                k0 = bisect_right(path_s, p) - 1
-                k1 = bisect_right(path_s, s_lo[j_best]) - 1
-                k0, k1 = (k0 if k0 >= 0 else 0), (k1 if k1 >= 0 else 0)
-                if abs(turn[k1] - turn[k0]) > CURVED_GAP_RAD:
-                    if n == 0 and ego_pose0 is not None:
-                        box = ego_quad(*ego_pose0, half_length, half_width)
-                    else:
-                        xs, ys = path_xy
-                        kk = k0 if k0 < len(xs) - 1 else len(xs) - 2
-                        f = (p - path_s[kk]) / ((path_s[kk + 1] - path_s[kk]) or 1.0)
-                        f = 0.0 if f < 0.0 else (1.0 if f > 1.0 else f)
-                        box = ego_quad(xs[kk] + f * (xs[kk + 1] - xs[kk]), ys[kk] + f * (ys[kk + 1] - ys[kk]),
-                                       path_heading[kk], half_length, half_width)
-                    gap = quad_distance(box, obstacles.world_tuple(world[j_best]))
-        else:
-            for j in range(n_obs):
-                if s_hi[j] < back:
-                    continue
-                if s_lo[j] <= end:
-                    j_best = j
-                    # Overlapping obstacles (gap 0) tie: the slowest is the lead.
-                    while j + 1 < n_obs and s_lo[j + 1] <= front and s_lo[j + 1] <= end:
-                        j += 1
-                        if s_hi[j] >= back and spd[j] < spd[j_best]:
-                            j_best = j
-                    gap = s_lo[j_best] - front
-                    if gap < 0.0:
-                        gap = 0.0
-                break
-        lead_v = 0.0
-        if j_best >= 0:
-            if spd[j_best] > 0.0:
-                if n == 0 and ego_heading0 is not None:
-                    ego_hd = ego_heading0
-                else:
-                    k = bisect_right(path_s, p) - 1
-                    ego_hd = path_heading[k if k >= 0 else 0]
-                lead_v = spd[j_best] * math.cos(hdg[j_best] - ego_hd)
-            s_alpha = gap if gap > s0 else s0
-        else:
-            gap = path_length - p  # free road: the path end, l_rear = length / 2
-            s_alpha = gap - half_length if gap - half_length > s0 else s0
-        if n == 0:
-            first_gap, first_speed = gap, lead_v
-        s_star = s0 + v * T + v * (v - lead_v) / ab2
-        dv = a * (1.0 - (v / v_des) ** delta - (s_star / s_alpha) ** 2)
-        dv = -b if dv < -b else (a if dv > a else dv)
-        p += v * dt
-        v += dv * dt
-        v = 0.0 if v < 0.0 else (cap if v > cap else v)
-        progress.append(p)
-        speed.append(v)
-    return IDMProfile(progress, speed, first_gap, first_speed)
+    # The Euler loop runs in ``idm_kernel.idm_steps`` (plain floats before: the same arithmetic).
+    order = np.argsort(np.asarray(obstacles.s_lo, dtype=float), kind="stable")
+    none = -1
+    corners = np.array([none if c is None else c for c in obstacles.corners], np.int64)
+    world = np.array([none if w is None else w for w in obstacles.world], np.int64)
+    if obstacles.frenet is not None:
+        frenet_s, frenet_d = obstacles.frenet
+        wc = obstacles.world_corners
+        world_xy = np.stack([wc.real, wc.imag], -1).reshape(-1, 8)
+    else:
+        frenet_s = frenet_d = _NO_CORNERS
+        world_xy = _NO_WORLD
+    use_world = polygon_gap and path_xy is not None
+    if path_xy is not None:
+        xs, ys = (np.asarray(c, dtype=float) for c in path_xy)
+    else:
+        xs = ys = _NO_PATH
+    n = cfg.num_samples + 1
+    progress, speed = np.empty(n), np.empty(n)
+    pose0 = ego_pose0 if ego_pose0 is not None else (0.0, 0.0, 0.0)
+    gap, lead = idm_steps(
+        p0, v0, np.asarray(obstacles.s_lo, dtype=float)[order],
+        np.asarray(obstacles.s_hi, dtype=float)[order], np.asarray(obstacles.speed, dtype=float)[order],
+        np.asarray(obstacles.heading, dtype=float)[order], corners[order] if polygon_gap else corners,
+        world[order] if use_world else world, frenet_s, frenet_d, world_xy, obstacles.reach,
+        np.asarray(path_s, dtype=float), np.asarray(path_heading, dtype=float), xs, ys,
+        np.asarray(path_turn, dtype=float) if path_turn is not None else _NO_PATH,
+        path_length, v_target, speed_cap, half_length, half_width, cfg.sample_interval,
+        cfg.min_gap, cfg.headway, cfg.accel_max, cfg.decel_max, cfg.exponent, cfg.num_samples,
+        cfg.horizon, cfg.max_speed, 2.0, polygon_gap, use_world,
+        ego_heading0 if ego_heading0 is not None else 0.0, ego_heading0 is not None,
+        *pose0, ego_pose0 is not None, progress, speed)
+    return IDMProfile(progress.tolist(), speed.tolist(), gap, lead)
+
+
+#: Empty stand-ins for the kernel's corner and path arrays when a call has none.
+_NO_CORNERS = np.empty((0, 4))
+_NO_WORLD = np.empty((0, 8))
+_NO_PATH = np.empty(0)
 
 
 def trajectory_on_path(path: Polyline, t0: float, dt: float, progress: list[float],

@@ -186,3 +186,171 @@ def poses_on_path(path_s, path_x, path_y, path_heading, progress, interpolate_he
         x[n] = path_x[i] + f * (path_x[i + 1] - path_x[i]) - offset * math.cos(hd)
         y[n] = path_y[i] + f * (path_y[i + 1] - path_y[i]) - offset * math.sin(hd)
         heading[n] = hd
+
+
+@njit(cache=True, nogil=True)
+def quad_distance(a, b):
+    """``idm.quad_distance`` on corner arrays (8,) (x0, y0, .., x3, y3), same arithmetic."""
+    best = math.inf
+    for w in range(2):
+        p, q = (a, b) if w == 0 else (b, a)
+        for i in range(0, 8, 2):
+            px, py = p[i], p[i + 1]
+            for j in range(0, 8, 2):
+                k = (j + 2) % 8
+                ax, ay = q[j], q[j + 1]
+                ex, ey = q[k] - ax, q[k + 1] - ay
+                l2 = ex * ex + ey * ey
+                t = ((px - ax) * ex + (py - ay) * ey) / l2 if l2 > 0.0 else 0.0
+                t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+                dx, dy = ax + t * ex - px, ay + t * ey - py
+                dd = dx * dx + dy * dy
+                if dd < best:
+                    best = dd
+    return math.sqrt(best)
+
+
+@njit(cache=True, nogil=True)
+def ego_quad(x, y, heading, half_length, half_width):
+    """``idm.ego_quad`` as an array (8,)."""
+    c, s = math.cos(heading), math.sin(heading)
+    out = np.empty(8)
+    for n in range(4):
+        lon, lat = _LON[n], _LAT[n]
+        out[2 * n] = x + lon * half_length * c - lat * half_width * s
+        out[2 * n + 1] = y + lon * half_length * s + lat * half_width * c
+    return out
+
+
+@njit(cache=True, nogil=True)
+def box_gap(front, back, half_width, fs, fd):
+    """``idm.box_gap`` with the box's Frenet corners as two arrays (4,) s and d."""
+    best = math.inf
+    for i in range(4):
+        s, d = fs[i], fd[i]
+        dx = back - s if s < back else (s - front if s > front else 0.0)
+        dy = abs(d) - half_width
+        dd = dx * dx + (dy * dy if dy > 0.0 else 0.0)
+        if dd < best:
+            best = dd
+    for c in range(4):
+        ps = front if c < 2 else back
+        pd = half_width if c % 2 == 0 else -half_width
+        for i in range(4):
+            k = (i + 1) % 4
+            a_s, a_d = fs[i], fd[i]
+            es, ed = fs[k] - a_s, fd[k] - a_d
+            l2 = es * es + ed * ed
+            t = ((ps - a_s) * es + (pd - a_d) * ed) / l2 if l2 > 0.0 else 0.0
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            qx, qy = a_s + t * es - ps, a_d + t * ed - pd
+            dd = qx * qx + qy * qy
+            if dd < best:
+                best = dd
+    return math.sqrt(best)
+
+
+@njit(cache=True, nogil=True)
+def idm_steps(p0, v0, s_lo, s_hi, spd, hdg, corners, world, frenet_s, frenet_d, world_xy,
+              reach, path_s, path_heading, path_x, path_y, path_turn, path_length, v_target,
+              speed_cap, half_length, half_width, dt, s0, headway, accel_max, decel_max, delta,
+              num_samples, horizon, max_speed, two, polygon_gap, use_world, ego_heading0,
+              use_heading0, ego_x0, ego_y0, ego_h0, use_pose0, progress, speed):
+    """``idm.idm_profile``'s forward-Euler loop, same arithmetic in the same order.
+
+    Obstacles (n,) in ``s_lo`` order (stable): extent ``s_lo``/``s_hi`` (m), ``spd`` (m/s),
+    ``hdg`` (rad), ``corners``/``world`` the row of their Frenet (``frenet_s``/``frenet_d``,
+    (K, 4)) and world corners (``world_xy`` (K, 8)), -1 for none. Path vertices (P,):
+    ``path_s``, ``path_heading``, ``path_x``, ``path_y``, ``path_turn`` (unwrapped headings).
+    ``use_world``: the Euclidean gap on curves (``path_xy`` given); ``use_heading0`` /
+    ``use_pose0``: the real ego's heading / centre pose at the first step. Writes ``progress``
+    and ``speed`` (num_samples + 1,); returns (gap, lead speed) of the first step.
+
+    ``two`` is 2.0, passed at run time: Python's ``x ** 2`` is libm's pow(x, 2.0), which
+    differs from x * x in the last bit for about 1 in 1000 values, and LLVM rewrites a pow by the
+    constant 2.0 as x * x.
+    """
+    ab2 = 2.0 * math.sqrt(accel_max * decel_max)
+    v_des = max(v_target, 1e-3)
+    cap = min(speed_cap, max_speed)
+    lookahead = v_target * horizon
+    end_margin = half_width if polygon_gap else 0.0
+    n_obs = s_lo.size
+    p, v = p0, v0
+    progress[0], speed[0] = p, v
+    first_gap, first_speed = math.inf, 0.0
+    for n in range(num_samples):
+        front, back = p + half_length, p - half_length
+        end = p + lookahead
+        if end > path_length:
+            end = path_length
+        end += end_margin
+        j_best = -1
+        gap = math.inf
+        if polygon_gap:
+            for j in range(n_obs):
+                if s_hi[j] < back:
+                    continue
+                g = s_lo[j] - front
+                if s_lo[j] > end or g - reach > gap:
+                    break
+                if g < 0.0:
+                    g = 0.0
+                elif corners[j] >= 0:
+                    g = box_gap(front, back, half_width, frenet_s[corners[j]], frenet_d[corners[j]])
+                if g < gap or (g == gap and spd[j] < spd[j_best]):
+                    gap, j_best = g, j
+            if j_best >= 0 and gap > 0.0 and use_world and world[j_best] >= 0:
+                k0 = np.searchsorted(path_s, p, side="right") - 1
+                k1 = np.searchsorted(path_s, s_lo[j_best], side="right") - 1
+                k0, k1 = (k0 if k0 >= 0 else 0), (k1 if k1 >= 0 else 0)
+                if abs(path_turn[k1] - path_turn[k0]) > 1e-3:  # idm.CURVED_GAP_RAD
+                    if n == 0 and use_pose0:
+                        box = ego_quad(ego_x0, ego_y0, ego_h0, half_length, half_width)
+                    else:
+                        kk = k0 if k0 < path_x.size - 1 else path_x.size - 2
+                        f = (p - path_s[kk]) / ((path_s[kk + 1] - path_s[kk]) or 1.0)
+                        f = 0.0 if f < 0.0 else (1.0 if f > 1.0 else f)
+                        box = ego_quad(path_x[kk] + f * (path_x[kk + 1] - path_x[kk]),
+                                       path_y[kk] + f * (path_y[kk + 1] - path_y[kk]),
+                                       path_heading[kk], half_length, half_width)
+                    gap = quad_distance(box, world_xy[world[j_best]])
+        else:
+            for j in range(n_obs):
+                if s_hi[j] < back:
+                    continue
+                if s_lo[j] <= end:
+                    j_best = j
+                    # Overlapping obstacles (gap 0) tie: the slowest is the lead.
+                    while j + 1 < n_obs and s_lo[j + 1] <= front and s_lo[j + 1] <= end:
+                        j += 1
+                        if s_hi[j] >= back and spd[j] < spd[j_best]:
+                            j_best = j
+                    gap = s_lo[j_best] - front
+                    if gap < 0.0:
+                        gap = 0.0
+                break
+        lead_v = 0.0
+        if j_best >= 0:
+            if spd[j_best] > 0.0:
+                if n == 0 and use_heading0:
+                    ego_hd = ego_heading0
+                else:
+                    k = np.searchsorted(path_s, p, side="right") - 1
+                    ego_hd = path_heading[k if k >= 0 else 0]
+                lead_v = spd[j_best] * math.cos(hdg[j_best] - ego_hd)
+            s_alpha = gap if gap > s0 else s0
+        else:
+            gap = path_length - p  # free road: the path end, l_rear = length / 2
+            s_alpha = gap - half_length if gap - half_length > s0 else s0
+        if n == 0:
+            first_gap, first_speed = gap, lead_v
+        s_star = s0 + v * headway + v * (v - lead_v) / ab2
+        dv = accel_max * (1.0 - (v / v_des) ** delta - (s_star / s_alpha) ** two)
+        dv = -decel_max if dv < -decel_max else (accel_max if dv > accel_max else dv)
+        p += v * dt
+        v += dv * dt
+        v = 0.0 if v < 0.0 else (cap if v > cap else v)
+        progress[n + 1] = p
+        speed[n + 1] = v
+    return first_gap, first_speed

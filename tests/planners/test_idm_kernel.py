@@ -94,3 +94,37 @@ def test_trajectory_on_path_is_the_numpy_code_bit_for_bit(interpolate):
         want = idm_v1.trajectory_on_path(path, 1.5, 0.5, progress, speed, cap, params, interpolate)
         for f in ("t", "x", "y", "heading", "v"):
             assert np.array_equal(getattr(got, f), getattr(want, f)), (trial, f)
+
+
+PROFILE_CASES = [("idm", "polygon"), ("idm", "corridor"), ("lattice-idm", None)]
+
+
+@pytest.mark.parametrize(("planner", "gap"), PROFILE_CASES)
+def test_idm_profile_is_the_python_loop_bit_for_bit(planner, gap, monkeypatch):
+    """Every ``idm_profile`` call of closed-loop rollouts (IDM with either gap, Lattice-IDM) gives
+    the progress, speeds, first gap and lead speed of the reference's plain-float loop."""
+    from benchmarks.bench_planners import busy_road
+    from dualad_cli.planners import idm, lattice_idm
+    from dualad_cli.planners.base import PlannerContext, build_planner
+
+    calls: list[int] = []
+    target = idm if planner == "idm" else lattice_idm
+    new = target.idm_profile
+
+    def checked(*args, **kwargs):
+        got = new(*args, **kwargs)
+        want = idm_v1.idm_profile(*args, **kwargs)
+        assert got.progress == want.progress and got.speed == want.speed, len(calls)
+        assert same(got.lead_gap, want.lead_gap) and got.lead_speed == want.lead_speed, len(calls)
+        calls.append(len(args[2].s_lo))
+        return got
+
+    monkeypatch.setattr(target, "idm_profile", checked)
+    spec = planner if gap is None else f"{planner}:gap={gap}"
+    for sc in (busy_road(), generate_scenario("stopping_with_lead", seed=0, index=0),
+               generate_scenario("starting_left_turn", seed=0, index=0)):
+        mi = MapIndex(sc.map)
+        rollout(sc, build_planner(spec, PlannerContext(sc, mi)), mode=Mode.NON_REACTIVE,
+                map_index=mi)
+    assert calls and max(calls) > 0  # calls with obstacles were compared
+
