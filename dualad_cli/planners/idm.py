@@ -409,6 +409,10 @@ def connector_intervals(route: RoutePath, map_index: MapIndex, route_roadblock_i
     return out
 
 
+#: A float sequence: a list or a (P,) array.
+Floats = list[float] | np.ndarray
+
+
 @dataclass(slots=True)
 class IDMProfile:
     """The result of the Euler integration: progress (m) and speed (m/s) at 17 states."""
@@ -419,17 +423,19 @@ class IDMProfile:
     lead_speed: float
 
 
-def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list[float],
-                path_heading: list[float], path_length: float, v_target: float,
+def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: Floats,
+                path_heading: Floats, path_length: float, v_target: float,
                 speed_cap: float, half_length: float, cfg: IDMPlannerConfig, *,
                 polygon_gap: bool = False, half_width: float = 0.0,
-                ego_heading0: float | None = None, path_xy: tuple[list[float], list[float]] | None = None,
-                path_turn: list[float] | None = None,
+                ego_heading0: float | None = None, path_xy: tuple[Floats, Floats] | None = None,
+                path_turn: Floats | None = None,
                 ego_pose0: tuple[float, float, float] | None = None) -> IDMProfile:
     """Forward-Euler IDM along a path with a static occupancy (nuPlan's IDM planner loop).
 
-    Plain floats: 16 steps over a handful of obstacles cost microseconds, while numpy's per-call
-    overhead would dominate. ``path_s``/``path_heading`` are the path vertices' arc lengths and
+    A compiled loop (``idm_kernel.idm_steps``): 16 steps over a handful of obstacles cost
+    microseconds, while numpy's per-call overhead would dominate. The path arguments are float
+    lists or arrays (arrays cost no conversion: pass them when calling every step).
+    ``path_s``/``path_heading`` are the path vertices' arc lengths and
     headings, for the ego heading at each step (the lead speed is |v| cos(psi_obj - psi_ego));
     ``ego_heading0`` (rad) replaces it at the first step (nuPlan: the real ego's heading).
 
@@ -438,7 +444,7 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list
     occupancy map): boxes with recorded corners get ``box_gap``, and the corridor reaches
     ``half_width`` past its end (nuPlan buffers the path with square caps). Where the path turns
     between the ego and the lead (``CURVED_GAP_RAD``; ``path_turn``: the vertices' unwrapped
-    headings) and ``path_xy`` (the vertices' x and y lists) is given, the gap is the Euclidean
+    headings) and ``path_xy`` (the vertices' x and y) is given, the gap is the Euclidean
     distance between the lead's box and the ego box on the path (at the first step the real
     ego's, centre pose ``ego_pose0``), as nuPlan measures it.
     """
@@ -560,10 +566,12 @@ class IDMPlanner:
         max_diag = float(np.hypot(agents.length, agents.width).max()) if agents.num_agents else 0.0
         self._projector = PathProjector(self._path, self.cfg.path_spacing,
                                         p.width / 2.0 + max_diag + self.cfg.band_margin)
-        self._path_s = self._path.s.tolist()
-        self._path_heading = self._path.heading.tolist()
-        self._path_xy = (self._path.xy[:, 0].tolist(), self._path.xy[:, 1].tolist())
-        self._path_turn = np.unwrap(self._path.heading).tolist()
+        # Arrays, as the compiled Euler loop takes them (lists would be converted every step).
+        self._path_s = np.ascontiguousarray(self._path.s)
+        self._path_heading = np.ascontiguousarray(self._path.heading)
+        self._path_xy = (np.ascontiguousarray(self._path.xy[:, 0]),
+                         np.ascontiguousarray(self._path.xy[:, 1]))
+        self._path_turn = np.unwrap(self._path.heading)
         self._red_intervals = connector_intervals(route, self._map, self._scenario.route_roadblock_ids,
                                                   self._path, p.width / 2.0)
         self._poses = np.column_stack([self._path.xy, self._path.heading])
