@@ -7,7 +7,8 @@ average is printed before and after, and on a loaded machine every figure is an 
   scene of ``bench_planners``): PDM-Closed <= 10 ms, Frenetix-style <= 3 ms (810 samples),
   Lattice-IDM <= 2 ms;
 * scoring one 150-sample rollout (``bench_metrics``'s 50-agent rollout) <= 20 ms;
-* an IDM job, rollout (LQR, non-reactive) + score, on the same 50-agent scene <= 50 ms;
+* an IDM job, rollout (LQR, non-reactive) + score, on the same 50-agent scene <= 50 ms (the
+  figure also shows the rollout and the score apart);
 * the embedded model: threads per worker = cores // workers (at least 1) (``bench_local_model``
   measures answers per second);
 * scanning (load + validate) 1,000 scenario files "in seconds" (here: <= 5 s), extrapolated from
@@ -149,15 +150,23 @@ def main() -> int:
     rows.append(("scoring per job (150 samples, 50 agents)", f"{ms:.1f} ms",
                  f"<= {SCORE_TARGET_MS:g} ms", ms <= SCORE_TARGET_MS))
 
-    def idm_job():
+    def idm_rollout():
         jmi = MapIndex(scene.map)
         ro = rollout(scene, build_planner("idm", PlannerContext(scene, jmi)), mode=Mode.NON_REACTIVE,
                      map_index=jmi)
-        score_rollout(ro, jmi)
+        return ro, jmi
+
+    def idm_job():
+        score_rollout(*idm_rollout())
 
     idm_job()  # warm-up (imports, numba kernels)
     ms = best_cpu_ms(idm_job, 3)
-    rows.append(("IDM job: rollout + score (50 agents)", f"{ms:.1f} ms",
+    # The split: the rollout alone; the score of a rollout with the job's fresh MapIndex.
+    roll_ms = best_cpu_ms(idm_rollout, 3)
+    pairs = [idm_rollout() for _ in range(3)]
+    score_ms = min(best_cpu_ms(lambda pair=pair: score_rollout(*pair), 1) for pair in pairs)
+    rows.append(("IDM job: rollout + score (50 agents)",
+                 f"{ms:.1f} ms ({roll_ms:.0f} + {score_ms:.0f})",
                  f"<= {IDM_JOB_TARGET_MS:g} ms", ms <= IDM_JOB_TARGET_MS))
 
     from dualad_cli.reasoning.local import LocalSettings, available_cores, threads_per_worker
