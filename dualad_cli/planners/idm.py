@@ -142,16 +142,6 @@ class CorridorObstacles:
     #: How far (m) any recorded box reaches behind its strip part (0 if none).
     reach: float = 0.0
 
-    def frenet_tuple(self, row: int) -> tuple[float, ...]:
-        """(s0, d0, .., s3, d3) of a recorded box."""
-        s, d = self.frenet
-        return tuple(np.column_stack([s[row], d[row]]).ravel().tolist())
-
-    def world_tuple(self, row: int) -> tuple[float, ...]:
-        """(x0, y0, .., x3, y3) of a recorded agent box."""
-        c = self.world_corners[row]
-        return tuple(np.column_stack([c.real, c.imag]).ravel().tolist())
-
     def add(self, s_lo: float, s_hi: float, speed: float = 0.0, heading: float = 0.0) -> None:
         self.s_lo.append(s_lo)
         self.s_hi.append(s_hi)
@@ -307,71 +297,9 @@ def _project_ego_and_agents_numpy(projector: ExactProjector, agents: AgentsView,
     return p0
 
 
-def quad_distance(a: tuple[float, ...], b: tuple[float, ...]) -> float:
-    """Euclidean distance (m) between two convex quadrilaterals given by their corners
-    (x0, y0, .., x3, y3) that do not overlap: the nearest vertex-edge pair either way."""
-    best = math.inf
-    for p, q in ((a, b), (b, a)):
-        for i in range(0, 8, 2):
-            px, py = p[i], p[i + 1]
-            for j in range(0, 8, 2):
-                k = (j + 2) % 8
-                ax, ay = q[j], q[j + 1]
-                ex, ey = q[k] - ax, q[k + 1] - ay
-                l2 = ex * ex + ey * ey
-                t = ((px - ax) * ex + (py - ay) * ey) / l2 if l2 > 0.0 else 0.0
-                t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-                dx, dy = ax + t * ex - px, ay + t * ey - py
-                dd = dx * dx + dy * dy
-                if dd < best:
-                    best = dd
-    return math.sqrt(best)
-
-
-def ego_quad(x: float, y: float, heading: float, half_length: float,
-             half_width: float) -> tuple[float, ...]:
-    """Corners (FL, RL, RR, FR as x, y) of the ego box centred at (x, y)."""
-    c, s = math.cos(heading), math.sin(heading)
-    out = []
-    for lon, lat in ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)):
-        out += [x + lon * half_length * c - lat * half_width * s,
-                y + lon * half_length * s + lat * half_width * c]
-    return tuple(out)
-
-
 #: Heading change (rad) of the path between the ego and its lead above which the gap is the
 #: Euclidean box distance (nuPlan's) rather than the Frenet one, which equals it on straight paths.
 CURVED_GAP_RAD = 1e-3
-
-
-def box_gap(front: float, back: float, half_width: float, c: tuple[float, ...]) -> float:
-    """Polygon distance (m) between the ego box [back, front] x [-w, w] in Frenet coordinates and
-    a box given by its Frenet corners ``c`` (s0, d0, .., s3, d3), which must not overlap it.
-
-    The minimum over the box corners' distances to the ego rectangle and the ego corners'
-    distances to the box edges (the two polygons' nearest features). Plain floats: called only for
-    the rare lead whose corner outside the corridor is nearer than its part inside."""
-    best = math.inf
-    for i in range(0, 8, 2):
-        s, d = c[i], c[i + 1]
-        dx = back - s if s < back else (s - front if s > front else 0.0)
-        dy = abs(d) - half_width
-        dd = dx * dx + (dy * dy if dy > 0.0 else 0.0)
-        if dd < best:
-            best = dd
-    for ps, pd in ((front, half_width), (front, -half_width), (back, half_width), (back, -half_width)):
-        for i in range(0, 8, 2):
-            k = (i + 2) % 8
-            a_s, a_d = c[i], c[i + 1]
-            es, ed = c[k] - a_s, c[k + 1] - a_d
-            l2 = es * es + ed * ed
-            t = ((ps - a_s) * es + (pd - a_d) * ed) / l2 if l2 > 0.0 else 0.0
-            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-            qx, qy = a_s + t * es - ps, a_d + t * ed - pd
-            dd = qx * qx + qy * qy
-            if dd < best:
-                best = dd
-    return math.sqrt(best)
 
 
 def corridor_strip(path: Polyline, half_width: float) -> shapely.Geometry:
@@ -441,7 +369,7 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: Floa
 
     The lead is the first obstacle in the corridor by arc length (ties at gap 0: the slowest).
     With ``polygon_gap`` it is the nearest by polygon distance to the ego box (nuPlan's
-    occupancy map): boxes with recorded corners get ``box_gap``, and the corridor reaches
+    occupancy map): boxes with recorded corners get ``idm_kernel.box_gap``, and the corridor reaches
     ``half_width`` past its end (nuPlan buffers the path with square caps). Where the path turns
     between the ego and the lead (``CURVED_GAP_RAD``; ``path_turn``: the vertices' unwrapped
     headings) and ``path_xy`` (the vertices' x and y) is given, the gap is the Euclidean
@@ -479,7 +407,7 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: Floa
         np.asarray(path_turn, dtype=float) if path_turn is not None else _NO_PATH,
         path_length, v_target, speed_cap, half_length, half_width, cfg.sample_interval,
         cfg.min_gap, cfg.headway, cfg.accel_max, cfg.decel_max, cfg.exponent, cfg.num_samples,
-        cfg.horizon, cfg.max_speed, 2.0, polygon_gap, use_world,
+        cfg.horizon, cfg.max_speed, 2.0, CURVED_GAP_RAD, polygon_gap, use_world,
         ego_heading0 if ego_heading0 is not None else 0.0, ego_heading0 is not None,
         *pose0, ego_pose0 is not None, progress, speed)
     return IDMProfile(progress.tolist(), speed.tolist(), gap, lead)

@@ -1,9 +1,12 @@
-"""Compiled per-step kernel of the IDM planner's corridor geometry, used by ``planners.idm``.
+"""Compiled per-step kernels of the IDM planner, used by ``planners.idm`` (and, through
+``idm_profile`` and ``trajectory_on_path``, by Lattice-IDM).
 
 ``corner_frenet`` does, in one call, what ``project_ego_and_agents`` did with a dozen small numpy
 calls per step: the corners of the boxes near the ego, their projection on the path with
-``PathProjector``'s raster and segments, and (``strip_parts``) the arc-length extent of each
-box's part inside the corridor strip (``idm.strip_extent``). A step of ~50 boxes is a few
+``PathProjector``'s raster and segments, and (``strip_select``) the arc-length extent of each
+box's part inside the corridor strip (``idm.strip_extent``). ``idm_steps`` is the forward-Euler
+IDM loop of ``idm_profile`` (with ``box_gap``, ``quad_distance``, ``ego_quad``),
+``poses_on_path`` the rear-axle poses of ``trajectory_on_path``. A step of ~50 boxes is a few
 microseconds here, where the array version pays ~100 us of dispatch per numpy call chain.
 
 Bit for bit the numpy code: every product and sum is the one numpy evaluates, in its order.
@@ -190,7 +193,8 @@ def poses_on_path(path_s, path_x, path_y, path_heading, progress, interpolate_he
 
 @njit(cache=True, nogil=True)
 def quad_distance(a, b):
-    """``idm.quad_distance`` on corner arrays (8,) (x0, y0, .., x3, y3), same arithmetic."""
+    """Euclidean distance (m) between two convex quadrilaterals that do not overlap, given by
+    their corners (8,) (x0, y0, .., x3, y3): the nearest vertex-edge pair either way."""
     best = math.inf
     for w in range(2):
         p, q = (a, b) if w == 0 else (b, a)
@@ -212,7 +216,7 @@ def quad_distance(a, b):
 
 @njit(cache=True, nogil=True)
 def ego_quad(x, y, heading, half_length, half_width):
-    """``idm.ego_quad`` as an array (8,)."""
+    """Corners (8,) (FL, RL, RR, FR as x, y) of the ego box centred at (x, y), heading (rad)."""
     c, s = math.cos(heading), math.sin(heading)
     out = np.empty(8)
     for n in range(4):
@@ -224,7 +228,10 @@ def ego_quad(x, y, heading, half_length, half_width):
 
 @njit(cache=True, nogil=True)
 def box_gap(front, back, half_width, fs, fd):
-    """``idm.box_gap`` with the box's Frenet corners as two arrays (4,) s and d."""
+    """Polygon distance (m) between the ego box [back, front] x [-w, w] in Frenet coordinates
+    and a box given by its Frenet corners ``fs``, ``fd`` (4,) s and d, which must not overlap it:
+    the minimum over the box corners' distances to the ego rectangle and the ego corners'
+    distances to the box edges (the two polygons' nearest features)."""
     best = math.inf
     for i in range(4):
         s, d = fs[i], fd[i]
@@ -254,7 +261,8 @@ def box_gap(front, back, half_width, fs, fd):
 def idm_steps(p0, v0, s_lo, s_hi, spd, hdg, corners, world, frenet_s, frenet_d, world_xy,
               reach, path_s, path_heading, path_x, path_y, path_turn, path_length, v_target,
               speed_cap, half_length, half_width, dt, s0, headway, accel_max, decel_max, delta,
-              num_samples, horizon, max_speed, two, polygon_gap, use_world, ego_heading0,
+              num_samples, horizon, max_speed, two, curved_gap_rad, polygon_gap, use_world,
+              ego_heading0,
               use_heading0, ego_x0, ego_y0, ego_h0, use_pose0, progress, speed):
     """``idm.idm_profile``'s forward-Euler loop, same arithmetic in the same order.
 
@@ -304,7 +312,7 @@ def idm_steps(p0, v0, s_lo, s_hi, spd, hdg, corners, world, frenet_s, frenet_d, 
                 k0 = np.searchsorted(path_s, p, side="right") - 1
                 k1 = np.searchsorted(path_s, s_lo[j_best], side="right") - 1
                 k0, k1 = (k0 if k0 >= 0 else 0), (k1 if k1 >= 0 else 0)
-                if abs(path_turn[k1] - path_turn[k0]) > 1e-3:  # idm.CURVED_GAP_RAD
+                if abs(path_turn[k1] - path_turn[k0]) > curved_gap_rad:
                     if n == 0 and use_pose0:
                         box = ego_quad(ego_x0, ego_y0, ego_h0, half_length, half_width)
                     else:
