@@ -213,9 +213,8 @@ def project_ego_and_agents(projector: PathProjector | ExactProjector, agents: Ag
     pts = np.empty(n, complex)
     s, d, heading = np.empty(n), np.empty(n), np.empty(n)
     far = np.empty(n, np.bool_)
-    at_end = corner_frenet(center[0], center[1], agents.x[near], agents.y[near],
-                           agents.length[near], agents.width[near], rot.real.copy(),
-                           rot.imag.copy(), *projector.kernel_args(), pts, s, d, heading, far)
+    at_end = corner_frenet(center[0], center[1], near, agents.x, agents.y, agents.length,
+                           agents.width, rot, *projector.kernel_args(), pts, s, d, heading, far)
     if at_end:
         extend_ends(projector.path, pts, s, d)
     s_lo, s_hi = np.empty(near.size), np.empty(near.size)
@@ -385,8 +384,8 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: Floa
     world = np.array([none if w is None else w for w in obstacles.world], np.int64)
     if obstacles.frenet is not None:
         frenet_s, frenet_d = obstacles.frenet
-        wc = obstacles.world_corners
-        world_xy = np.stack([wc.real, wc.imag], -1).reshape(-1, 8)
+        # (K, 4) complex as (K, 8) x0, y0, .., x3, y3: a view of the interleaved storage.
+        world_xy = np.ascontiguousarray(obstacles.world_corners).view(np.float64).reshape(-1, 8)
     else:
         frenet_s = frenet_d = _NO_CORNERS
         world_xy = _NO_WORLD

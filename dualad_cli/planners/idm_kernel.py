@@ -52,13 +52,14 @@ _LAT = (1.0, 1.0, -1.0, -1.0)
 
 
 @njit(cache=True, nogil=True)
-def corner_frenet(zc_re, zc_im, x, y, length, width, cos_h, sin_h, grid, origin_x, origin_y,
+def corner_frenet(zc_re, zc_im, near, x, y, length, width, rot, grid, origin_x, origin_y,
                   cell, max_ix, max_iy, a_re, a_im, ab_re, ab_im, seg_len, seg_len2, seg_s0,
                   seg_heading, path_length, pts, s, d, heading, far):
     """Ego centre and box corners, projected on the path (``PathProjector.project_complex``).
 
-    Inputs: ego centre (``zc_re``, ``zc_im``) m; the K near boxes' centres ``x``, ``y``,
-    ``length``, ``width`` (m) and their ``cos_h``, ``sin_h`` (numpy's exp(i heading), (K,));
+    Inputs: ego centre (``zc_re``, ``zc_im``) m; ``near`` (K,) the indices of the near boxes
+    into the agents' centres ``x``, ``y``, ``length``, ``width`` (m); ``rot`` (K,) numpy's
+    exp(i heading) of the near boxes;
     the projector's raster ``grid`` (int64, padded vertex index or -1), origin, cell size and
     largest cell indices, and its padded per-segment arrays (start point, direction, length,
     squared length, start arc length, heading).
@@ -73,12 +74,13 @@ def corner_frenet(zc_re, zc_im, x, y, length, width, cos_h, sin_h, grid, origin_
     """
     pts[0] = complex(zc_re, zc_im)
     at_end = False
-    for k in range(x.size):
+    for k in range(near.size):
+        a = near[k]
         for c in range(4):
             # local = length (0.5 lon) + 1j width (0.5 lat): numpy's (a + (+-0)) and b.
-            lr, li = length[k] * (0.5 * _LON[c]), width[k] * (0.5 * _LAT[c])
-            er, ei = cmul(cos_h[k], sin_h[k], lr, li)
-            pts[1 + 4 * k + c] = complex(x[k] + er, y[k] + ei)
+            lr, li = length[a] * (0.5 * _LON[c]), width[a] * (0.5 * _LAT[c])
+            er, ei = cmul(rot[k].real, rot[k].imag, lr, li)
+            pts[1 + 4 * k + c] = complex(x[a] + er, y[a] + ei)
     for m in range(pts.size):
         zr, zi = pts[m].real, pts[m].imag
         ix = int((zr - origin_x) / cell)
