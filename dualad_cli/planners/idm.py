@@ -29,20 +29,22 @@ distance to its part inside the corridor; we use the latter, the distance the eg
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 import shapely
 
-from dualad_cli.geometry import Polyline, box_polygons, resample_polyline, wrap_angle
+from dualad_cli.geometry import Polyline, box_polygons, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
+from dualad_cli.planners.idm_kernel import corner_frenet, idm_steps, poses_on_path, strip_select
 from dualad_cli.planners.parts.route import (
+    ExactProjector,
     PathProjector,
     RoutePath,
     chain_path,
     discrete_path_xy,
     extend_chain,
+    extend_ends,
     nuplan_bfs_chain,
     nuplan_starting_lane,
     search_route,
@@ -140,16 +142,6 @@ class CorridorObstacles:
     #: How far (m) any recorded box reaches behind its strip part (0 if none).
     reach: float = 0.0
 
-    def frenet_tuple(self, row: int) -> tuple[float, ...]:
-        """(s0, d0, .., s3, d3) of a recorded box."""
-        s, d = self.frenet
-        return tuple(np.column_stack([s[row], d[row]]).ravel().tolist())
-
-    def world_tuple(self, row: int) -> tuple[float, ...]:
-        """(x0, y0, .., x3, y3) of a recorded agent box."""
-        c = self.world_corners[row]
-        return tuple(np.column_stack([c.real, c.imag]).ravel().tolist())
-
     def add(self, s_lo: float, s_hi: float, speed: float = 0.0, heading: float = 0.0) -> None:
         self.s_lo.append(s_lo)
         self.s_hi.append(s_hi)
@@ -193,18 +185,72 @@ _IS_STATIC = np.zeros(max(int(k) for k in AgentKind) + 1, bool)
 _IS_STATIC[[int(k) for k in STATIC_KINDS]] = True
 
 
-def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center: tuple[float, float],
+def project_ego_and_agents(projector: PathProjector | ExactProjector, agents: AgentsView, center: tuple[float, float],
                            radius: float, half_width: float, out: CorridorObstacles,
                            keep_corners: bool = False) -> float:
     """Project the ego centre and add the agents that meet the corridor strip; returns the ego's
     progress (m), or nan when the ego is outside the projector's band.
 
-    One projector call serves the ego centre and the corners of every box whose centre lies
+    One projector pass serves the ego centre and the corners of every box whose centre lies
     within ``radius`` of it. A box with a corner outside the band cannot meet the strip (the band
     is wider than half the corridor plus any box diagonal), so it is dropped whole. A box whose
     corners all lie on one side of the strip misses it and skips the clipping. ``keep_corners``
     records the corners of the boxes whose polygon distance can differ from the corridor gap.
+
+    The corners, their projection and the strip clipping run in ``idm_kernel`` (the same
+    arithmetic as ``PathProjector.project_complex`` and ``strip_extent``, bit for bit).
     """
+    if not isinstance(projector, PathProjector):
+        return _project_ego_and_agents_numpy(projector, agents, center, radius, half_width, out,
+                                             keep_corners)
+    zc = complex(center[0], center[1])
+    z = agents.x + 1j * agents.y
+    near = np.flatnonzero(np.abs(z - zc) < radius)
+    if near.size == 0:
+        return float(projector.project_complex(np.array([zc]))[0][0])
+    rot = np.exp(1j * agents.heading[near])
+    n = 4 * near.size + 1
+    pts = np.empty(n, complex)
+    s, d, heading = np.empty(n), np.empty(n), np.empty(n)
+    far = np.empty(n, np.bool_)
+    at_end = corner_frenet(center[0], center[1], near, agents.x, agents.y, agents.length,
+                           agents.width, rot, *projector.kernel_args(), pts, s, d, heading, far)
+    if at_end:
+        extend_ends(projector.path, pts, s, d)
+    s_lo, s_hi = np.empty(near.size), np.empty(near.size)
+    sel = np.empty(near.size, np.int64)
+    m, straddle = strip_select(s, d, far, half_width, s_lo, s_hi, sel)
+    p0 = float(s[0])
+    if not straddle:
+        return p0
+    sel, s_lo, s_hi = sel[:m], s_lo[:m], s_hi[:m]
+    idx = near[sel]
+    speed = np.where(_IS_STATIC[agents.kind[idx]], 0.0, np.hypot(agents.vx[idx], agents.vy[idx]))
+    out.s_lo.extend(s_lo.tolist())
+    out.s_hi.extend(s_hi.tolist())
+    out.speed.extend(speed.tolist())
+    out.heading.extend(agents.heading[idx].tolist())
+    if not keep_corners:
+        out.corners.extend([None] * len(idx))
+        out.world.extend([None] * len(idx))
+        return p0
+    k = len(idx)
+    sm, dm = s[1:].reshape(-1, 4)[sel], d[1:].reshape(-1, 4)[sel]
+    ext = s_lo - sm.min(1)
+    tilted = ext > 1e-9
+    out.frenet, out.world_corners = (sm, dm), pts[1:].reshape(-1, 4)[sel]
+    out.corners.extend([i if t else None for i, t in enumerate(tilted.tolist())])
+    out.world.extend(range(k))
+    if tilted.any():
+        out.reach = float(ext[tilted].max())
+    return p0
+
+
+def _project_ego_and_agents_numpy(projector: ExactProjector, agents: AgentsView,
+                                  center: tuple[float, float], radius: float, half_width: float,
+                                  out: CorridorObstacles, keep_corners: bool = False) -> float:
+    """``project_ego_and_agents`` in numpy, for a projector without a raster (``ExactProjector``:
+    Lattice-IDM's paths, rebuilt every step)."""
     zc = complex(center[0], center[1])
     z = agents.x + 1j * agents.y
     near = np.flatnonzero(np.abs(z - zc) < radius)
@@ -250,71 +296,9 @@ def project_ego_and_agents(projector: PathProjector, agents: AgentsView, center:
     return p0
 
 
-def quad_distance(a: tuple[float, ...], b: tuple[float, ...]) -> float:
-    """Euclidean distance (m) between two convex quadrilaterals given by their corners
-    (x0, y0, .., x3, y3) that do not overlap: the nearest vertex-edge pair either way."""
-    best = math.inf
-    for p, q in ((a, b), (b, a)):
-        for i in range(0, 8, 2):
-            px, py = p[i], p[i + 1]
-            for j in range(0, 8, 2):
-                k = (j + 2) % 8
-                ax, ay = q[j], q[j + 1]
-                ex, ey = q[k] - ax, q[k + 1] - ay
-                l2 = ex * ex + ey * ey
-                t = ((px - ax) * ex + (py - ay) * ey) / l2 if l2 > 0.0 else 0.0
-                t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-                dx, dy = ax + t * ex - px, ay + t * ey - py
-                dd = dx * dx + dy * dy
-                if dd < best:
-                    best = dd
-    return math.sqrt(best)
-
-
-def ego_quad(x: float, y: float, heading: float, half_length: float,
-             half_width: float) -> tuple[float, ...]:
-    """Corners (FL, RL, RR, FR as x, y) of the ego box centred at (x, y)."""
-    c, s = math.cos(heading), math.sin(heading)
-    out = []
-    for lon, lat in ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)):
-        out += [x + lon * half_length * c - lat * half_width * s,
-                y + lon * half_length * s + lat * half_width * c]
-    return tuple(out)
-
-
 #: Heading change (rad) of the path between the ego and its lead above which the gap is the
 #: Euclidean box distance (nuPlan's) rather than the Frenet one, which equals it on straight paths.
 CURVED_GAP_RAD = 1e-3
-
-
-def box_gap(front: float, back: float, half_width: float, c: tuple[float, ...]) -> float:
-    """Polygon distance (m) between the ego box [back, front] x [-w, w] in Frenet coordinates and
-    a box given by its Frenet corners ``c`` (s0, d0, .., s3, d3), which must not overlap it.
-
-    The minimum over the box corners' distances to the ego rectangle and the ego corners'
-    distances to the box edges (the two polygons' nearest features). Plain floats: called only for
-    the rare lead whose corner outside the corridor is nearer than its part inside."""
-    best = math.inf
-    for i in range(0, 8, 2):
-        s, d = c[i], c[i + 1]
-        dx = back - s if s < back else (s - front if s > front else 0.0)
-        dy = abs(d) - half_width
-        dd = dx * dx + (dy * dy if dy > 0.0 else 0.0)
-        if dd < best:
-            best = dd
-    for ps, pd in ((front, half_width), (front, -half_width), (back, half_width), (back, -half_width)):
-        for i in range(0, 8, 2):
-            k = (i + 2) % 8
-            a_s, a_d = c[i], c[i + 1]
-            es, ed = c[k] - a_s, c[k + 1] - a_d
-            l2 = es * es + ed * ed
-            t = ((ps - a_s) * es + (pd - a_d) * ed) / l2 if l2 > 0.0 else 0.0
-            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-            qx, qy = a_s + t * es - ps, a_d + t * ed - pd
-            dd = qx * qx + qy * qy
-            if dd < best:
-                best = dd
-    return math.sqrt(best)
 
 
 def corridor_strip(path: Polyline, half_width: float) -> shapely.Geometry:
@@ -352,6 +336,10 @@ def connector_intervals(route: RoutePath, map_index: MapIndex, route_roadblock_i
     return out
 
 
+#: A float sequence: a list or a (P,) array.
+Floats = list[float] | np.ndarray
+
+
 @dataclass(slots=True)
 class IDMProfile:
     """The result of the Euler integration: progress (m) and speed (m/s) at 17 states."""
@@ -362,128 +350,72 @@ class IDMProfile:
     lead_speed: float
 
 
-def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: list[float],
-                path_heading: list[float], path_length: float, v_target: float,
+def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: Floats,
+                path_heading: Floats, path_length: float, v_target: float,
                 speed_cap: float, half_length: float, cfg: IDMPlannerConfig, *,
                 polygon_gap: bool = False, half_width: float = 0.0,
-                ego_heading0: float | None = None, path_xy: tuple[list[float], list[float]] | None = None,
-                path_turn: list[float] | None = None,
+                ego_heading0: float | None = None, path_xy: tuple[Floats, Floats] | None = None,
+                path_turn: Floats | None = None,
                 ego_pose0: tuple[float, float, float] | None = None) -> IDMProfile:
     """Forward-Euler IDM along a path with a static occupancy (nuPlan's IDM planner loop).
 
-    Plain floats: 16 steps over a handful of obstacles cost microseconds, while numpy's per-call
-    overhead would dominate. ``path_s``/``path_heading`` are the path vertices' arc lengths and
+    A compiled loop (``idm_kernel.idm_steps``): 16 steps over a handful of obstacles cost
+    microseconds, while numpy's per-call overhead would dominate. The path arguments are float
+    lists or arrays (arrays cost no conversion: pass them when calling every step).
+    ``path_s``/``path_heading`` are the path vertices' arc lengths and
     headings, for the ego heading at each step (the lead speed is |v| cos(psi_obj - psi_ego));
     ``ego_heading0`` (rad) replaces it at the first step (nuPlan: the real ego's heading).
 
     The lead is the first obstacle in the corridor by arc length (ties at gap 0: the slowest).
     With ``polygon_gap`` it is the nearest by polygon distance to the ego box (nuPlan's
-    occupancy map): boxes with recorded corners get ``box_gap``, and the corridor reaches
+    occupancy map): boxes with recorded corners get ``idm_kernel.box_gap``, and the corridor reaches
     ``half_width`` past its end (nuPlan buffers the path with square caps). Where the path turns
     between the ego and the lead (``CURVED_GAP_RAD``; ``path_turn``: the vertices' unwrapped
-    headings) and ``path_xy`` (the vertices' x and y lists) is given, the gap is the Euclidean
+    headings) and ``path_xy`` (the vertices' x and y) is given, the gap is the Euclidean
     distance between the lead's box and the ego box on the path (at the first step the real
     ego's, centre pose ``ego_pose0``), as nuPlan measures it.
     """
-    dt, s0, T = cfg.sample_interval, cfg.min_gap, cfg.headway
-    a, b, delta = cfg.accel_max, cfg.decel_max, cfg.exponent
-    ab2 = 2.0 * math.sqrt(a * b)
-    v_des = max(v_target, 1e-3)
-    cap = min(speed_cap, cfg.max_speed)
-    lookahead = v_target * cfg.horizon
     # Sorted by the start of their part in the corridor: the first obstacle not yet behind the
     # ego's rear is the nearest lead, and the progress only grows, so passed ones drop for good.
-    order = sorted(range(len(obstacles.s_lo)), key=obstacles.s_lo.__getitem__)
-    s_lo = [obstacles.s_lo[j] for j in order]
-    s_hi = [obstacles.s_hi[j] for j in order]
-    spd = [obstacles.speed[j] for j in order]
-    hdg = [obstacles.heading[j] for j in order]
-    corners = [obstacles.corners[j] for j in order] if polygon_gap else []
-    world = [obstacles.world[j] for j in order] if polygon_gap and path_xy is not None else []
-    turn = path_turn
-    # How far a recorded box reaches behind its strip part: no later obstacle in s_lo order can be
-    # nearer than its s_lo minus this.
-    reach = obstacles.reach
-    end_margin = half_width if polygon_gap else 0.0
-    n_obs = len(order)
-    p, v = p0, v0
-    progress, speed = [p], [v]
-    first_gap, first_speed = math.inf, 0.0
-    for n in range(cfg.num_samples):
-        front, back = p + half_length, p - half_length
-        end = p + lookahead
-        if end > path_length:
-            end = path_length
-        end += end_margin
-        j_best = -1
-        gap = math.inf
-        if polygon_gap:
-            for j in range(n_obs):
-                if s_hi[j] < back:
-                    continue
-                g = s_lo[j] - front
-                if s_lo[j] > end or g - reach > gap:
-                    break
-                if g < 0.0:
-                    g = 0.0
-                elif corners[j] is not None:
-                    g = box_gap(front, back, half_width, obstacles.frenet_tuple(corners[j]))
-                if g < gap or (g == gap and spd[j] < spd[j_best]):
-                    gap, j_best = g, j
-            if j_best >= 0 and gap > 0.0 and world and world[j_best] is not None:
-                k0 = bisect_right(path_s, p) - 1
-                k1 = bisect_right(path_s, s_lo[j_best]) - 1
-                k0, k1 = (k0 if k0 >= 0 else 0), (k1 if k1 >= 0 else 0)
-                if abs(turn[k1] - turn[k0]) > CURVED_GAP_RAD:
-                    if n == 0 and ego_pose0 is not None:
-                        box = ego_quad(*ego_pose0, half_length, half_width)
-                    else:
-                        xs, ys = path_xy
-                        kk = k0 if k0 < len(xs) - 1 else len(xs) - 2
-                        f = (p - path_s[kk]) / ((path_s[kk + 1] - path_s[kk]) or 1.0)
-                        f = 0.0 if f < 0.0 else (1.0 if f > 1.0 else f)
-                        box = ego_quad(xs[kk] + f * (xs[kk + 1] - xs[kk]), ys[kk] + f * (ys[kk + 1] - ys[kk]),
-                                       path_heading[kk], half_length, half_width)
-                    gap = quad_distance(box, obstacles.world_tuple(world[j_best]))
-        else:
-            for j in range(n_obs):
-                if s_hi[j] < back:
-                    continue
-                if s_lo[j] <= end:
-                    j_best = j
-                    # Overlapping obstacles (gap 0) tie: the slowest is the lead.
-                    while j + 1 < n_obs and s_lo[j + 1] <= front and s_lo[j + 1] <= end:
-                        j += 1
-                        if s_hi[j] >= back and spd[j] < spd[j_best]:
-                            j_best = j
-                    gap = s_lo[j_best] - front
-                    if gap < 0.0:
-                        gap = 0.0
-                break
-        lead_v = 0.0
-        if j_best >= 0:
-            if spd[j_best] > 0.0:
-                if n == 0 and ego_heading0 is not None:
-                    ego_hd = ego_heading0
-                else:
-                    k = bisect_right(path_s, p) - 1
-                    ego_hd = path_heading[k if k >= 0 else 0]
-                lead_v = spd[j_best] * math.cos(hdg[j_best] - ego_hd)
-            s_alpha = gap if gap > s0 else s0
-        else:
-            gap = path_length - p  # free road: the path end, l_rear = length / 2
-            s_alpha = gap - half_length if gap - half_length > s0 else s0
-        if n == 0:
-            first_gap, first_speed = gap, lead_v
-        s_star = s0 + v * T + v * (v - lead_v) / ab2
-        dv = a * (1.0 - (v / v_des) ** delta - (s_star / s_alpha) ** 2)
-        dv = -b if dv < -b else (a if dv > a else dv)
-        p += v * dt
-        v += dv * dt
-        v = 0.0 if v < 0.0 else (cap if v > cap else v)
-        progress.append(p)
-        speed.append(v)
-    return IDMProfile(progress, speed, first_gap, first_speed)
+    # The Euler loop runs in ``idm_kernel.idm_steps`` (plain floats before: the same arithmetic).
+    order = np.argsort(np.asarray(obstacles.s_lo, dtype=float), kind="stable")
+    none = -1
+    corners = np.array([none if c is None else c for c in obstacles.corners], np.int64)
+    world = np.array([none if w is None else w for w in obstacles.world], np.int64)
+    if obstacles.frenet is not None:
+        frenet_s, frenet_d = obstacles.frenet
+        # (K, 4) complex as (K, 8) x0, y0, .., x3, y3: a view of the interleaved storage.
+        world_xy = np.ascontiguousarray(obstacles.world_corners).view(np.float64).reshape(-1, 8)
+    else:
+        frenet_s = frenet_d = _NO_CORNERS
+        world_xy = _NO_WORLD
+    use_world = polygon_gap and path_xy is not None
+    if path_xy is not None:
+        xs, ys = (np.asarray(c, dtype=float) for c in path_xy)
+    else:
+        xs = ys = _NO_PATH
+    n = cfg.num_samples + 1
+    progress, speed = np.empty(n), np.empty(n)
+    pose0 = ego_pose0 if ego_pose0 is not None else (0.0, 0.0, 0.0)
+    gap, lead = idm_steps(
+        p0, v0, np.asarray(obstacles.s_lo, dtype=float)[order],
+        np.asarray(obstacles.s_hi, dtype=float)[order], np.asarray(obstacles.speed, dtype=float)[order],
+        np.asarray(obstacles.heading, dtype=float)[order], corners[order] if polygon_gap else corners,
+        world[order] if use_world else world, frenet_s, frenet_d, world_xy, obstacles.reach,
+        np.asarray(path_s, dtype=float), np.asarray(path_heading, dtype=float), xs, ys,
+        np.asarray(path_turn, dtype=float) if path_turn is not None else _NO_PATH,
+        path_length, v_target, speed_cap, half_length, half_width, cfg.sample_interval,
+        cfg.min_gap, cfg.headway, cfg.accel_max, cfg.decel_max, cfg.exponent, cfg.num_samples,
+        cfg.horizon, cfg.max_speed, 2.0, CURVED_GAP_RAD, polygon_gap, use_world,
+        ego_heading0 if ego_heading0 is not None else 0.0, ego_heading0 is not None,
+        *pose0, ego_pose0 is not None, progress, speed)
+    return IDMProfile(progress.tolist(), speed.tolist(), gap, lead)
+
+
+#: Empty stand-ins for the kernel's corner and path arrays when a call has none.
+_NO_CORNERS = np.empty((0, 4))
+_NO_WORLD = np.empty((0, 8))
+_NO_PATH = np.empty(0)
 
 
 def trajectory_on_path(path: Polyline, t0: float, dt: float, progress: list[float],
@@ -499,15 +431,10 @@ def trajectory_on_path(path: Polyline, t0: float, dt: float, progress: list[floa
     ``interpolate_heading``: the heading runs linearly between the vertices' headings (nuPlan's
     InterpolatedPath), else it is the segment's.
     """
-    q = np.minimum(np.maximum(np.asarray(progress), 0.0), path.length)
-    i = np.minimum(np.searchsorted(path.s, q, side="right") - 1, len(path.s) - 2)
-    f = (q - path.s[i]) / np.maximum(path.s[i + 1] - path.s[i], 1e-12)
-    hd = path.heading[i]
-    if interpolate_heading:
-        hd = hd + f * wrap_angle(path.heading[i + 1] - hd)
-    off = params.rear_axle_to_center
-    x = path.xy[i, 0] + f * (path.xy[i + 1, 0] - path.xy[i, 0]) - off * np.cos(hd)
-    y = path.xy[i, 1] + f * (path.xy[i + 1, 1] - path.xy[i, 1]) - off * np.sin(hd)
+    n = len(progress)
+    x, y, hd = np.empty(n), np.empty(n), np.empty(n)
+    poses_on_path(path.s, path.xy[:, 0], path.xy[:, 1], path.heading, np.asarray(progress, dtype=float),
+                  interpolate_heading, params.rear_axle_to_center, x, y, hd)
     v = np.clip(np.asarray(speed), 0.0, max(speed_cap, 0.0))
     return Trajectory(t=t0 + dt * np.arange(len(progress)), x=x, y=y, heading=hd, v=v)
 
@@ -566,10 +493,12 @@ class IDMPlanner:
         max_diag = float(np.hypot(agents.length, agents.width).max()) if agents.num_agents else 0.0
         self._projector = PathProjector(self._path, self.cfg.path_spacing,
                                         p.width / 2.0 + max_diag + self.cfg.band_margin)
-        self._path_s = self._path.s.tolist()
-        self._path_heading = self._path.heading.tolist()
-        self._path_xy = (self._path.xy[:, 0].tolist(), self._path.xy[:, 1].tolist())
-        self._path_turn = np.unwrap(self._path.heading).tolist()
+        # Arrays, as the compiled Euler loop takes them (lists would be converted every step).
+        self._path_s = np.ascontiguousarray(self._path.s)
+        self._path_heading = np.ascontiguousarray(self._path.heading)
+        self._path_xy = (np.ascontiguousarray(self._path.xy[:, 0]),
+                         np.ascontiguousarray(self._path.xy[:, 1]))
+        self._path_turn = np.unwrap(self._path.heading)
         self._red_intervals = connector_intervals(route, self._map, self._scenario.route_roadblock_ids,
                                                   self._path, p.width / 2.0)
         self._poses = np.column_stack([self._path.xy, self._path.heading])

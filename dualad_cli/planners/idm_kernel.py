@@ -1,0 +1,366 @@
+"""Compiled per-step kernels of the IDM planner, used by ``planners.idm`` (and, through
+``idm_profile`` and ``trajectory_on_path``, by Lattice-IDM).
+
+``corner_frenet`` does, in one call, what ``project_ego_and_agents`` did with a dozen small numpy
+calls per step: the corners of the boxes near the ego, their projection on the path with
+``PathProjector``'s raster and segments, and (``strip_select``) the arc-length extent of each
+box's part inside the corridor strip (``idm.strip_extent``). ``idm_steps`` is the forward-Euler
+IDM loop of ``idm_profile`` (with ``box_gap``, ``quad_distance``, ``ego_quad``),
+``poses_on_path`` the rear-axle poses of ``trajectory_on_path``. A step of ~50 boxes is a few
+microseconds here, where the array version pays ~100 us of dispatch per numpy call chain.
+
+Bit for bit the numpy code: every product and sum is the one numpy evaluates, in its order.
+numpy's complex multiplication on arrays is ``re = fma(ar, br, -(ai bi))``,
+``im = fma(ar, bi, ai br)`` (its SIMD loop), so ``cmul`` fuses the same way; a real times a
+complex array is a complex product with a zero imaginary part, which ``fma`` rounds like a plain
+product. ``tests/planners/test_idm_kernel.py`` checks the kernel against the numpy code with
+``==``. The extension beyond the path ends (``route.extend_ends``) and the far points stay with
+the caller, in numpy, on the same arrays as before.
+
+Compiled once per machine (``cache=True``); ``nogil=True`` as ``sim.agents_kernel``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, types
+from numba.extending import intrinsic
+
+
+@intrinsic
+def fma(typingctx, a, b, c):
+    """a * b + c rounded once (LLVM's fma intrinsic), for float64."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+@njit(cache=True, nogil=True, inline="always")
+def cmul(ar, ai, br, bi):
+    """Complex product (ar + i ai)(br + i bi) rounded as numpy's array loop: (re, im)."""
+    return fma(ar, br, -(ai * bi)), fma(ar, bi, ai * br)
+
+
+#: Box corners FL, RL, RR, FR as multiples of (length/2, width/2) (``idm._CORNER_LON/_LAT``).
+_LON = (1.0, -1.0, -1.0, 1.0)
+_LAT = (1.0, 1.0, -1.0, -1.0)
+
+
+@njit(cache=True, nogil=True)
+def corner_frenet(zc_re, zc_im, near, x, y, length, width, rot, grid, origin_x, origin_y,
+                  cell, max_ix, max_iy, a_re, a_im, ab_re, ab_im, seg_len, seg_len2, seg_s0,
+                  seg_heading, path_length, pts, s, d, heading, far):
+    """Ego centre and box corners, projected on the path (``PathProjector.project_complex``).
+
+    Inputs: ego centre (``zc_re``, ``zc_im``) m; ``near`` (K,) the indices of the near boxes
+    into the agents' centres ``x``, ``y``, ``length``, ``width`` (m); ``rot`` (K,) numpy's
+    exp(i heading) of the near boxes;
+    the projector's raster ``grid`` (int64, padded vertex index or -1), origin, cell size and
+    largest cell indices, and its padded per-segment arrays (start point, direction, length,
+    squared length, start arc length, heading).
+
+    Outputs, written in place, 1 + 4K entries (the ego centre first, then FL, RL, RR, FR of
+    each box): the points ``pts`` (complex), arc length ``s``, signed offset ``d``, the
+    segment ``heading`` and ``far`` (the point's cell lies outside the band: its s, d, heading
+    are to be replaced by nan, inf, nan, as the projector does after extending the ends).
+
+    Returns True when a point's s lies within 1e-9 m of an end of the path (0 or
+    ``path_length``): only then has ``route.extend_ends`` anything to do.
+    """
+    pts[0] = complex(zc_re, zc_im)
+    at_end = False
+    for k in range(near.size):
+        a = near[k]
+        for c in range(4):
+            # local = length (0.5 lon) + 1j width (0.5 lat): numpy's (a + (+-0)) and b.
+            lr, li = length[a] * (0.5 * _LON[c]), width[a] * (0.5 * _LAT[c])
+            er, ei = cmul(rot[k].real, rot[k].imag, lr, li)
+            pts[1 + 4 * k + c] = complex(x[a] + er, y[a] + ei)
+    for m in range(pts.size):
+        zr, zi = pts[m].real, pts[m].imag
+        ix = int((zr - origin_x) / cell)
+        iy = int((zi - origin_y) / cell)
+        ix = min(max(ix, 0), max_ix)
+        iy = min(max(iy, 0), max_iy)
+        g = grid[ix, iy]
+        far[m] = g < 0
+        base = max(g, 2)
+        # The four segments around the cell's vertex; the first smallest distance wins
+        # (np.argmin).
+        best_j = -1
+        best_d2 = best_t = best_rr = best_ri = 0.0
+        for j in range(base - 2, base + 2):
+            apr, api = zr - a_re[j], zi - a_im[j]
+            dot, _ = cmul(apr, api, ab_re[j], -ab_im[j])  # (ap * conj(ab)).real
+            t = min(max(dot / seg_len2[j], 0.0), 1.0)
+            tr, ti = cmul(t, 0.0, ab_re[j], ab_im[j])  # t * ab, t cast to t + 0i
+            rr, ri = apr - tr, api - ti
+            d2 = rr * rr + ri * ri
+            if best_j < 0 or d2 < best_d2:
+                best_j, best_d2, best_t, best_rr, best_ri = j, d2, t, rr, ri
+        s[m] = seg_s0[best_j] + best_t * seg_len[best_j]
+        # Im(conj(ab) r): the side of the segment.
+        _, side = cmul(ab_re[best_j], -ab_im[best_j], best_rr, best_ri)
+        d[m] = math.copysign(math.sqrt(best_d2), side)
+        heading[m] = seg_heading[best_j]
+        if abs(s[m] - 0.0) < 1e-9 or abs(s[m] - path_length) < 1e-9:
+            at_end = True
+    return at_end
+
+
+@njit(cache=True, nogil=True)
+def strip_select(s, d, far, half_width, s_lo, s_hi, sel):
+    """The boxes that meet the corridor strip and their parts' arc-length extent, in place.
+
+    ``s``, ``d``: the (1 + 4K,) projections of ``corner_frenet`` (ego centre first), after
+    ``extend_ends``; the ``far`` points get s = nan, d = inf first (the projector's outside).
+    A box meets the strip when its corners are not all on one side (``min d <= w`` and
+    ``max d >= -w``) and its part inside |d| <= half_width is not empty; a box with a corner
+    outside the band misses it (``idm.strip_extent``'s ``bad`` rows). For the m boxes that meet
+    it, in box order: ``sel[:m]`` their box indices, ``s_lo[:m]``, ``s_hi[:m]`` the extent (m)
+    as ``strip_extent`` computes it. Returns m and whether any box's corners straddled the
+    strip (the first test, before the clipping).
+    """
+    for m in range(s.size):
+        if far[m]:
+            s[m], d[m] = np.nan, np.inf
+    count = 0
+    straddle = False
+    for k in range((s.size - 1) // 4):
+        b = 1 + 4 * k
+        dmin, dmax = d[b], d[b]
+        finite = np.isfinite(d[b])
+        for c in range(1, 4):
+            dmin = min(dmin, d[b + c])
+            dmax = max(dmax, d[b + c])
+            finite = finite and np.isfinite(d[b + c])
+        if not (dmin <= half_width and dmax >= -half_width):
+            continue
+        straddle = True
+        if not finite:
+            continue
+        lo, hi = math.inf, -math.inf
+        for c in range(4):
+            n = b + (c + 1) % 4
+            sc, dc = s[b + c], d[b + c]
+            if abs(dc) <= half_width:
+                lo, hi = min(lo, sc), max(hi, sc)
+            dd, ds = d[n] - dc, s[n] - sc
+            if dd != 0.0:  # an edge parallel to the strip crosses nothing
+                t_hi = (half_width - dc) / dd
+                t_lo = (-half_width - dc) / dd
+                if 0.0 <= t_hi <= 1.0:
+                    v = sc + t_hi * ds
+                    lo, hi = min(lo, v), max(hi, v)
+                if 0.0 <= t_lo <= 1.0:
+                    v = sc + t_lo * ds
+                    lo, hi = min(lo, v), max(hi, v)
+        if lo < math.inf:
+            s_lo[count], s_hi[count], sel[count] = lo, hi, k
+            count += 1
+    return count, straddle
+
+
+@njit(cache=True, nogil=True)
+def poses_on_path(path_s, path_x, path_y, path_heading, progress, interpolate_heading, offset,
+                  x, y, heading):
+    """Rear-axle poses at centre progress along a path (``idm.trajectory_on_path``), in place.
+
+    ``path_s``, ``path_x``, ``path_y``, ``path_heading``: the path's vertices (P,), m and rad;
+    ``progress`` (T,) m, clamped to [0, length]; ``offset``: rear axle to centre (m). Writes
+    ``x``, ``y``, ``heading`` (T,). The segment is the last vertex at or before the progress
+    (``searchsorted(side="right") - 1``, at most the last segment); with
+    ``interpolate_heading`` the heading runs linearly towards the next vertex's, the difference
+    wrapped into [-pi, pi) (``geometry.wrap_angle``).
+    """
+    last = path_s.size - 2
+    length = path_s[-1]
+    for n in range(progress.size):
+        q = min(max(progress[n], 0.0), length)
+        i = np.searchsorted(path_s, q, side="right") - 1
+        i = min(i, last)
+        f = (q - path_s[i]) / max(path_s[i + 1] - path_s[i], 1e-12)
+        hd = path_heading[i]
+        if interpolate_heading:
+            hd = hd + f * ((path_heading[i + 1] - hd + np.pi) % (2.0 * np.pi) - np.pi)
+        x[n] = path_x[i] + f * (path_x[i + 1] - path_x[i]) - offset * math.cos(hd)
+        y[n] = path_y[i] + f * (path_y[i + 1] - path_y[i]) - offset * math.sin(hd)
+        heading[n] = hd
+
+
+@njit(cache=True, nogil=True)
+def quad_distance(a, b):
+    """Euclidean distance (m) between two convex quadrilaterals that do not overlap, given by
+    their corners (8,) (x0, y0, .., x3, y3): the nearest vertex-edge pair either way."""
+    best = math.inf
+    for w in range(2):
+        p, q = (a, b) if w == 0 else (b, a)
+        for i in range(0, 8, 2):
+            px, py = p[i], p[i + 1]
+            for j in range(0, 8, 2):
+                k = (j + 2) % 8
+                ax, ay = q[j], q[j + 1]
+                ex, ey = q[k] - ax, q[k + 1] - ay
+                l2 = ex * ex + ey * ey
+                t = ((px - ax) * ex + (py - ay) * ey) / l2 if l2 > 0.0 else 0.0
+                t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+                dx, dy = ax + t * ex - px, ay + t * ey - py
+                dd = dx * dx + dy * dy
+                if dd < best:
+                    best = dd
+    return math.sqrt(best)
+
+
+@njit(cache=True, nogil=True)
+def ego_quad(x, y, heading, half_length, half_width):
+    """Corners (8,) (FL, RL, RR, FR as x, y) of the ego box centred at (x, y), heading (rad)."""
+    c, s = math.cos(heading), math.sin(heading)
+    out = np.empty(8)
+    for n in range(4):
+        lon, lat = _LON[n], _LAT[n]
+        out[2 * n] = x + lon * half_length * c - lat * half_width * s
+        out[2 * n + 1] = y + lon * half_length * s + lat * half_width * c
+    return out
+
+
+@njit(cache=True, nogil=True)
+def box_gap(front, back, half_width, fs, fd):
+    """Polygon distance (m) between the ego box [back, front] x [-w, w] in Frenet coordinates
+    and a box given by its Frenet corners ``fs``, ``fd`` (4,) s and d, which must not overlap it:
+    the minimum over the box corners' distances to the ego rectangle and the ego corners'
+    distances to the box edges (the two polygons' nearest features)."""
+    best = math.inf
+    for i in range(4):
+        s, d = fs[i], fd[i]
+        dx = back - s if s < back else (s - front if s > front else 0.0)
+        dy = abs(d) - half_width
+        dd = dx * dx + (dy * dy if dy > 0.0 else 0.0)
+        if dd < best:
+            best = dd
+    for c in range(4):
+        ps = front if c < 2 else back
+        pd = half_width if c % 2 == 0 else -half_width
+        for i in range(4):
+            k = (i + 1) % 4
+            a_s, a_d = fs[i], fd[i]
+            es, ed = fs[k] - a_s, fd[k] - a_d
+            l2 = es * es + ed * ed
+            t = ((ps - a_s) * es + (pd - a_d) * ed) / l2 if l2 > 0.0 else 0.0
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            qx, qy = a_s + t * es - ps, a_d + t * ed - pd
+            dd = qx * qx + qy * qy
+            if dd < best:
+                best = dd
+    return math.sqrt(best)
+
+
+@njit(cache=True, nogil=True)
+def idm_steps(p0, v0, s_lo, s_hi, spd, hdg, corners, world, frenet_s, frenet_d, world_xy,
+              reach, path_s, path_heading, path_x, path_y, path_turn, path_length, v_target,
+              speed_cap, half_length, half_width, dt, s0, headway, accel_max, decel_max, delta,
+              num_samples, horizon, max_speed, two, curved_gap_rad, polygon_gap, use_world,
+              ego_heading0,
+              use_heading0, ego_x0, ego_y0, ego_h0, use_pose0, progress, speed):
+    """``idm.idm_profile``'s forward-Euler loop, same arithmetic in the same order.
+
+    Obstacles (n,) in ``s_lo`` order (stable): extent ``s_lo``/``s_hi`` (m), ``spd`` (m/s),
+    ``hdg`` (rad), ``corners``/``world`` the row of their Frenet (``frenet_s``/``frenet_d``,
+    (K, 4)) and world corners (``world_xy`` (K, 8)), -1 for none. Path vertices (P,):
+    ``path_s``, ``path_heading``, ``path_x``, ``path_y``, ``path_turn`` (unwrapped headings).
+    ``use_world``: the Euclidean gap on curves (``path_xy`` given); ``use_heading0`` /
+    ``use_pose0``: the real ego's heading / centre pose at the first step. Writes ``progress``
+    and ``speed`` (num_samples + 1,); returns (gap, lead speed) of the first step.
+
+    ``two`` is 2.0, passed at run time: Python's ``x ** 2`` is libm's pow(x, 2.0), which
+    differs from x * x in the last bit for about 1 in 1000 values, and LLVM rewrites a pow by the
+    constant 2.0 as x * x.
+    """
+    ab2 = 2.0 * math.sqrt(accel_max * decel_max)
+    v_des = max(v_target, 1e-3)
+    cap = min(speed_cap, max_speed)
+    lookahead = v_target * horizon
+    end_margin = half_width if polygon_gap else 0.0
+    n_obs = s_lo.size
+    p, v = p0, v0
+    progress[0], speed[0] = p, v
+    first_gap, first_speed = math.inf, 0.0
+    for n in range(num_samples):
+        front, back = p + half_length, p - half_length
+        end = p + lookahead
+        if end > path_length:
+            end = path_length
+        end += end_margin
+        j_best = -1
+        gap = math.inf
+        if polygon_gap:
+            for j in range(n_obs):
+                if s_hi[j] < back:
+                    continue
+                g = s_lo[j] - front
+                if s_lo[j] > end or g - reach > gap:
+                    break
+                if g < 0.0:
+                    g = 0.0
+                elif corners[j] >= 0:
+                    g = box_gap(front, back, half_width, frenet_s[corners[j]], frenet_d[corners[j]])
+                if g < gap or (g == gap and spd[j] < spd[j_best]):
+                    gap, j_best = g, j
+            if j_best >= 0 and gap > 0.0 and use_world and world[j_best] >= 0:
+                k0 = np.searchsorted(path_s, p, side="right") - 1
+                k1 = np.searchsorted(path_s, s_lo[j_best], side="right") - 1
+                k0, k1 = (k0 if k0 >= 0 else 0), (k1 if k1 >= 0 else 0)
+                if abs(path_turn[k1] - path_turn[k0]) > curved_gap_rad:
+                    if n == 0 and use_pose0:
+                        box = ego_quad(ego_x0, ego_y0, ego_h0, half_length, half_width)
+                    else:
+                        kk = k0 if k0 < path_x.size - 1 else path_x.size - 2
+                        f = (p - path_s[kk]) / ((path_s[kk + 1] - path_s[kk]) or 1.0)
+                        f = 0.0 if f < 0.0 else (1.0 if f > 1.0 else f)
+                        box = ego_quad(path_x[kk] + f * (path_x[kk + 1] - path_x[kk]),
+                                       path_y[kk] + f * (path_y[kk + 1] - path_y[kk]),
+                                       path_heading[kk], half_length, half_width)
+                    gap = quad_distance(box, world_xy[world[j_best]])
+        else:
+            for j in range(n_obs):
+                if s_hi[j] < back:
+                    continue
+                if s_lo[j] <= end:
+                    j_best = j
+                    # Overlapping obstacles (gap 0) tie: the slowest is the lead.
+                    while j + 1 < n_obs and s_lo[j + 1] <= front and s_lo[j + 1] <= end:
+                        j += 1
+                        if s_hi[j] >= back and spd[j] < spd[j_best]:
+                            j_best = j
+                    gap = s_lo[j_best] - front
+                    if gap < 0.0:
+                        gap = 0.0
+                break
+        lead_v = 0.0
+        if j_best >= 0:
+            if spd[j_best] > 0.0:
+                if n == 0 and use_heading0:
+                    ego_hd = ego_heading0
+                else:
+                    k = np.searchsorted(path_s, p, side="right") - 1
+                    ego_hd = path_heading[k if k >= 0 else 0]
+                lead_v = spd[j_best] * math.cos(hdg[j_best] - ego_hd)
+            s_alpha = gap if gap > s0 else s0
+        else:
+            gap = path_length - p  # free road: the path end, l_rear = length / 2
+            s_alpha = gap - half_length if gap - half_length > s0 else s0
+        if n == 0:
+            first_gap, first_speed = gap, lead_v
+        s_star = s0 + v * headway + v * (v - lead_v) / ab2
+        dv = accel_max * (1.0 - (v / v_des) ** delta - (s_star / s_alpha) ** two)
+        dv = -decel_max if dv < -decel_max else (accel_max if dv > accel_max else dv)
+        p += v * dt
+        v += dv * dt
+        v = 0.0 if v < 0.0 else (cap if v > cap else v)
+        progress[n + 1] = p
+        speed[n + 1] = v
+    return first_gap, first_speed

@@ -1,0 +1,130 @@
+"""The IDM planner's compiled corridor geometry (``idm_kernel``) is bit for bit the numpy code it
+replaced (kept in ``tests/planners/reference/idm_v1.py``): at every step of closed-loop rollouts,
+the progress and every recorded obstacle field are compared with ``==`` (no tolerance)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dualad_cli.planners.idm import CorridorObstacles, IDMPlanner, project_ego_and_agents
+from dualad_cli.scenario.map_index import MapIndex
+from dualad_cli.scenario.synth import generate_scenario
+from dualad_cli.sim.engine import rollout
+from dualad_cli.sim.state import Mode
+from tests.planners.reference import idm_v1
+
+TYPES = ("starting_left_turn", "near_multiple_vehicles", "pedestrian_behind_parked_vehicle",
+         "stopping_with_lead", "changing_lane", "blocked_lane")
+
+
+def same(a: float, b: float) -> bool:
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
+class Checked(IDMPlanner):
+    """Runs the new and the reference corridor geometry on every observation, then plans."""
+
+    checked = 0
+
+    def plan(self, obs, speed_cap=math.inf):
+        p = self._params
+        center = obs.ego.center(p)
+        for keep in (False, True):
+            got, want = CorridorObstacles(), idm_v1.CorridorObstacles()
+            radius = self.cfg.occupancy_radius
+            g = project_ego_and_agents(self._projector, obs.agents, center, radius, p.width / 2,
+                                       got, keep)
+            w = idm_v1.project_ego_and_agents(self._projector, obs.agents, center, radius,
+                                              p.width / 2, want, keep)
+            assert same(g, w), obs.step
+            for f in ("s_lo", "s_hi", "speed", "heading", "corners", "world"):
+                assert getattr(got, f) == getattr(want, f), (obs.step, f)
+            assert got.reach == want.reach, obs.step
+            if want.frenet is not None:
+                assert np.array_equal(got.frenet[0], want.frenet[0]), obs.step
+                assert np.array_equal(got.frenet[1], want.frenet[1]), obs.step
+                assert np.array_equal(got.world_corners, want.world_corners), obs.step
+            self.checked += len(want.s_lo)
+        return super().plan(obs, speed_cap)
+
+
+@pytest.mark.parametrize("scenario_type", TYPES)
+def test_corridor_geometry_is_the_numpy_code_bit_for_bit(scenario_type):
+    sc = generate_scenario(scenario_type, seed=0, index=0)
+    mi = MapIndex(sc.map)
+    planner = Checked(sc, mi)
+    rollout(sc, planner, mode=Mode.NON_REACTIVE, map_index=mi)
+    assert planner.checked > 0  # obstacles met the corridor, so the comparison had content
+
+
+def test_corridor_geometry_on_the_busy_road():
+    from benchmarks.bench_planners import busy_road
+
+    sc = busy_road()
+    mi = MapIndex(sc.map)
+    planner = Checked(sc, mi)
+    rollout(sc, planner, mode=Mode.NON_REACTIVE, map_index=mi)
+    assert planner.checked > 0
+
+
+@pytest.mark.parametrize("interpolate", [False, True])
+def test_trajectory_on_path_is_the_numpy_code_bit_for_bit(interpolate):
+    from dualad_cli.geometry import Polyline
+    from dualad_cli.planners.idm import trajectory_on_path
+    from dualad_cli.scenario.model import VehicleParams
+
+    rng = np.random.default_rng(7)
+    params = VehicleParams()
+    for trial in range(40):
+        n = int(rng.integers(3, 60))
+        # Winding paths whose headings cross +-pi, uneven spacing, progress beyond both ends.
+        step = rng.uniform(0.2, 3.0, n)
+        turn = np.cumsum(rng.normal(0.0, 0.6, n)) + rng.uniform(-4, 4)
+        xy = np.cumsum(np.column_stack([step * np.cos(turn), step * np.sin(turn)]), axis=0)
+        path = Polyline.from_xy(xy)
+        progress = rng.uniform(-5.0, path.length + 5.0, 17).tolist()
+        progress[0] = 0.0
+        progress[1] = float(path.s[min(2, len(path.s) - 1)])  # exactly on a vertex
+        speed = rng.uniform(-0.1, 20.0, 17).tolist()
+        cap = float(rng.uniform(0.0, 25.0))
+        got = trajectory_on_path(path, 1.5, 0.5, progress, speed, cap, params, interpolate)
+        want = idm_v1.trajectory_on_path(path, 1.5, 0.5, progress, speed, cap, params, interpolate)
+        for f in ("t", "x", "y", "heading", "v"):
+            assert np.array_equal(getattr(got, f), getattr(want, f)), (trial, f)
+
+
+PROFILE_CASES = [("idm", "polygon"), ("idm", "corridor"), ("lattice-idm", None)]
+
+
+@pytest.mark.parametrize(("planner", "gap"), PROFILE_CASES)
+def test_idm_profile_is_the_python_loop_bit_for_bit(planner, gap, monkeypatch):
+    """Every ``idm_profile`` call of closed-loop rollouts (IDM with either gap, Lattice-IDM) gives
+    the progress, speeds, first gap and lead speed of the reference's plain-float loop."""
+    from benchmarks.bench_planners import busy_road
+    from dualad_cli.planners import idm, lattice_idm
+    from dualad_cli.planners.base import PlannerContext, build_planner
+
+    calls: list[int] = []
+    target = idm if planner == "idm" else lattice_idm
+    new = target.idm_profile
+
+    def checked(*args, **kwargs):
+        got = new(*args, **kwargs)
+        want = idm_v1.idm_profile(*args, **kwargs)
+        assert got.progress == want.progress and got.speed == want.speed, len(calls)
+        assert same(got.lead_gap, want.lead_gap) and got.lead_speed == want.lead_speed, len(calls)
+        calls.append(len(args[2].s_lo))
+        return got
+
+    monkeypatch.setattr(target, "idm_profile", checked)
+    spec = planner if gap is None else f"{planner}:gap={gap}"
+    for sc in (busy_road(), generate_scenario("stopping_with_lead", seed=0, index=0),
+               generate_scenario("starting_left_turn", seed=0, index=0)):
+        mi = MapIndex(sc.map)
+        rollout(sc, build_planner(spec, PlannerContext(sc, mi)), mode=Mode.NON_REACTIVE,
+                map_index=mi)
+    assert calls and max(calls) > 0  # calls with obstacles were compared
+
