@@ -296,11 +296,10 @@ class FrenetixPlanner:
         n = lon.size
         lon_ok = longitudinal_feasible(ds, dds, c)
         cand_l = np.flatnonzero(lon_ok[lon])
-        rows = lon[cand_l]
-        s_l, d_l = s[rows], d[lat[cand_l]]
+        rows, drows = lon[cand_l], lat[cand_l]
         # The path frame depends only on s: once per longitudinal profile.
-        xy = self._offset_xy(tuple(f[rows] for f in self._path_frame(s)), d_l)
-        speed, heading, ok_l = cartesian_feasible(xy, c, p.wheelbase)
+        px, py, speed, heading, ok_l = cartesian_feasible(self._path_frame(s), rows, d, drows, c,
+                                                          p.wheelbase)
         feasible = np.zeros(n, bool)
         feasible[cand_l[ok_l]] = True
         # Drivable area: the ego's box corners in the drivable raster every few steps (from the
@@ -313,8 +312,8 @@ class FrenetixPlanner:
         bad = np.ones((n, len(ks)), bool)
         n_off = n_wrong = 0.0
         if cand.size:
-            off_road, wrong_way = self._road.bad_steps(xy[ok_l][:, ks], speed[ok_l], heading[ok_l],
-                                                       s_l[ok_l], d_l[ok_l], ks)
+            off_road, wrong_way = self._road.bad_steps(np.flatnonzero(ok_l), px, py, speed, heading,
+                                                       s, rows, d, drows, ks)
             bad[cand] = off_road | wrong_way
             # Which check rejects the feasible samples (diagnostics in rollout.planner_info).
             n_off, n_wrong = float(off_road.any(1).sum()), float(wrong_way.any(1).sum())

@@ -17,6 +17,7 @@ import numpy as np
 import shapely
 
 from dualad_cli.geometry import Polyline
+from dualad_cli.planners.parts import frenetix_kernel as kernel
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
 
@@ -167,24 +168,26 @@ def longitudinal_feasible(ds: np.ndarray, dds: np.ndarray, cfg: "FrenetixConfig"
             & np.all(ds >= -1e-6, 1))
 
 
-def cartesian_feasible(xy: np.ndarray, cfg: "FrenetixConfig", wheelbase: float
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Speed (L, K-1) m/s, heading (L, K-1) rad of each step and feasibility (L,) of the
-    rear-axle poses ``xy`` (L, K, 2) every ``cfg.dt``: path curvature within the bicycle's
-    steering limit and yaw rate within the comfort bound, by finite differences of the poses
-    (exact enough at 0.1 s and robust to the path's own curvature)."""
-    c, dt = cfg, cfg.dt
-    step = np.diff(xy, axis=1)  # (L, K-1, 2)
-    speed = np.hypot(step[..., 0], step[..., 1]) / dt
-    heading = np.arctan2(step[..., 1], step[..., 0])
-    yaw_rate = np.remainder(np.diff(heading, axis=1) + math.pi, 2.0 * math.pi) - math.pi
-    yaw_rate /= dt
-    moving = (speed[:, 1:] > 0.5) & (speed[:, :-1] > 0.5)  # headings of standing steps are noise
-    kappa = np.where(moving, yaw_rate / np.maximum(speed[:, 1:], 1e-3), 0.0)
-    kappa_max = math.tan(c.max_steering) / wheelbase
-    ok = (np.all(np.abs(kappa) <= kappa_max, 1)
-          & np.all(~moving | (np.abs(yaw_rate) <= c.max_yaw_rate), 1))
-    return speed, heading, ok
+def cartesian_feasible(frame: tuple[np.ndarray, ...], rows: np.ndarray, d: np.ndarray,
+                       drows: np.ndarray, cfg: "FrenetixConfig", wheelbase: float):
+    """Rear-axle points, steps and feasibility of L samples every ``cfg.dt``: path curvature
+    within the bicycle's steering limit and yaw rate within the comfort bound, by finite
+    differences of the poses (exact enough at 0.1 s and robust to the path's own curvature).
+
+    ``frame`` (x, y, sin, cos of the path heading), each (R, K), at the longitudinal profiles'
+    s; sample l uses row ``rows[l]`` of it and row ``drows[l]`` of the lateral profiles ``d``
+    (D, K). Returns the points ``px``, ``py`` (L, K), the speed (L, K-1) m/s and heading
+    (L, K-1) rad of each step and the feasibility (L,). Compiled (``frenetix_kernel``)."""
+    num_l, num_k = rows.size, d.shape[1]
+    px, py = np.empty((num_l, num_k)), np.empty((num_l, num_k))
+    dx, dy, speed = np.empty((num_l, num_k - 1)), np.empty((num_l, num_k - 1)), np.empty((num_l, num_k - 1))
+    fx, fy, fsin, fcos = frame
+    kernel.sample_steps(fx, fy, fsin, fcos, rows, d, drows, cfg.dt, px, py, dx, dy, speed)
+    # numpy's vectorised arctan2 rounds differently from the C library's: it stays here.
+    heading = np.arctan2(dy, dx)
+    kappa_max = math.tan(cfg.max_steering) / wheelbase
+    ok = kernel.cartesian_ok(speed, heading, cfg.dt, kappa_max, cfg.max_yaw_rate)
+    return px, py, speed, heading, ok
 
 
 class RoadCheck:
@@ -201,6 +204,8 @@ class RoadCheck:
         self.direction = direction_extent(path, map_index, c.direction_step,
                                           max(abs(c.d_min), c.d_max) + c.direction_margin,
                                           c.max_direction_deviation, c.max_connector_deviation)
+        self._dir_lo = np.ascontiguousarray(self.direction[:, 0])
+        self._dir_hi = np.ascontiguousarray(self.direction[:, 1])
         self.curve_speed = curve_speed_profile(path, c)
         # The band every sampled box corner can reach: the largest offset plus the box's
         # farthest corner from the rear axle.
@@ -208,25 +213,24 @@ class RoadCheck:
         self.road = DrivableRaster(path, map_index.drivable_area,
                                    max(abs(c.d_min), c.d_max) + corner_reach + 1.0, c.drivable_cell)
 
-    def bad_steps(self, pts: np.ndarray, speed: np.ndarray, heading: np.ndarray, s: np.ndarray,
-                  d: np.ndarray, ks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Off-road and wrong-way flags (F, k) of F samples at the checked steps ``ks`` (k,).
+    def bad_steps(self, idx: np.ndarray, px: np.ndarray, py: np.ndarray, speed: np.ndarray,
+                  heading: np.ndarray, s: np.ndarray, rows: np.ndarray, d: np.ndarray,
+                  drows: np.ndarray, ks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Off-road and wrong-way flags (F, k) of the F samples ``idx`` at the checked steps
+        ``ks`` (k,).
 
-        ``pts`` (F, k, 2): the rear axles at those steps; ``speed``, ``heading`` (F, K-1) of the
-        steps (``cartesian_feasible``); ``s``, ``d`` (F, K) the Frenet profiles. Each checked
-        pose takes the heading of the step leading to it, the path's where standing; its box
-        corners must lie on drivable cells and its centre out of oncoming lanes."""
-        p, ps = self._params, self._path.s
-        ang = np.where(speed[:, ks - 1] > 0.5, heading[:, ks - 1],
-                       np.interp(s[:, ks], ps, self._unwrapped))
-        cos, sin = np.cos(ang)[..., None], np.sin(ang)[..., None]
+        ``px``, ``py`` (L, K): the rear axles, ``speed``, ``heading`` (L, K-1) of the steps
+        (``cartesian_feasible``); ``s`` (R, K), ``d`` (D, K) the Frenet profiles, sample l
+        using rows ``rows[l]`` and ``drows[l]``. Each checked pose takes the heading of the step
+        leading to it, the path's where standing; its box corners must lie on drivable cells
+        and its centre out of oncoming lanes. Compiled (``frenetix_kernel.road_flags``)."""
+        p, r = self._params, self.road
         lon_c = np.array([p.front_length, -p.rear_length, -p.rear_length, p.front_length])
         lat_c = np.array([p.width, p.width, -p.width, -p.width]) / 2.0
-        cx = pts[..., 0:1] + lon_c * cos - lat_c * sin
-        cy = pts[..., 1:2] + lon_c * sin + lat_c * cos
-        off_road = (~self.road.contains(cx, cy)).any(-1)  # (F, k)
-        sc = s[:, ks] + p.rear_axle_to_center
-        lo = np.interp(sc, ps, self.direction[:, 0])
-        hi = np.interp(sc, ps, self.direction[:, 1])
-        wrong_way = (d[:, ks] < lo - 1e-6) | (d[:, ks] > hi + 1e-6)
+        off_road = np.empty((idx.size, ks.size), bool)
+        wrong_way = np.empty((idx.size, ks.size), bool)
+        kernel.road_flags(idx, px, py, speed, heading, s, rows, d, drows, ks, self._path.s,
+                          self._unwrapped, lon_c, lat_c, float(r._origin[0]), float(r._origin[1]),
+                          float(r._cell), r._grid, self._dir_lo, self._dir_hi,
+                          float(p.rear_axle_to_center), off_road, wrong_way)
         return off_road, wrong_way
