@@ -1,5 +1,5 @@
 """The compiled Cartesian and road checks of the Frenetix-style sampler (``frenetix_kernel``) give
-bitwise the same points, speeds, headings and flags as the numpy code they replaced.
+bitwise the same points, speeds, headings, flags and risk factors as the numpy code they replaced.
 
 The numpy versions below are the replaced code, verbatim. Every planning call of closed-loop
 rollouts (a straight busy road, a turn, a high lateral acceleration, a lane change) runs both on
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from dualad_cli.planners.frenetix import FrenetixPlanner
-from dualad_cli.planners.parts import frenetix_kernel
+from dualad_cli.planners.parts.frenetix_cost import axis_gaps
 from dualad_cli.planners.parts.frenetix_feasibility import RoadCheck, cartesian_feasible
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.synth import generate_scenario
@@ -101,11 +101,25 @@ def test_compiled_checks_equal_the_numpy_ones(scenario_type):
     assert checked.failing > 0  # the jittered pass exercises the rejections
 
 
-def test_interp1_is_np_interp():
-    rng = np.random.default_rng(1)
-    xp = np.cumsum(rng.uniform(0.1, 2.0, 200))
-    fp = rng.normal(0.0, 5.0, 200)
-    x = np.concatenate([rng.uniform(xp[0] - 5.0, xp[-1] + 5.0, 5000), xp, [xp[0] - 1.0, xp[-1] + 1.0, np.nan]])
-    got = np.array([frenetix_kernel.interp1(v, xp, fp) for v in x])
-    np.testing.assert_array_equal(got, np.interp(x, xp, fp))
 
+def numpy_axis_gaps(x, lo, hi, ahead, behind, sigma):
+    gap = np.maximum(np.maximum(lo - (x + ahead)[..., None], (x - behind)[..., None] - hi), 0.0)
+    return gap <= 0.0, None if sigma is None else np.exp(-np.minimum((gap / sigma) ** 2, 50.0))
+
+
+@pytest.mark.parametrize("lead", [(), (7,), (5, 3)])
+def test_axis_gaps_equal_the_numpy_ones(lead):
+    rng = np.random.default_rng(len(lead))
+    k, m = 31, 9
+    x = rng.uniform(-20.0, 60.0, (*lead, k))
+    lo = rng.uniform(-25.0, 65.0, (k, m))
+    hi = lo + rng.uniform(0.0, 6.0, (k, m))
+    lo[:, 0], hi[:, 0] = np.inf, np.inf  # boxes outside the projector's band
+    lo[3, 1], hi[3, 1] = x.reshape(-1, k)[0, 3] + 4.049, x.reshape(-1, k)[0, 3] + 6.0  # touching
+    sigma = (1.0 + 0.5 * 0.1 * np.arange(k))[:, None]
+    over, risk = axis_gaps(x, lo, hi, 4.049, 1.127, sigma)
+    want_over, want_risk = numpy_axis_gaps(x, lo, hi, 4.049, 1.127, sigma)
+    assert np.array_equal(over, want_over) and np.array_equal(risk, want_risk)
+    assert over.any() and not over.all()
+    over, risk = axis_gaps(x, lo, hi, 1.0, 1.0, None)
+    assert risk is None and np.array_equal(over, numpy_axis_gaps(x, lo, hi, 1.0, 1.0, None)[0])

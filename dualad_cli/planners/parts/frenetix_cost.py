@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from dualad_cli.geometry import box_corners
+from dualad_cli.planners.parts import frenetix_kernel as kernel
 from dualad_cli.planners.parts.frenet_sampling import third_difference
 from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, VehicleParams
 from dualad_cli.sim.state import AgentsView
@@ -82,9 +83,19 @@ def axis_gaps(x, lo, hi, ahead: float, behind: float, sigma):
     ``x`` (..., K): the ego's reference coordinate, its rectangle [x - behind, x + ahead];
     ``lo``, ``hi`` (K, M): the agents' extents; ``sigma`` (K, 1): the risk spread. Returns
     (gap <= 0, exp(-(gap / sigma)^2)), the exponent clipped: far agents give a tiny constant
-    without slow denormal arithmetic; no risk (None) when ``sigma`` is None."""
-    gap = np.maximum(np.maximum(lo - (x + ahead)[..., None], (x - behind)[..., None] - hi), 0.0)
-    return gap <= 0.0, None if sigma is None else np.exp(-np.minimum((gap / sigma) ** 2, 50.0))
+    without slow denormal arithmetic; no risk (None) when ``sigma`` is None. Compiled
+    (``frenetix_kernel.axis_gap_terms``) but for the exponential."""
+    x = np.asarray(x, float)
+    flat = np.ascontiguousarray(x).reshape(-1, x.shape[-1])
+    shape = x.shape + lo.shape[-1:]
+    over = np.empty(shape, bool)
+    arg = np.empty(shape if sigma is not None else (0,) * len(shape))
+    flat3 = flat.shape + lo.shape[-1:]
+    kernel.axis_gap_terms(flat, np.ascontiguousarray(lo, float), np.ascontiguousarray(hi, float),
+                          float(ahead), float(behind),
+                          np.zeros(0) if sigma is None else np.ascontiguousarray(sigma[:, 0], float),
+                          over.reshape(flat3), arg.reshape(flat3 if sigma is not None else (0, 0, 0)))
+    return over, None if sigma is None else np.exp(arg)
 
 
 def _sigma_s(t: np.ndarray, c: "FrenetixConfig") -> np.ndarray:

@@ -204,8 +204,6 @@ class RoadCheck:
         self.direction = direction_extent(path, map_index, c.direction_step,
                                           max(abs(c.d_min), c.d_max) + c.direction_margin,
                                           c.max_direction_deviation, c.max_connector_deviation)
-        self._dir_lo = np.ascontiguousarray(self.direction[:, 0])
-        self._dir_hi = np.ascontiguousarray(self.direction[:, 1])
         self.curve_speed = curve_speed_profile(path, c)
         # The band every sampled box corner can reach: the largest offset plus the box's
         # farthest corner from the rear axle.
@@ -227,10 +225,16 @@ class RoadCheck:
         p, r = self._params, self.road
         lon_c = np.array([p.front_length, -p.rear_length, -p.rear_length, p.front_length])
         lat_c = np.array([p.width, p.width, -p.width, -p.width]) / 2.0
+        ps, s_k = self._path.s, s[:, ks]
+        # Per longitudinal profile: the path heading (standing poses) and the oncoming-free
+        # extent at the centre.
+        path_hd = np.interp(s_k, ps, self._unwrapped)
+        sc = s_k + p.rear_axle_to_center
+        lo = np.interp(sc, ps, self.direction[:, 0])
+        hi = np.interp(sc, ps, self.direction[:, 1])
         off_road = np.empty((idx.size, ks.size), bool)
         wrong_way = np.empty((idx.size, ks.size), bool)
-        kernel.road_flags(idx, px, py, speed, heading, s, rows, d, drows, ks, self._path.s,
-                          self._unwrapped, lon_c, lat_c, float(r._origin[0]), float(r._origin[1]),
-                          float(r._cell), r._grid, self._dir_lo, self._dir_hi,
-                          float(p.rear_axle_to_center), off_road, wrong_way)
+        kernel.road_flags(idx, px, py, speed, heading, rows, d, drows, ks, path_hd, lon_c, lat_c,
+                          float(r._origin[0]), float(r._origin[1]), float(r._cell), r._grid, lo, hi,
+                          off_road, wrong_way)
         return off_road, wrong_way

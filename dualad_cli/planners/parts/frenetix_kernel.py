@@ -7,9 +7,8 @@ temporaries cost more than the arithmetic. Here they are fused into loops that s
 its first failing step and run the road check only for samples that pass the Cartesian one.
 
 Exactness: the kernels do the same IEEE operations, in the same order, as the numpy code they
-replace (``np.interp``'s formula and edge cases, ``np.remainder`` as Python's float ``%``, floor and
-truncation, ``sin``/``cos``/``hypot`` of the C library, which numpy's loops also use here), so
-every flag and value is bitwise equal (``tests/planners/test_frenetix_kernel.py`` checks it with
+replace (``np.remainder`` as Python's float ``%``, floor and truncation, ``sin``/``cos``/``hypot``
+of the C library, which numpy's loops also use here), so every flag and value is bitwise equal (``tests/planners/test_frenetix_kernel.py`` checks it with
 ``==``). ``arctan2`` stays in numpy: its vectorised loop rounds differently from the C library's.
 
 Compiled once per machine (``cache=True``); ``nogil=True`` as the other kernels.
@@ -21,39 +20,6 @@ import math
 
 import numpy as np
 from numba import njit
-
-
-@njit(cache=True, nogil=True)
-def interp1(x, xp, fp):
-    """``np.interp(x, xp, fp)`` for one float ``x`` and strictly increasing ``xp`` (P,): the same
-    formula and edge cases (left / right values, exact knots, the NaN fallback)."""
-    n = xp.size
-    if x != x:
-        return x
-    if x < xp[0]:
-        return fp[0]
-    if x > xp[n - 1]:
-        return fp[n - 1]
-    if x == xp[n - 1]:
-        return fp[n - 1]
-    # Largest j with xp[j] <= x (xp[0] <= x < xp[n-1] here).
-    lo, hi = 0, n - 1
-    while hi - lo > 1:
-        mid = (lo + hi) >> 1
-        if xp[mid] <= x:
-            lo = mid
-        else:
-            hi = mid
-    j = lo
-    if xp[j] == x:
-        return fp[j]
-    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
-    r = slope * (x - xp[j]) + fp[j]
-    if r != r:
-        r = slope * (x - xp[j + 1]) + fp[j + 1]
-        if r != r and fp[j] == fp[j + 1]:
-            r = fp[j]
-    return r
 
 
 @njit(cache=True, nogil=True)
@@ -103,16 +69,17 @@ def cartesian_ok(speed, heading, dt, kappa_max, max_yaw_rate):
 
 
 @njit(cache=True, nogil=True)
-def road_flags(idx, px, py, speed, heading, s, rows, d, drows, ks, path_s, unwrapped, lon_c, lat_c,
-               origin_x, origin_y, cell, grid, dir_lo, dir_hi, rear_axle_to_center,
-               off_road, wrong_way):
+def road_flags(idx, px, py, speed, heading, rows, d, drows, ks, path_heading, lon_c, lat_c,
+               origin_x, origin_y, cell, grid, dir_lo, dir_hi, off_road, wrong_way):
     """Off-road and wrong-way flags (F, k) of the samples ``idx`` (F,) at the steps ``ks`` (k,),
     written in place (``RoadCheck.bad_steps``, which documents the check).
 
-    ``px``, ``py`` (L, K): rear axles; ``speed``, ``heading`` (L, K-1): the steps; ``s`` (R, K),
-    ``d`` (D, K): the Frenet profiles, sample l using rows ``rows[l]``, ``drows[l]``; ``lon_c``, ``lat_c`` (4,): the box corners about the rear axle;
-    ``grid`` (X, Y) the drivable raster with its ``origin`` and ``cell``; ``dir_lo``, ``dir_hi``
-    (P,): the oncoming-free lateral extent at the path vertices ``path_s``."""
+    ``px``, ``py`` (L, K): rear axles; ``speed``, ``heading`` (L, K-1): the steps; ``d`` (D, K):
+    the lateral profiles, sample l using row ``drows[l]``; ``lon_c``, ``lat_c`` (4,): the box
+    corners about the rear axle; ``grid`` (X, Y) the drivable raster with its ``origin`` and
+    ``cell``. What depends only on the longitudinal profile (row ``rows[l]``) comes per
+    profile and checked step, (R, k): the path heading at s (``path_heading``, for standing
+    poses) and the oncoming-free lateral extent ``dir_lo``, ``dir_hi`` at the centre."""
     nx, ny = grid.shape
     for f in range(idx.size):
         i = idx[f]
@@ -122,7 +89,7 @@ def road_flags(idx, px, py, speed, heading, s, rows, d, drows, ks, path_s, unwra
             if speed[i, k - 1] > 0.5:
                 ang = heading[i, k - 1]
             else:
-                ang = interp1(s[r, k], path_s, unwrapped)
+                ang = path_heading[r, j]
             cos, sin = math.cos(ang), math.sin(ang)
             bad = False
             for c in range(4):
@@ -136,7 +103,34 @@ def road_flags(idx, px, py, speed, heading, s, rows, d, drows, ks, path_s, unwra
                     bad = True
                     break
             off_road[f, j] = bad
-            sc = s[r, k] + rear_axle_to_center
-            lo = interp1(sc, path_s, dir_lo)
-            hi = interp1(sc, path_s, dir_hi)
-            wrong_way[f, j] = (d[q, k] < lo - 1e-6) or (d[q, k] > hi + 1e-6)
+            wrong_way[f, j] = (d[q, k] < dir_lo[r, j] - 1e-6) or (d[q, k] > dir_hi[r, j] + 1e-6)
+
+
+@njit(cache=True, nogil=True)
+def axis_gap_terms(x, lo, hi, ahead, behind, sigma, over, arg):
+    """Overlap flags and risk exponents along one Frenet axis, written in place
+    (``frenetix_cost.axis_gaps``, which documents them).
+
+    ``x`` (A, K): the ego's reference coordinate, its rectangle [x - behind, x + ahead]; ``lo``,
+    ``hi`` (K, M): the agents' extents; ``sigma`` (K,): the risk spread, or empty for no risk.
+    Out: ``over`` (A, K, M) gap <= 0 and ``arg`` (A, K, M) -min((gap / sigma)^2, 50), the
+    exponent of the risk factor (exp stays in numpy: its vectorised loop rounds differently
+    from the C library's), with gap = max(lo - (x + ahead), (x - behind) - hi, 0)."""
+    num_a, num_k = x.shape
+    num_m = lo.shape[1]
+    risk = sigma.size > 0
+    for a in range(num_a):
+        for k in range(num_k):
+            xa = x[a, k] + ahead
+            xb = x[a, k] - behind
+            for m in range(num_m):
+                u = lo[k, m] - xa
+                v = xb - hi[k, m]
+                g = u if u >= v else v
+                if not (g >= 0.0):
+                    g = 0.0
+                over[a, k, m] = g <= 0.0
+                if risk:
+                    q = g / sigma[k]
+                    q = q * q
+                    arg[a, k, m] = -(q if q <= 50.0 else 50.0)
