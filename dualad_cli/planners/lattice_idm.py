@@ -54,6 +54,7 @@ from scipy.interpolate import CubicSpline
 from dualad_cli.geometry import Polyline, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
 from dualad_cli.planners.parts.bezier import cubic_bezier, discrete_curvature
+from dualad_cli.planners.parts.lattice_kernel import project_point
 from dualad_cli.planners.idm import (
     CorridorObstacles,
     IDMPlannerConfig,
@@ -232,9 +233,10 @@ class LatticeIDMPlanner:
         """
         cfg = self.cfg
         cuts = []
+        x, y = float(ego_pose[0]), float(ego_pose[1])
         for ch in chains:
-            s, d, k = ch.line.project(ego_pose[None, :2])
-            cuts.append((float(s[0]), abs(float(d[0]))))
+            s, d, _ = project_point(ch.line.xy, ch.line.s, x, y)  # ch.line.project, compiled
+            cuts.append((float(s), abs(float(d))))
         remaining = np.array([ch.line.length - s for ch, (s, _) in zip(chains, cuts)])
         keep_len = min(cfg.min_path_length, float(remaining.max()))
         order = sorted((i for i in range(len(chains)) if remaining[i] >= keep_len - 1e-9),

@@ -7,7 +7,21 @@ along each pose's heading, so the connector leaves and arrives tangentially.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
+
+
+@lru_cache(maxsize=64)
+def _bernstein(num: int) -> tuple[np.ndarray, ...]:
+    """The cubic Bernstein weights (num, 1) each at num parameters evenly in [0, 1] (read-only;
+    the lattice asks for the same few counts at every step)."""
+    t = np.linspace(0.0, 1.0, num)[:, None]
+    u = 1.0 - t
+    b = (u ** 3, 3 * u * u * t, 3 * u * t * t, t ** 3)
+    for w in b:
+        w.flags.writeable = False
+    return b
 
 
 def cubic_bezier(start: np.ndarray, end: np.ndarray, num: int) -> np.ndarray:
@@ -23,9 +37,7 @@ def cubic_bezier(start: np.ndarray, end: np.ndarray, num: int) -> np.ndarray:
     p3 = end[..., :2]
     p1 = p0 + c * np.stack([np.cos(start[..., 2]), np.sin(start[..., 2])], -1)
     p2 = p3 - c * np.stack([np.cos(end[..., 2]), np.sin(end[..., 2])], -1)
-    t = np.linspace(0.0, 1.0, num)[:, None]
-    u = 1.0 - t
-    b = [u ** 3, 3 * u * u * t, 3 * u * t * t, t ** 3]
+    b = _bernstein(num)
     return (b[0] * p0[..., None, :] + b[1] * p1[..., None, :] + b[2] * p2[..., None, :]
             + b[3] * p3[..., None, :])
 

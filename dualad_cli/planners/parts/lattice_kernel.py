@@ -1,0 +1,44 @@
+"""Compiled kernel of the Lattice-IDM planner: the ego's Frenet coordinates on a lane chain.
+
+Every step projects the ego onto each of its start lanes' chains (polylines of ~500 segments
+at 0.25 m). ``Polyline.project`` does it with a dozen numpy calls over all segments, each a
+temporary; for one point a loop is a few microseconds.
+
+Exactness: the same IEEE operations in the same order as ``Polyline.project`` (the clamped
+segment parameter, the squared distance, the first smallest distance wins, s and the signed
+offset), so the result is bitwise equal (``tests/planners/test_lattice_kernel.py``).
+Compiled once per machine (``cache=True``); ``nogil=True`` as the other kernels.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def project_point(xy, s, px, py):
+    """Arc length (m), signed lateral offset (m, positive left) and nearest segment index of
+    the finite point (``px``, ``py``) on the polyline with vertices ``xy`` (P, 2) and vertex arc
+    lengths ``s`` (P,): ``Polyline.project`` for one point."""
+    best, best_k, best_t = math.inf, -1, 0.0
+    best_ex, best_ey, best_bx, best_by, best_len2 = 0.0, 0.0, 0.0, 0.0, 0.0
+    for k in range(xy.shape[0] - 1):
+        ax, ay = xy[k, 0], xy[k, 1]
+        bx, by = xy[k + 1, 0] - ax, xy[k + 1, 1] - ay
+        len2 = max(bx * bx + by * by, 1e-12)
+        dx, dy = px - ax, py - ay
+        t = (dx * bx + dy * by) / len2
+        t = min(max(t, 0.0), 1.0)
+        ex = dx - t * bx
+        ey = dy - t * by
+        dist2 = ex * ex + ey * ey
+        # np.argmin: the first smallest wins (finite points: no NaN distances).
+        if dist2 < best or best_k < 0:
+            best, best_k, best_t = dist2, k, t
+            best_ex, best_ey, best_bx, best_by, best_len2 = ex, ey, bx, by, len2
+    s_out = s[best_k] + best_t * math.sqrt(best_len2)
+    cross = best_bx * best_ey - best_by * best_ex
+    sign = 1.0 if cross > 0.0 else (-1.0 if cross < 0.0 else 0.0)  # np.sign
+    return s_out, sign * math.sqrt(best), best_k

@@ -1,0 +1,55 @@
+"""The compiled chain projection of Lattice-IDM (``lattice_kernel.project_point``) is bitwise
+``Polyline.project``, and the compiled Bezier weights leave ``cubic_bezier`` as it was."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dualad_cli.geometry import Polyline, resample_polyline
+from dualad_cli.planners.lattice_idm import LatticeIDMPlanner
+from dualad_cli.planners.parts.bezier import cubic_bezier
+from dualad_cli.planners.parts.lattice_kernel import project_point
+from dualad_cli.scenario.map_index import MapIndex
+from dualad_cli.scenario.synth import generate_scenario
+
+
+def lines():
+    """The lane chains of a few suite scenes, a random walk and a polyline with repeated points."""
+    out = []
+    for kind in ("starting_left_turn", "changing_lane", "high_lateral_acceleration"):
+        sc = generate_scenario(kind, seed=0, index=0)
+        planner = LatticeIDMPlanner(sc, MapIndex(sc.map))
+        out += [ch.line for chains in planner._chains.values() for ch in chains]
+    rng = np.random.default_rng(0)
+    out.append(Polyline.from_xy(np.cumsum(rng.normal(0.0, 1.0, (300, 2)), 0)))
+    xy = resample_polyline(np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]]), 0.25)
+    out.append(Polyline.from_xy(np.vstack([xy[:20], xy[19:20], xy[20:]])))
+    return out
+
+
+@pytest.mark.parametrize("line", lines())
+def test_project_point_is_polyline_project(line):
+    rng = np.random.default_rng(1)
+    pts = np.vstack([line.xy[rng.integers(0, len(line.xy), 300)] + rng.normal(0.0, 3.0, (300, 2)),
+                     line.xy, 0.5 * (line.xy[1:] + line.xy[:-1]), line.xy[[0, -1]] + 50.0])
+    s, d, k = line.project(pts)
+    got = np.array([project_point(line.xy, line.s, float(x), float(y)) for x, y in pts])
+    assert np.array_equal(got[:, 0], s) and np.array_equal(got[:, 1], d)
+    assert np.array_equal(got[:, 2].astype(int), k)
+
+
+def test_cubic_bezier_weights_are_cached_without_changing_the_points():
+    start = np.array([1.0, 2.0, 0.3])
+    end = np.array([[20.0, 5.0, 0.1], [15.0, -3.0, -0.2]])
+    num = 21
+    t = np.linspace(0.0, 1.0, num)[:, None]
+    u = 1.0 - t
+    b = [u ** 3, 3 * u * u * t, 3 * u * t * t, t ** 3]
+    chord = np.hypot(end[:, 0] - start[0], end[:, 1] - start[1])[:, None] / 3.0
+    p1 = start[:2] + chord * np.stack([np.cos(start[2]), np.sin(start[2])], -1)
+    p2 = end[:, :2] - chord * np.stack([np.cos(end[:, 2]), np.sin(end[:, 2])], -1)
+    want = (b[0] * start[None, None, :2] + b[1] * p1[:, None, :] + b[2] * p2[:, None, :]
+            + b[3] * end[:, None, :2])
+    for _ in range(2):
+        assert np.array_equal(cubic_bezier(start, end, num), want)
