@@ -53,8 +53,9 @@ Implemented in numpy rather than with the ``frenetix`` package (LGPL-3.0, a comp
 with bundled OpenMP and Fortran runtimes): the package is only the trajectory handler (sampling,
 feasibility and cost functions); the planner around it (reference path, predictions, collision
 and road checks) is the CommonRoad-based Frenetix-Motion-Planner, which we would have to
-re-create on our scenes either way. The vectorised numpy version meets the ~8 ms anchor for 800
-trajectories without a compiled dependency.
+re-create on our scenes either way. numpy, with the per-sample Cartesian and road checks and the
+gap terms in numba kernels (``frenetix_kernel``, bitwise equal to the numpy code they replaced),
+meets the ~8 ms anchor for 800 trajectories.
 """
 
 from __future__ import annotations
