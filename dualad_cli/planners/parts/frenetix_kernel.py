@@ -1,0 +1,136 @@
+"""Compiled kernels of the Frenetix-style sampler's Cartesian and road checks, used by
+``frenetix_feasibility`` and ``planners.frenetix``.
+
+The checks are a chain of elementwise steps over L samples x K time steps (~400 x 31 per call):
+as numpy operations each step is a full (L, K) temporary, and on this kind of machine the ~25
+temporaries cost more than the arithmetic. Here they are fused into loops that stop a sample at
+its first failing step and run the road check only for samples that pass the Cartesian one.
+
+Exactness: the kernels do the same IEEE operations, in the same order, as the numpy code they
+replace (``np.remainder`` as Python's float ``%``, floor and truncation, ``sin``/``cos``/``hypot``
+of the C library, which numpy's loops also use here), so every flag and value is bitwise equal (``tests/planners/test_frenetix_kernel.py`` checks it with
+``==``). ``arctan2`` stays in numpy: its vectorised loop rounds differently from the C library's.
+
+Compiled once per machine (``cache=True``); ``nogil=True`` as the other kernels.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def sample_steps(fx, fy, fsin, fcos, rows, d, drows, dt, px, py, dx, dy, speed):
+    """Rear-axle points and steps of L samples, written in place.
+
+    ``fx``, ``fy``, ``fsin``, ``fcos`` (R, K): the path frame (``FrenetixPlanner._path_frame``)
+    at each longitudinal profile's s; sample l uses row ``rows[l]`` of them and row
+    ``drows[l]`` of the lateral profiles ``d`` (D, K).
+    Out: ``px``, ``py`` (L, K) = x - d sin, y + d cos; ``dx``, ``dy`` (L, K-1) their steps;
+    ``speed`` (L, K-1) = hypot(dx, dy) / dt (m/s)."""
+    num_l, num_k = px.shape
+    for i in range(num_l):
+        r, q = rows[i], drows[i]
+        for k in range(num_k):
+            px[i, k] = fx[r, k] - d[q, k] * fsin[r, k]
+            py[i, k] = fy[r, k] + d[q, k] * fcos[r, k]
+        for k in range(num_k - 1):
+            ax = px[i, k + 1] - px[i, k]
+            ay = py[i, k + 1] - py[i, k]
+            dx[i, k] = ax
+            dy[i, k] = ay
+            speed[i, k] = math.hypot(ax, ay) / dt
+
+
+@njit(cache=True, nogil=True)
+def cartesian_ok(speed, heading, dt, kappa_max, max_yaw_rate):
+    """Feasibility (L,) of the samples' steps: ``speed``, ``heading`` (L, K-1) from
+    ``sample_steps`` and ``np.arctan2``. Between two moving steps (both > 0.5 m/s: headings of
+    standing steps are noise) the yaw rate wrap(heading change) / dt must stay within
+    ``max_yaw_rate`` and the curvature yaw rate / speed within ``kappa_max``."""
+    num_l, num_s = speed.shape
+    ok = np.ones(num_l, np.bool_)
+    two_pi = 2.0 * math.pi
+    for i in range(num_l):
+        for k in range(num_s - 1):
+            if not (speed[i, k + 1] > 0.5 and speed[i, k] > 0.5):
+                continue
+            # Python's float % is numpy's remainder (fmod, then the sign fix).
+            yaw = (heading[i, k + 1] - heading[i, k] + math.pi) % two_pi - math.pi
+            yaw = yaw / dt
+            kappa = yaw / max(speed[i, k + 1], 1e-3)
+            if not (abs(kappa) <= kappa_max) or not (abs(yaw) <= max_yaw_rate):
+                ok[i] = False
+                break
+    return ok
+
+
+@njit(cache=True, nogil=True)
+def road_flags(idx, px, py, speed, heading, rows, d, drows, ks, path_heading, lon_c, lat_c,
+               origin_x, origin_y, cell, grid, dir_lo, dir_hi, off_road, wrong_way):
+    """Off-road and wrong-way flags (F, k) of the samples ``idx`` (F,) at the steps ``ks`` (k,),
+    written in place (``RoadCheck.bad_steps``, which documents the check).
+
+    ``px``, ``py`` (L, K): rear axles; ``speed``, ``heading`` (L, K-1): the steps; ``d`` (D, K):
+    the lateral profiles, sample l using row ``drows[l]``; ``lon_c``, ``lat_c`` (4,): the box
+    corners about the rear axle; ``grid`` (X, Y) the drivable raster with its ``origin`` and
+    ``cell``. What depends only on the longitudinal profile (row ``rows[l]``) comes per
+    profile and checked step, (R, k): the path heading at s (``path_heading``, for standing
+    poses) and the oncoming-free lateral extent ``dir_lo``, ``dir_hi`` at the centre."""
+    nx, ny = grid.shape
+    for f in range(idx.size):
+        i = idx[f]
+        r, q = rows[i], drows[i]
+        for j in range(ks.size):
+            k = ks[j]
+            if speed[i, k - 1] > 0.5:
+                ang = heading[i, k - 1]
+            else:
+                ang = path_heading[r, j]
+            cos, sin = math.cos(ang), math.sin(ang)
+            bad = False
+            for c in range(4):
+                cx = px[i, k] + lon_c[c] * cos - lat_c[c] * sin
+                cy = py[i, k] + lon_c[c] * sin + lat_c[c] * cos
+                # Floor as a float first: a NaN or huge value is simply outside.
+                gx = np.floor((cx - origin_x) / cell)
+                gy = np.floor((cy - origin_y) / cell)
+                if not (gx >= 0.0 and gy >= 0.0 and gx < nx and gy < ny) \
+                        or not grid[np.int64(gx), np.int64(gy)]:
+                    bad = True
+                    break
+            off_road[f, j] = bad
+            wrong_way[f, j] = (d[q, k] < dir_lo[r, j] - 1e-6) or (d[q, k] > dir_hi[r, j] + 1e-6)
+
+
+@njit(cache=True, nogil=True)
+def axis_gap_terms(x, lo, hi, ahead, behind, sigma, over, arg):
+    """Overlap flags and risk exponents along one Frenet axis, written in place
+    (``frenetix_cost.axis_gaps``, which documents them).
+
+    ``x`` (A, K): the ego's reference coordinate, its rectangle [x - behind, x + ahead]; ``lo``,
+    ``hi`` (K, M): the agents' extents; ``sigma`` (K,): the risk spread, or empty for no risk.
+    Out: ``over`` (A, K, M) gap <= 0 and ``arg`` (A, K, M) -min((gap / sigma)^2, 50), the
+    exponent of the risk factor (exp stays in numpy: its vectorised loop rounds differently
+    from the C library's), with gap = max(lo - (x + ahead), (x - behind) - hi, 0)."""
+    num_a, num_k = x.shape
+    num_m = lo.shape[1]
+    risk = sigma.size > 0
+    for a in range(num_a):
+        for k in range(num_k):
+            xa = x[a, k] + ahead
+            xb = x[a, k] - behind
+            for m in range(num_m):
+                u = lo[k, m] - xa
+                v = xb - hi[k, m]
+                g = u if u >= v else v
+                if not (g >= 0.0):
+                    g = 0.0
+                over[a, k, m] = g <= 0.0
+                if risk:
+                    q = g / sigma[k]
+                    q = q * q
+                    arg[a, k, m] = -(q if q <= 50.0 else 50.0)
