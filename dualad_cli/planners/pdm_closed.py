@@ -45,6 +45,13 @@ from dualad_cli.planners.parts.pdm_scorer import (
     ProposalStates,
     boxes_intersect,
 )
+from dualad_cli.planners.parts.pdm_kernels import (
+    lead_candidates,
+    lead_update,
+    poses_along,
+    quad_distance_table,
+)
+from dualad_cli.planners.parts.pdm_lqr_kernel import lqr_step
 from dualad_cli.planners.parts.route import PathProjector, chain_path, extend_chain, starting_lane
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, Scenario, VehicleParams
@@ -228,13 +235,6 @@ def simulate_proposals(ego: EgoState, poses: np.ndarray, dt: float, params: Vehi
     fits = [velocity_curvature_profiles(poses[i], cfg) for i in range(num_p)]
     velocity = np.stack([f[0] for f in fits])  # (P, m) m/s
     curvature = np.stack([f[1] for f in fits])  # (P, m) 1/m
-    k_idx = np.arange(n)
-    big_b = n * dt
-    q0, q1, q2 = cfg.q_lateral
-    # Lateral system input terms that do not depend on the state: b2 = n dt, and the exclusive
-    # sums over the horizon of the composed products (see LQRController.commands).
-    kdt = k_idx * dt
-
     x = np.full(num_p, ego.x)
     y = np.full(num_p, ego.y)
     h = np.full(num_p, ego.heading)
@@ -243,45 +243,15 @@ def simulate_proposals(ego: EgoState, poses: np.ndarray, dt: float, params: Vehi
     delta = np.full(num_p, ego.steering)
     out = np.empty((5, num_p, num_k))
     out[:, :, 0] = x, y, h, v, a
+    # The compiled step (pdm_lqr_kernel: the LQR's horizon sums and the bicycle, the same float
+    # operations as the array code); tan comes from numpy, whose rounding the kernel cannot match.
+    sin_h, cos_h = np.sin(poses[..., 2]), np.cos(poses[..., 2])
+    q0, q1, q2 = cfg.q_lateral
     for i in range(m):
-        rx, ry, rh = poses[:, i, 0], poses[:, i, 1], poses[:, i, 2]
-        ex, ey = x - rx, y - ry
-        e_lat = -ex * np.sin(rh) + ey * np.cos(rh)
-        e_hd = wrap_angle(h - rh)
-        v_ref = velocity[:, min(i + n, m - 1)]
-        accel = -(big_b * cfg.q_longitudinal * (v - v_ref)) / (
-            big_b * cfg.q_longitudinal * big_b + cfg.r_longitudinal)
-        kappa = curvature[:, np.minimum(i + k_idx, m - 1)]  # (P, n)
-        vk = v[:, None] + kdt[None] * accel[:, None]
-        p, q = vk * dt, vk * dt / wb
-        q_excl = np.cumsum(q, 1) - q
-        a01, a12 = p.sum(1), q.sum(1)
-        a02 = (p * q_excl).sum(1)
-        b1_excl = np.cumsum(q * kdt, 1) - q * kdt  # b1 before step k: sum_{j<k} q_j j dt
-        b0 = (p * b1_excl).sum(1)
-        b1 = (q * kdt).sum(1)
-        b2 = n * dt
-        gk = -vk * kappa * dt
-        g1_excl = np.cumsum(gk, 1) - gk
-        g0, g1 = (p * g1_excl).sum(1), gk.sum(1)
-        e0 = e_lat + a01 * e_hd + a02 * delta + g0
-        e1 = wrap_angle(e_hd + a12 * delta + g1)
-        e2 = wrap_angle(delta)
-        steer_rate = -(b0 * q0 * e0 + b1 * q1 * e1 + b2 * q2 * e2) / (
-            b0 * q0 * b0 + b1 * q1 * b1 + b2 * q2 * b2 + cfg.r_lateral)
-        stopping = (v_ref <= cfg.stopping_velocity) & (v <= cfg.stopping_velocity)
-        accel = np.where(stopping, -cfg.stopping_proportional_gain * (v - v_ref), accel)
-        steer_rate = np.where(stopping, 0.0, steer_rate)
-        # Kinematic bicycle (spec C.3): lags, then Euler from the current pose, speed, steering.
-        a = a + dt / (dt + cfg.accel_time_constant) * (accel - a)
-        d_ideal = delta + dt * steer_rate
-        d_lag = delta + dt / (dt + cfg.steering_angle_time_constant) * (d_ideal - delta)
-        rate = (d_lag - delta) / dt
-        x, y = x + v * np.cos(h) * dt, y + v * np.sin(h) * dt
-        h = wrap_angle(h + v * np.tan(delta) / wb * dt)
-        v = v + a * dt
-        delta = np.clip(delta + rate * dt, -cfg.max_steering_angle, cfg.max_steering_angle)
-        out[:, :, i + 1] = x, y, h, v, a
+        lqr_step(i, n, dt, wb, cfg.q_longitudinal, cfg.r_longitudinal, q0, q1, q2, cfg.r_lateral,
+                 cfg.stopping_velocity, cfg.stopping_proportional_gain, cfg.accel_time_constant,
+                 cfg.steering_angle_time_constant, cfg.max_steering_angle, poses, sin_h, cos_h,
+                 velocity, curvature, np.tan(delta), x, y, h, v, a, delta, out)
     return ProposalStates(x=out[0], y=out[1], heading=out[2], v=out[3], ax=out[4], dt=dt)
 
 
@@ -330,29 +300,13 @@ def constant_velocity_forecast(agents: AgentsView, rows: np.ndarray, times: np.n
 
 
 # ------------------------------------------------------------------------------ lead geometry
-def _point_segment_d2(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Squared distance from points p to segments a-b, all (..., 2) broadcast. Shape (...)."""
-    e = b - a
-    l2 = (e * e).sum(-1)
-    t = np.clip(((p - a) * e).sum(-1) / np.where(l2 > 0.0, l2, 1.0), 0.0, 1.0)
-    r = a + t[..., None] * e - p
-    return (r * r).sum(-1)
-
-
 def quad_distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Polygon distance (m, shapely's ``distance``) between every convex quadrilateral of ``a``
     (P, 4, 2) and every one of ``b`` (M, 4, 2): 0 where they meet, else the nearest vertex-edge
-    pair either way. Shape (P, M)."""
-    num_p, num_m = a.shape[0], b.shape[0]
-    if num_p == 0 or num_m == 0:
-        return np.zeros((num_p, num_m))
-    a_nx, b_nx = np.roll(a, -1, 1), np.roll(b, -1, 1)
-    # Vertices of a (P, 1, 4, 1) against edges of b (1, M, 1, 4), and the other way round.
-    d_ab = _point_segment_d2(a[:, None, :, None], b[None, :, None], b_nx[None, :, None])
-    d_ba = _point_segment_d2(b[None, :, :, None], a[:, None, None], a_nx[:, None, None])
-    dist = np.sqrt(np.minimum(d_ab.min((2, 3)), d_ba.min((2, 3))))
-    hit = boxes_intersect(np.repeat(a, num_m, 0), np.tile(b, (num_p, 1, 1))).reshape(num_p, num_m)
-    return np.where(hit, 0.0, dist)
+    pair either way. Shape (P, M). (The compiled ``pdm_kernels.quad_distance``.)"""
+    out = np.zeros((a.shape[0], b.shape[0]))
+    quad_distance_table(np.asarray(a, dtype=float), np.asarray(b, dtype=float), out)
+    return out
 
 
 def corridor_polygon(path: Polyline, start: float, end: float, half_width: float) -> shapely.Geometry:
@@ -461,6 +415,11 @@ class PDMClosedPlanner:
             shapely.prepare(line)
         self._paths = _Paths(paths, projectors, [np.unwrap(pa.heading) for pa in paths],
                              lines=lines, s_map=s_map)
+        # The paths packed flat for the compiled kernels: vertex offsets (J+1,), arc lengths,
+        # vertices, unwrapped headings, lengths (pdm_kernels' layout).
+        off = np.cumsum([0] + [len(pa.s) for pa in paths])
+        self._packed = (off, np.concatenate([pa.s for pa in paths]), np.vstack([pa.xy for pa in paths]),
+                        np.concatenate(self._paths.unwrapped), np.array([pa.length for pa in paths]))
         for pa in paths:
             self._paths.red.append(connector_intervals(route, mi, rb_ids, pa, p.width / 2.0))
         route_lanes = set(mi.route_lanes(rb_ids)) | set(chain)
@@ -619,19 +578,12 @@ class PDMClosedPlanner:
         s_lo = np.full((len(paths.paths), f_num, m), np.inf)
         s_hi = np.full_like(s_lo, -np.inf)
         s_c = np.full_like(s_lo, -np.inf)
-        if m:
-            corners = fc.corners.reshape(-1, 2)
+        # tuplan's lead search finds its own candidates (``_unroll_tuplan``).
+        if m and self.options.lead != "tuplan":
             centers = fc.center.reshape(-1, 2)
             for j in range(len(paths.paths)):
-                s, d, _ = paths.projectors[j].project(np.vstack([corners, centers]))
-                s = self._path_s(j, s)
-                sc_ = s[corners.shape[0]:]
-                s, d = s[:corners.shape[0]].reshape(-1, 4), d[:corners.shape[0]].reshape(-1, 4)
-                lo, hi = strip_extent(np.nan_to_num(s, nan=0.0), np.nan_to_num(d, posinf=1e9), hw)
-                # Boxes wholly on one side of the strip miss it (strip_extent alone would keep
-                # a box whose edge runs parallel to the strip outside it).
-                bad = ~np.isfinite(d).all(1) | (d.max(1) < -hw) | (d.min(1) > hw)
-                lo[bad], hi[bad] = np.inf, -np.inf
+                lo, hi = self._strip_extents(j, fc.corners.reshape(-1, 4, 2), hw)
+                sc_ = self._path_s(j, paths.projectors[j].project(centers)[0])
                 s_lo[j], s_hi[j], s_c[j] = lo.reshape(f_num, m), hi.reshape(f_num, m), sc_.reshape(f_num, m)
         speed = np.concatenate([fc.speed, np.zeros(len(red))])
         heading = np.concatenate([fc.heading, np.zeros(len(red))])
@@ -653,8 +605,7 @@ class PDMClosedPlanner:
             s_hi = np.concatenate([s_hi, hi_r], 2)
             s_c = np.concatenate([s_c, c_r], 2)
         if self.options.lead == "tuplan":
-            return self._unroll_tuplan(ego, fc, red, targets, cap, p0, s_lo[:, :, :m], s_hi[:, :, :m],
-                                       s_c[:, :, :m].copy())
+            return self._unroll_tuplan(ego, fc, red, targets, cap, p0)
         in_corridor = ((s_hi >= (p0 - hw)[:, None, None]) & (s_lo <= (corridor_end + hw)[:, None, None]))
         s_lo = np.where(in_corridor, s_lo, np.inf)
 
@@ -697,8 +648,7 @@ class PDMClosedPlanner:
         return prog, vel
 
     def _unroll_tuplan(self, ego: EgoState, fc: Forecast, red: tuple[str, ...], targets: np.ndarray,
-                       cap: float, p0: np.ndarray, s_lo: np.ndarray, s_hi: np.ndarray,
-                       s_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                       cap: float, p0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Batch IDM with tuplan's lead search (pdm_generator ``_update_leading_agents``).
 
         Every second step, per path: the objects of the current forecast map whose box meets
@@ -709,8 +659,7 @@ class PDMClosedPlanner:
         was). Without a candidate the lead is the path end with rear length l/2. As in tuplan,
         within the 4 s proposal horizon the lead's speed and rear length carry over from the
         previous proposal of the same path where they are not set; beyond it (the chosen
-        proposal alone) they start from zero. ``s_lo``/``s_hi``/``s_c`` (J, F, M): the boxes'
-        Frenet extents and centre progress per path, for the corridor prefilter."""
+        proposal alone) they start from zero."""
         c, p = self.cfg, self._params
         paths = self._paths
         num_j = len(paths.paths)
@@ -724,18 +673,28 @@ class PDMClosedPlanner:
         # Objects meeting each path's corridor per map (J, F, M): a Frenet prefilter (a margin of
         # one box diagonal plus 1 m beyond the corridor's ends) and shapely's exact test on the rest.
         meet = np.zeros((num_j, f_num, m), bool)
+        s_c = np.full((num_j, f_num, m), -np.inf)  # centre progress, where meeting
         if m:
             diag = np.hypot(np.ptp(fc.corners[..., 0], -1), np.ptp(fc.corners[..., 1], -1))  # (F, M)
+            lo_xy, hi_xy = fc.corners.min(2), fc.corners.max(2)  # (F, M, 2) bounding boxes
             for j in range(num_j):
-                near = (np.isfinite(s_lo[j]) & (s_hi[j] >= p0[j] - hw - diag - 1.0)
-                        & (s_lo[j] <= end[j] + hw + diag + 1.0))
+                # A box whose bounding box misses the corridor's cannot meet it: only the others
+                # are projected for the prefilter (the same per-box test as on all of them).
+                b = shapely.bounds(corridors[j])
+                cand = ((hi_xy[..., 0] >= b[0]) & (lo_xy[..., 0] <= b[2])
+                        & (hi_xy[..., 1] >= b[1]) & (lo_xy[..., 1] <= b[3]))
+                lo, hi = self._strip_extents(j, fc.corners[cand], hw)
+                near = np.zeros((f_num, m), bool)
+                near[cand] = (np.isfinite(lo) & (hi >= p0[j] - hw - diag[cand] - 1.0)
+                              & (lo <= end[j] + hw + diag[cand] + 1.0))
                 if near.any():
                     polys = shapely.polygons(fc.corners[near])
                     shapely.prepare(corridors[j])
                     meet[j][near] = shapely.intersects(corridors[j], polys)
-                if self.options.path == "tuplan" and meet[j].any():
+                if meet[j].any():
                     # The centre's progress decides "ahead": tuplan projects it on the path exactly.
-                    s_c[j][meet[j]] = self._exact_s(j, fc.center[meet[j]])
+                    s_c[j][meet[j]] = (self._exact_s(j, fc.center[meet[j]]) if self.options.path == "tuplan"
+                                       else self._path_s(j, paths.projectors[j].project(fc.center[meet[j]])[0]))
         # Red route connectors (static polygons): meeting the corridor, centroid progress.
         # tuplan keeps the red connectors among the route roadblocks' lanes (``route_lane_dict``).
         red_ids = [cid for cid in red if cid not in self._collided_red and cid in self._map.index_of
@@ -759,54 +718,26 @@ class PDMClosedPlanner:
         lead_p, lead_v, lead_rear = np.zeros(num_p), np.zeros(num_p), np.zeros(num_p)
         v_des = np.maximum(targets, 1e-6)
         ab2 = 2.0 * math.sqrt(c.accel_max * c.decel_max)
-        rows = np.arange(num_p)
         n_frac = len(c.speed_limit_fractions)
-        rac = p.rear_axle_to_center
+        path_end = lengths[pj]
+        # Per update step, the compiled lead search (pdm_kernels) writes the proposals' poses,
+        # ego boxes and gaps to the objects ahead; the red connectors' polygons stay with
+        # shapely's exact distance, asked only when one is ahead.
+        pose = np.zeros((num_p, 3))
+        ego_box = np.zeros((num_p, 4, 2))
+        gap = np.empty((num_p, m + len(red_ids)))
+        red_ahead = np.zeros((num_p, len(red_ids)), bool)
         for k in range(1, steps + 1):
             if k % c.leading_agent_update_rate == 0:
                 f = min(k // c.forecast_resolution, f_num - 1)
-                ahead = meet[pj, f] & (s_c[pj, f] > pos[:, None]) if m else np.zeros((num_p, 0), bool)
-                red_ahead = red_meet[pj] & (red_s[pj] > pos[:, None])
-                gap = np.full((num_p, m + len(red_ids)), np.inf)
-                pose = np.zeros((num_p, 3))
-                if ahead.any() or red_ahead.any():
-                    pose = self._poses_at(pos)  # (P, 3) the proposals' previous poses
-                    ego_box = box_corners(pose[:, 0] + rac * np.cos(pose[:, 2]),
-                                          pose[:, 1] + rac * np.sin(pose[:, 2]), pose[:, 2],
-                                          p.length, p.width)
-                    cols = np.flatnonzero(ahead.any(0))
-                    if cols.size:
-                        # Proposals of one path at the same progress share their ego box (all of
-                        # them at first): distances once per distinct (path, progress).
-                        _, first, inv = np.unique(np.stack([pj, pos]), axis=1, return_index=True,
-                                                  return_inverse=True)
-                        dist = quad_distances(ego_box[first], fc.corners[f, cols])[inv.ravel()]
-                        gap[:, cols] = np.where(ahead[:, cols], dist, np.inf)
-                    if red_ahead.any():
-                        ego_polys = shapely.polygons(ego_box)
-                        gap[:, m:] = np.where(red_ahead, shapely.distance(ego_polys[:, None], red_polys[None]),
-                                              np.inf)
-                j = np.argmin(gap, 1) if gap.shape[1] else np.zeros(num_p, int)
-                g = gap[rows, j] if gap.shape[1] else np.full(num_p, np.inf)
-                has = np.isfinite(g)
-                is_obj = has & (j < m)
-                new_v = np.where(is_obj, fc.speed[np.minimum(j, max(m - 1, 0))] * np.cos(
-                    fc.heading[np.minimum(j, max(m - 1, 0))] - pose[:, 2]) if m else 0.0, np.nan)
-                new_rear = np.where(has, np.nan, p.length / 2.0)
-                lead_p = np.where(has, pos + np.where(has, g, 0.0), lengths[pj])
-                if k <= k_prop:
-                    # tuplan's one lead array per path and step: unset fields keep the value the
-                    # previous proposal of the same path left (lateral-major order, zeros first).
-                    nv, nr = new_v.reshape(-1, n_frac), new_rear.reshape(-1, n_frac)
-                    lv, lr = np.zeros(nv.shape), np.zeros(nr.shape)
-                    cur_v, cur_r = np.zeros(nv.shape[0]), np.zeros(nr.shape[0])
-                    for i in range(n_frac):
-                        cur_v = np.where(np.isnan(nv[:, i]), cur_v, nv[:, i])
-                        cur_r = np.where(np.isnan(nr[:, i]), cur_r, nr[:, i])
-                        lv[:, i], lr[:, i] = cur_v, cur_r
-                    lead_v, lead_rear = lv.ravel(), lr.ravel()
-                else:
-                    lead_v, lead_rear = np.nan_to_num(new_v), np.nan_to_num(new_rear)
+                if lead_candidates(pos, pj, meet[:, f], s_c[:, f], fc.corners[f], red_meet, red_s,
+                                   *self._packed, p.rear_axle_to_center, p.length, p.width, pose,
+                                   ego_box, gap, red_ahead) and red_ahead.any():
+                    ego_polys = shapely.polygons(ego_box)
+                    gap[:, m:] = np.where(red_ahead, shapely.distance(ego_polys[:, None], red_polys[None]),
+                                          np.inf)
+                lead_update(gap, pos, pose[:, 2], fc.speed, fc.heading, m, path_end, p.length / 2.0,
+                            n_frac, k <= k_prop, lead_p, lead_v, lead_rear)
             s_star = c.min_gap + v * c.headway + v * (v - lead_v) / ab2
             s_alpha = np.maximum(lead_p - pos - lead_rear, c.min_gap)
             ratio = np.minimum(v / v_des, 10.0)
@@ -819,10 +750,6 @@ class PDMClosedPlanner:
             prog[:, k], vel[:, k] = pos, v
         return prog, vel
 
-    def _poses_at(self, progress: np.ndarray) -> np.ndarray:
-        """Rear-axle poses (P, 3) at each proposal's progress (P,) on its path."""
-        return self._poses_along(progress[:, None])[:, 0]
-
     def _project(self, j: int, pts: np.ndarray) -> np.ndarray:
         s, _, _ = self._paths.projectors[j].project(pts)
         s = self._path_s(j, s)
@@ -831,13 +758,23 @@ class PDMClosedPlanner:
             s[far] = self._paths.paths[j].project(pts[far])[0]
         return s
 
+    def _strip_extents(self, j: int, corners: np.ndarray, hw: float) -> tuple[np.ndarray, np.ndarray]:
+        """Arc-length extent (K,), (K,) on path ``j`` of the boxes' (K, 4, 2) parts inside the
+        strip |d| <= hw (``strip_extent`` of the raster projections); +inf / -inf for a box
+        off the projector's band or wholly on one side of the strip."""
+        s, d, _ = self._paths.projectors[j].project(corners.reshape(-1, 2))
+        s, d = self._path_s(j, s).reshape(-1, 4), d.reshape(-1, 4)
+        lo, hi = strip_extent(np.nan_to_num(s, nan=0.0), np.nan_to_num(d, posinf=1e9), hw)
+        # Boxes wholly on one side of the strip miss it (strip_extent alone would keep a box
+        # whose edge runs parallel to the strip outside it).
+        bad = ~np.isfinite(d).all(1) | (d.max(1) < -hw) | (d.min(1) > hw)
+        lo[bad], hi[bad] = np.inf, -np.inf
+        return lo, hi
+
     def _poses_along(self, progress: np.ndarray) -> np.ndarray:
         """Rear-axle poses (P, K+1, 3) at each proposal's progress on its path."""
         out = np.empty(progress.shape + (3,))
-        for j, pa in enumerate(self._paths.paths):
-            sel = self._path_of == j
-            out[sel] = pa.interpolate(progress[sel])
-            out[sel, :, 2] = np.interp(np.clip(progress[sel], 0, pa.length), pa.s, self._paths.unwrapped[j])
+        poses_along(np.ascontiguousarray(progress, dtype=float), self._path_of, *self._packed, out)
         return out
 
     def _emergency_brake(self, obs: Observation) -> Trajectory:

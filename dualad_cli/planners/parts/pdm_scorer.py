@@ -230,7 +230,9 @@ class PDMScorer:
         n = int(np.prod(shape))
         pts = corners.reshape(n * 4, 2)
         # Lane containment of corners: (corner point, lane) pairs; count per (state, polygon).
-        hit_pt, hit_lane = self.map.lane_tree.query(shapely.points(pts), predicate="within")
+        # points_within_lanes is the tree's "within" query on prepared lane polygons (the same
+        # pairs, without GEOS walking every vertex of a lane for every point).
+        hit_pt, hit_lane = self.map.points_within_lanes(pts)
         if self._drivable is None:
             keep = self._local_lanes[hit_lane]
             hit_pt, hit_lane = hit_pt[keep], hit_lane[keep]
@@ -254,14 +256,14 @@ class PDMScorer:
             non_drivable = ~covered.reshape(n, 4).all(1)
         else:
             non_drivable = ~shapely.contains_xy(self._drivable, pts[:, 0], pts[:, 1]).reshape(n, 4).all(1)
-        c_pt, c_lane = self.map.lane_tree.query(shapely.points(center.reshape(n, 2)), predicate="within")
+        c_pt, c_lane = self.map.points_within_lanes(center.reshape(n, 2))
         on_route = np.zeros(n, bool)
         route = self.route_lanes[c_lane] & (self._local_lanes[c_lane] if self._drivable is None else True)
         on_route[c_pt[route]] = True
         rr = rear.reshape(n, 2)
         in_inter = shapely.contains_xy(self._intersection, rr[:, 0], rr[:, 1])
         if self.map.is_connector.any():
-            r_pt, r_lane = self.map.lane_tree.query(shapely.points(rr), predicate="within")
+            r_pt, r_lane = self.map.points_within_lanes(rr)
             in_inter[r_pt[self.map.is_connector[r_lane]]] = True
         return (multiple_lanes.reshape(shape), non_drivable.reshape(shape),
                 ~on_route.reshape(shape), in_inter.reshape(shape))

@@ -1,0 +1,225 @@
+"""Compiled kernels of PDM-Closed's proposal unroll (``pdm_closed._unroll_tuplan``).
+
+The unroll advances 15 IDM proposals over 80 steps and, every second step, searches each
+proposal's leading object: the candidates meeting its path's corridor ahead of it, the nearest
+by polygon distance from the ego box at its pose. As array operations that is a few hundred
+numpy calls per step on arrays of 15 x 50; here it is one loop over proposals x candidates.
+
+Every kernel performs the floating-point operations of the numpy code it replaces, in the same
+order (``Polyline.interpolate``, ``np.interp``, ``box_corners``, the numpy ``quad_distances``
+of ``tests/planners/reference/pdm_closed_v1.py``, ``boxes_intersect``), so the results are identical bit for bit and no tie between two
+candidates or proposals can resolve differently (``tests/planners/test_pdm_kernels.py``
+compares them with ``==``). Only operations numba and numpy evaluate identically are used
+(+, -, *, /, sqrt, sin, cos); the IDM update with its ``** 10`` stays in numpy, whose ``pow``
+rounds differently from numba's.
+
+Paths are packed flat: path j's vertices are rows ``off[j]:off[j + 1]`` of ``s`` (V,) arc
+length (m), ``xy`` (V, 2) and ``hd`` (V,) the unwrapped heading (rad); ``plen`` (J,) is each
+path's length. Proposal p runs on path ``path_of[p]``. Boxes are (4, 2) corners FL, RL, RR, FR.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def _interp(x, xp, fp):
+    """``np.interp(x, xp, fp)`` of one value, as numpy's compiled loop computes it."""
+    n = xp.size
+    if x < xp[0]:
+        return fp[0]
+    if x > xp[n - 1]:
+        return fp[n - 1]
+    j = np.searchsorted(xp, x, side="right") - 1
+    if j == n - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    out = slope * (x - xp[j]) + fp[j]
+    if np.isnan(out):
+        out = slope * (x - xp[j + 1]) + fp[j + 1]
+        if np.isnan(out) and fp[j] == fp[j + 1]:
+            out = fp[j]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def path_pose(x, s, xy, hd, length, out):
+    """Rear-axle pose (x, y, heading) at arc length ``x`` (m) on one path, written to ``out``
+    (3,): ``Polyline.interpolate``'s point and ``np.interp`` of the unwrapped heading, both
+    at ``x`` clipped to [0, length] (``PDMClosedPlanner._poses_along``)."""
+    c = min(max(x, 0.0), length)
+    n = s.size
+    i = min(max(np.searchsorted(s, c, side="right") - 1, 0), n - 2)
+    seg = s[i + 1] - s[i]
+    f = (c - s[i]) / seg if seg > 0 else 0.0
+    out[0] = xy[i, 0] + f * (xy[i + 1, 0] - xy[i, 0])
+    out[1] = xy[i, 1] + f * (xy[i + 1, 1] - xy[i, 1])
+    out[2] = _interp(c, s, hd)
+
+
+@njit(cache=True, nogil=True)
+def poses_along(progress, path_of, off, s, xy, hd, plen, out):
+    """Poses (P, K, 3) at the progress (P, K) m of each proposal on its path, into ``out``."""
+    for p in range(progress.shape[0]):
+        j = path_of[p]
+        a, b = off[j], off[j + 1]
+        for k in range(progress.shape[1]):
+            path_pose(progress[p, k], s[a:b], xy[a:b], hd[a:b], plen[j], out[p, k])
+
+
+@njit(cache=True, nogil=True)
+def _box(x, y, heading, length, width, out):
+    """``box_corners`` of one box (centre x, y) into ``out`` (4, 2)."""
+    c, sn = np.cos(heading), np.sin(heading)
+    hl, hw = length / 2.0, width / 2.0
+    lon = (hl, -hl, -hl, hl)
+    lat = (hw, hw, -hw, -hw)
+    for k in range(4):
+        out[k, 0] = x + lon[k] * c - lat[k] * sn
+        out[k, 1] = y + lon[k] * sn + lat[k] * c
+
+
+@njit(cache=True, nogil=True)
+def _point_segment_d2(px, py, ax, ay, bx, by):
+    """Squared distance (m^2) from a point to a segment: the projection parameter clamped to
+    [0, 1], as the reference's numpy ``_point_segment_d2``."""
+    ex, ey = bx - ax, by - ay
+    l2 = ex * ex + ey * ey
+    t = ((px - ax) * ex + (py - ay) * ey) / (l2 if l2 > 0.0 else 1.0)
+    t = min(max(t, 0.0), 1.0)
+    rx = ax + t * ex - px
+    ry = ay + t * ey - py
+    return rx * rx + ry * ry
+
+
+@njit(cache=True, nogil=True)
+def _separated_on(nx, ny, a, b):
+    """Whether boxes a, b (4, 2) are strictly separated along the axis (nx, ny)."""
+    a_lo, a_hi = np.inf, -np.inf
+    b_lo, b_hi = np.inf, -np.inf
+    for k in range(4):
+        pa = a[k, 0] * nx + a[k, 1] * ny
+        pb = b[k, 0] * nx + b[k, 1] * ny
+        a_lo, a_hi = min(a_lo, pa), max(a_hi, pa)
+        b_lo, b_hi = min(b_lo, pb), max(b_hi, pb)
+    return a_hi < b_lo or b_hi < a_lo
+
+
+@njit(cache=True, nogil=True)
+def boxes_meet(a, b):
+    """``pdm_scorer.boxes_intersect`` of two boxes (4, 2): the separating-axis test on the two
+    edge normals of each; touching counts."""
+    for box in (a, b):
+        for e in range(2):
+            ex, ey = box[e + 1, 0] - box[e, 0], box[e + 1, 1] - box[e, 1]
+            if _separated_on(-ey, ex, a, b):
+                return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def quad_distance(a, b):
+    """The reference's numpy ``quad_distances`` of two convex quadrilaterals (4, 2): 0 where they meet,
+    else the least vertex-edge distance either way (m)."""
+    if boxes_meet(a, b):
+        return 0.0
+    best = np.inf
+    for k in range(4):
+        for e in range(4):
+            n = (e + 1) % 4
+            best = min(best, _point_segment_d2(a[k, 0], a[k, 1], b[e, 0], b[e, 1], b[n, 0], b[n, 1]))
+            best = min(best, _point_segment_d2(b[k, 0], b[k, 1], a[e, 0], a[e, 1], a[n, 0], a[n, 1]))
+    return np.sqrt(best)
+
+
+@njit(cache=True, nogil=True)
+def quad_distance_table(a, b, out):
+    """``quad_distance`` of every box of ``a`` (P, 4, 2) and every one of ``b`` (M, 4, 2) into
+    ``out`` (P, M)."""
+    for p in range(a.shape[0]):
+        for q in range(b.shape[0]):
+            out[p, q] = quad_distance(a[p], b[q])
+
+
+@njit(cache=True, nogil=True)
+def lead_candidates(pos, path_of, meet, s_c, corners, red_meet, red_s, off, s, xy, hd, plen,
+                    rear_to_center, length, width, pose, ego_box, gap, red_ahead):
+    """One lead-search step of ``_unroll_tuplan`` before the red lights' distances.
+
+    ``pos`` (P,) progress (m); ``meet`` (J, M) bool, ``s_c`` (J, M) m: the objects of the current
+    forecast map meeting each path's corridor and their centres' progress; ``corners``
+    (M, 4, 2) their boxes; ``red_meet``, ``red_s`` (J, R): the same for red connectors. A
+    candidate is ahead when its progress exceeds the proposal's. When any proposal has one,
+    every proposal's ``pose`` (P, 3) and ``ego_box`` (P, 4, 2) (its box at that pose) are
+    written, and ``gap`` (P, M + R) gets, for objects ahead, the polygon distance (m) from the
+    ego box (inf elsewhere; red columns are left for the caller). ``red_ahead`` (P, R) is
+    written. Returns whether any candidate (object or red) is ahead of any proposal."""
+    num_p, m = pos.size, meet.shape[1]
+    num_r = red_meet.shape[1]
+    any_ahead = False
+    for p in range(num_p):
+        j = path_of[p]
+        for r in range(num_r):
+            red_ahead[p, r] = red_meet[j, r] and red_s[j, r] > pos[p]
+            any_ahead = any_ahead or red_ahead[p, r]
+        for q in range(m):
+            any_ahead = any_ahead or (meet[j, q] and s_c[j, q] > pos[p])
+    gap[:] = np.inf
+    if not any_ahead:
+        pose[:] = 0.0
+        return False
+    for p in range(num_p):
+        j = path_of[p]
+        a, b = off[j], off[j + 1]
+        path_pose(pos[p], s[a:b], xy[a:b], hd[a:b], plen[j], pose[p])
+        h = pose[p, 2]
+        _box(pose[p, 0] + rear_to_center * np.cos(h), pose[p, 1] + rear_to_center * np.sin(h), h,
+             length, width, ego_box[p])
+        for q in range(m):
+            if meet[j, q] and s_c[j, q] > pos[p]:
+                gap[p, q] = quad_distance(ego_box[p], corners[q])
+    return True
+
+
+@njit(cache=True, nogil=True)
+def lead_update(gap, pos, pose_heading, speed, heading, num_objects, path_end, half_length,
+                n_frac, carry, lead_p, lead_v, lead_rear):
+    """The lead state from one step's gaps (P, M + R) (``_unroll_tuplan``), into ``lead_p``,
+    ``lead_v``, ``lead_rear`` (P,).
+
+    The lead is the first column of least gap (np.argmin); with a finite gap its progress is
+    pos + gap and its speed, for an object, |v| cos(psi_obj - psi_pose) (``speed``, ``heading``
+    (M,)), without one the path end (``path_end`` (P,)) with rear length ``half_length``.
+    ``carry`` (within the proposal horizon): tuplan's one lead array per path and step, so a
+    field a proposal does not set (the speed after a red light or free road, the rear length
+    after a lead) keeps the value the previous proposal of its path (``n_frac`` proposals per
+    path, lateral-major) left, 0 for the first; else unset fields are 0."""
+    num_p, cols = gap.shape
+    cur_v, cur_r = 0.0, 0.0
+    for p in range(num_p):
+        if p % n_frac == 0:
+            cur_v, cur_r = 0.0, 0.0
+        j, g = 0, np.inf
+        if cols:
+            g = gap[p, 0]
+            for q in range(1, cols):
+                if gap[p, q] < g:
+                    j, g = q, gap[p, q]
+        has = np.isfinite(g)
+        new_v, new_r = np.nan, np.nan
+        if has and j < num_objects:
+            new_v = speed[j] * np.cos(heading[j] - pose_heading[p])
+        if not has:
+            new_r = half_length
+        lead_p[p] = pos[p] + g if has else path_end[p]
+        if carry:
+            if not np.isnan(new_v):
+                cur_v = new_v
+            if not np.isnan(new_r):
+                cur_r = new_r
+            lead_v[p], lead_rear[p] = cur_v, cur_r
+        else:
+            lead_v[p] = 0.0 if np.isnan(new_v) else new_v
+            lead_rear[p] = 0.0 if np.isnan(new_r) else new_r
