@@ -105,3 +105,38 @@ def test_simulate_proposals_is_the_numpy_batch_lqr_bit_for_bit(seed):
     want = reference(ego, poses, dt, params, cfg)
     for f in ("x", "y", "heading", "v", "ax"):
         assert np.array_equal(getattr(got, f), getattr(want, f)), f
+
+
+@pytest.mark.parametrize("window, poly, deriv, delta", [(41, 2, 0, 1.0), (8, 2, 0, 1.0), (41, 2, 1, 0.1),
+                                                         (5, 2, 1, 0.1), (5, 3, 2, 0.1), (3, 3, 2, 0.1)])
+def test_scorer_savgol_is_scipys_savgol_filter_bit_for_bit(window, poly, deriv, delta):
+    from scipy.signal import savgol_filter
+
+    from dualad_cli.planners.parts.pdm_scorer import _savgol
+
+    rng = np.random.default_rng(window + 10 * deriv)
+    for num_t in (41, 12, 5):
+        w = min(window, num_t)
+        if w <= poly:
+            continue
+        y = np.cumsum(rng.normal(size=(15, num_t)), 1) * rng.uniform(0.1, 10.0)
+        y[3] = 0.0  # a constant row
+        want = savgol_filter(y, w, poly, deriv=deriv, delta=delta, axis=-1, mode="interp")
+        assert np.array_equal(_savgol(y, window, poly, deriv, delta), want)
+
+
+def test_circle_pairs_are_the_numpy_prefilter_pairs():
+    from dualad_cli.planners.parts.pdm_kernels import circle_pairs
+
+    rng = np.random.default_rng(5)
+    ego = np.round(rng.uniform(-20.0, 20.0, (15, 41, 2)), 1)
+    obj = np.round(rng.uniform(-20.0, 20.0, (41, 30, 2)), 1)
+    obj_r = np.round(rng.uniform(0.5, 3.0, 30), 1)
+    ego_r = 2.5
+    diff = ego[:, :, None, :] - obj[None]
+    close = np.einsum("ptmd,ptmd->ptm", diff, diff) <= (ego_r + obj_r[None, None]) ** 2
+    want = np.nonzero(close)
+    got = circle_pairs(ego, ego_r, obj, obj_r)
+    assert len(want[0]) > 100
+    for g, w in zip(got, want):
+        assert np.array_equal(g, w)

@@ -223,3 +223,38 @@ def lead_update(gap, pos, pose_heading, speed, heading, num_objects, path_end, h
         else:
             lead_v[p] = 0.0 if np.isnan(new_v) else new_v
             lead_rear[p] = 0.0 if np.isnan(new_r) else new_r
+
+
+# ---------------------------------------------------------------------------- scorer
+@njit(cache=True, nogil=True)
+def circle_pairs(ego_xy, ego_r, obj_xy, obj_r):
+    """Index arrays (pi, ti, mi) of the (proposal, step, object) triples whose bounding circles
+    overlap: ``ego_xy`` (P, T, 2) centres of radius ``ego_r`` against ``obj_xy`` (T, M, 2) of
+    radii ``obj_r`` (M,), squared distance <= (ego_r + obj_r)^2, in np.nonzero's (p, t, m)
+    order (``pdm_scorer._candidate_pairs``; the same float operations)."""
+    num_p, num_t = ego_xy.shape[0], ego_xy.shape[1]
+    m = obj_xy.shape[1]
+    r2 = np.empty(m)
+    for q in range(m):
+        r2[q] = (ego_r + obj_r[q]) * (ego_r + obj_r[q])
+    count = 0
+    for p in range(num_p):
+        for t in range(num_t):
+            for q in range(m):
+                dx = ego_xy[p, t, 0] - obj_xy[t, q, 0]
+                dy = ego_xy[p, t, 1] - obj_xy[t, q, 1]
+                if dx * dx + dy * dy <= r2[q]:
+                    count += 1
+    pi = np.empty(count, np.int64)
+    ti = np.empty(count, np.int64)
+    mi = np.empty(count, np.int64)
+    k = 0
+    for p in range(num_p):
+        for t in range(num_t):
+            for q in range(m):
+                dx = ego_xy[p, t, 0] - obj_xy[t, q, 0]
+                dy = ego_xy[p, t, 1] - obj_xy[t, q, 1]
+                if dx * dx + dy * dy <= r2[q]:
+                    pi[k], ti[k], mi[k] = p, t, q
+                    k += 1
+    return pi, ti, mi
