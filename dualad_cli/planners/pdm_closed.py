@@ -48,6 +48,7 @@ from dualad_cli.planners.parts.pdm_scorer import (
 from dualad_cli.planners.parts.pdm_kernels import (
     lead_candidates,
     lead_update,
+    locate_on_path,
     poses_along,
     quad_distance_table,
 )
@@ -324,9 +325,6 @@ def corridor_polygon(path: Polyline, start: float, end: float, half_width: float
 
 
 # ------------------------------------------------------------------------------ the planner
-#: Half-width (m) of the stretch of a path on which ``_exact_s`` projects points near it.
-_EXACT_WINDOW_M = 10.0
-
 @dataclass(slots=True)
 class _Paths:
     """The three proposal paths (centreline first) and their per-path lookups."""
@@ -439,24 +437,12 @@ class PDMClosedPlanner:
 
     def _exact_s(self, j: int, pts: np.ndarray) -> np.ndarray:
         """Arc length (M,) of the nearest point of path ``j`` to each point (M, 2), clamped to
-        the path (shapely's ``project``, as tuplan's).
-
-        shapely's cost grows with points x segments, so on long paths the points are projected
-        on the stretch of vertices within ``_EXACT_WINDOW_M`` of their raster estimate: the same
-        nearest point for points near the path (the only ones asked about), at a fraction of
-        the cost. Points off the raster's band use the whole line."""
-        pts = np.asarray(pts, dtype=float).reshape(-1, 2)
-        pa = self._paths.paths[j]
-        if len(pa.s) <= 64 or len(pts) == 0:
-            return shapely.line_locate_point(self._paths.lines[j], shapely.points(pts))
-        est = self._path_s(j, self._paths.projectors[j].project(pts)[0])
-        if not np.isfinite(est).all():
-            return shapely.line_locate_point(self._paths.lines[j], shapely.points(pts))
-        lo = max(int(np.searchsorted(pa.s, est.min() - _EXACT_WINDOW_M)) - 1, 0)
-        hi = min(int(np.searchsorted(pa.s, est.max() + _EXACT_WINDOW_M)) + 1, len(pa.s))
-        if hi - lo < 2:
-            return shapely.line_locate_point(self._paths.lines[j], shapely.points(pts))
-        return pa.s[lo] + shapely.line_locate_point(shapely.LineString(pa.xy[lo:hi]), shapely.points(pts))
+        the path: shapely's ``project`` on the whole path, as tuplan's, bit for bit (the
+        compiled ``pdm_kernels.locate_on_path``)."""
+        pts = np.ascontiguousarray(pts, dtype=float).reshape(-1, 2)
+        out = np.empty(len(pts))
+        locate_on_path(self._paths.paths[j].xy, pts, out)
+        return out
 
     def _path_s(self, j: int, s: np.ndarray) -> np.ndarray:
         """Projector arc lengths mapped onto path ``j`` (identity without a resampled copy);

@@ -140,3 +140,25 @@ def test_circle_pairs_are_the_numpy_prefilter_pairs():
     assert len(want[0]) > 100
     for g, w in zip(got, want):
         assert np.array_equal(g, w)
+
+
+def test_locate_on_path_is_shapelys_line_locate_point_bit_for_bit():
+    import shapely
+
+    from dualad_cli.planners.parts.pdm_kernels import locate_on_path
+
+    rng = np.random.default_rng(11)
+    lines = [np.column_stack([np.linspace(0.0, 100.0, 41), np.zeros(41)])]
+    for _ in range(20):
+        lines.append(np.cumsum(rng.normal(size=(int(rng.integers(2, 60)), 2)) * 3.0, 0))
+    for _ in range(20):  # integer grid: exact ties; a repeated vertex: a zero-length segment
+        g = np.round(rng.uniform(-10.0, 10.0, (int(rng.integers(3, 30)), 2)))
+        lines.append(np.insert(g, 1, g[1], axis=0))
+    for line in lines:
+        lo, hi = line.min(0) - 5.0, line.max(0) + 5.0
+        pts = np.vstack([rng.uniform(lo, hi, (100, 2)), np.round(rng.uniform(lo, hi, (100, 2))),
+                         line, 0.5 * (line[:-1] + line[1:])])
+        want = shapely.line_locate_point(shapely.LineString(line), shapely.points(pts))
+        got = np.empty(len(pts))
+        locate_on_path(line, pts, got)
+        assert np.array_equal(got, want)

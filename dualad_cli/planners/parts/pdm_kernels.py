@@ -258,3 +258,61 @@ def circle_pairs(ego_xy, ego_r, obj_xy, obj_r):
                     pi[k], ti[k], mi[k] = p, t, q
                     k += 1
     return pi, ti, mi
+
+
+# ---------------------------------------------------------------------------- projection
+@njit(cache=True, nogil=True)
+def locate_on_path(line, pts, out):
+    """shapely's ``line_locate_point(LineString(line), points)`` (GEOS's project), bit for bit:
+    arc length (m) along ``line`` (V, 2) of the closest point to each of ``pts`` (M, 2), into
+    ``out`` (M,). The float operations of ``metrics.locate.locate_on_line`` (GEOS's
+    Distance::pointToSegment over every segment in order, the first strictly smallest wins,
+    the measure the in-order sum of the segment lengths before it plus the clamped projection
+    factor times its length), as one compiled loop instead of k-d tree queries: the paths'
+    few hundred segments cost microseconds per point here."""
+    nseg = line.shape[0] - 1
+    for i in range(pts.shape[0]):
+        px, py = pts[i, 0], pts[i, 1]
+        best, best_k, best_start, start = np.inf, -1, 0.0, 0.0
+        for k in range(nseg):
+            ax, ay, bx, by = line[k, 0], line[k, 1], line[k + 1, 0], line[k + 1, 1]
+            dax, day = px - ax, py - ay
+            d_a = np.sqrt(dax * dax + day * day)
+            if ax == bx and ay == by:
+                d = d_a
+            else:
+                dxb, dyb = bx - ax, by - ay
+                len2 = dxb * dxb + dyb * dyb
+                r = ((px - ax) * dxb + (py - ay) * dyb) / len2
+                if r <= 0.0:
+                    d = d_a
+                elif r >= 1.0:
+                    dbx, dby = px - bx, py - by
+                    d = np.sqrt(dbx * dbx + dby * dby)
+                else:
+                    s = ((ay - py) * dxb - (ax - px) * dyb) / len2
+                    d = np.abs(s) * np.sqrt(len2)
+            if d < best:
+                best, best_k, best_start = d, k, start
+            lx, ly = ax - bx, ay - by
+            start += np.sqrt(lx * lx + ly * ly)
+        if best_k < 0:
+            out[i] = 0.0
+            continue
+        ax, ay = line[best_k, 0], line[best_k, 1]
+        bx, by = line[best_k + 1, 0], line[best_k + 1, 1]
+        lx, ly = ax - bx, ay - by
+        ln = np.sqrt(lx * lx + ly * ly)
+        if px == ax and py == ay:
+            f = 0.0
+        elif px == bx and py == by:
+            f = 1.0
+        else:
+            dx, dy = bx - ax, by - ay
+            f = ((px - ax) * dx + (py - ay) * dy) / (dx * dx + dy * dy)
+        if f <= 0.0:
+            out[i] = best_start
+        elif f <= 1.0:
+            out[i] = best_start + f * ln
+        else:
+            out[i] = best_start + ln
