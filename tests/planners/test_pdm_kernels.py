@@ -162,3 +162,14 @@ def test_locate_on_path_is_shapelys_line_locate_point_bit_for_bit():
         got = np.empty(len(pts))
         locate_on_path(line, pts, got)
         assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("grid", [False, True])
+def test_boxes_intersect_is_the_numpy_separating_axis_test_bit_for_bit(grid):
+    from tests.planners.reference.pdm_scorer_v1 import boxes_intersect as reference
+
+    rng = np.random.default_rng(13)
+    a, b = _boxes(rng, 2000, grid), _boxes(rng, 2000, grid)
+    want = reference(a, b)
+    assert want.any() and (~want).any()
+    assert np.array_equal(boxes_intersect(a, b), want)

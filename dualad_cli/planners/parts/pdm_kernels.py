@@ -316,3 +316,10 @@ def locate_on_path(line, pts, out):
             out[i] = best_start + f * ln
         else:
             out[i] = best_start + ln
+
+
+@njit(cache=True, nogil=True)
+def boxes_meet_pairs(a, b, out):
+    """``boxes_meet`` of the pairs a[k], b[k] (K, 4, 2) into ``out`` (K,) bool."""
+    for k in range(a.shape[0]):
+        out[k] = boxes_meet(a[k], b[k])

@@ -39,7 +39,7 @@ from shapely import STRtree
 
 from dualad_cli.geometry import box_corners, ring_polygon, unwrap_angle
 from dualad_cli.metrics.comfort import _coefficients, _edge_design
-from dualad_cli.planners.parts.pdm_kernels import circle_pairs
+from dualad_cli.planners.parts.pdm_kernels import boxes_meet_pairs, circle_pairs
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
 
@@ -155,9 +155,12 @@ def _separated(a: np.ndarray, b: np.ndarray, axes: np.ndarray) -> np.ndarray:
 
 def boxes_intersect(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Separating-axis test of oriented boxes a, b (K, 4, 2), pairwise. Touching counts (shapely's
-    ``intersects``). Shape (K,) bool."""
-    axes = np.concatenate([_axes(a), _axes(b)], -2)
-    return ~_separated(a, b, axes)
+    ``intersects``). Shape (K,) bool. (The compiled ``pdm_kernels.boxes_meet``: the same
+    float operations as the array version on the two edge normals of each box.)"""
+    a, b = np.broadcast_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+    out = np.empty(a.shape[0], bool)
+    boxes_meet_pairs(np.ascontiguousarray(a), np.ascontiguousarray(b), out)
+    return out
 
 
 def segment_intersects_box(p: np.ndarray, q: np.ndarray, box: np.ndarray) -> np.ndarray:
