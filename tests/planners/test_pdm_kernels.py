@@ -173,3 +173,11 @@ def test_boxes_intersect_is_the_numpy_separating_axis_test_bit_for_bit(grid):
     want = reference(a, b)
     assert want.any() and (~want).any()
     assert np.array_equal(boxes_intersect(a, b), want)
+
+
+def test_boxes_intersect_takes_a_broadcast_box():
+    """The planner tests the ego box against many boxes through ``np.broadcast_to`` (read-only)."""
+    rng = np.random.default_rng(17)
+    b = _boxes(rng, 50, True)
+    got = boxes_intersect(np.broadcast_to(b[0], b.shape), b)
+    assert np.array_equal(got, boxes_intersect(np.repeat(b[:1], len(b), 0), b)) and got[0]

@@ -111,12 +111,17 @@ def _separated_on(nx, ny, a, b):
 def boxes_meet(a, b):
     """``pdm_scorer.boxes_intersect`` of two boxes (4, 2): the separating-axis test on the two
     edge normals of each; touching counts."""
-    for box in (a, b):
-        for e in range(2):
-            ex, ey = box[e + 1, 0] - box[e, 0], box[e + 1, 1] - box[e, 1]
-            if _separated_on(-ey, ex, a, b):
-                return False
-    return True
+    return not (_separated_on_edges(a, a, b) or _separated_on_edges(b, a, b))
+
+
+@njit(cache=True, nogil=True)
+def _separated_on_edges(box, a, b):
+    """Whether a, b (4, 2) are strictly separated along a normal of ``box``'s first two edges."""
+    for e in range(2):
+        ex, ey = box[e + 1, 0] - box[e, 0], box[e + 1, 1] - box[e, 1]
+        if _separated_on(-ey, ex, a, b):
+            return True
+    return False
 
 
 @njit(cache=True, nogil=True)
