@@ -333,8 +333,6 @@ class _Paths:
     projectors: list[PathProjector]
     unwrapped: list[np.ndarray]
     red: list[dict[str, tuple[float, float]]] = field(default_factory=list)
-    #: Per path: the shapely line (prepared) for exact projections (tuplan's ``linestring.project``).
-    lines: list[shapely.LineString] = field(default_factory=list)
     #: Per path, when its projector runs on an evenly resampled copy: (copy's vertex arc lengths,
     #: the path's arc lengths at them) to map the copy's s onto the path's; else None.
     s_map: list[tuple[np.ndarray, np.ndarray] | None] = field(default_factory=list)
@@ -408,11 +406,7 @@ class PDMClosedPlanner:
             else:
                 s_map.append(None)
                 projectors.append(PathProjector(pa, c.path_spacing, band))
-        lines = [shapely.LineString(pa.xy) for pa in paths]
-        for line in lines:
-            shapely.prepare(line)
-        self._paths = _Paths(paths, projectors, [np.unwrap(pa.heading) for pa in paths],
-                             lines=lines, s_map=s_map)
+        self._paths = _Paths(paths, projectors, [np.unwrap(pa.heading) for pa in paths], s_map=s_map)
         # The paths packed flat for the compiled kernels: vertex offsets (J+1,), arc lengths,
         # vertices, unwrapped headings, lengths (pdm_kernels' layout).
         off = np.cumsum([0] + [len(pa.s) for pa in paths])
