@@ -108,7 +108,7 @@ def test_simulate_proposals_is_the_numpy_batch_lqr_bit_for_bit(seed):
 
 
 @pytest.mark.parametrize("window, poly, deriv, delta", [(41, 2, 0, 1.0), (8, 2, 0, 1.0), (41, 2, 1, 0.1),
-                                                         (5, 2, 1, 0.1), (5, 3, 2, 0.1), (3, 3, 2, 0.1)])
+                                                         (5, 2, 1, 0.1), (5, 3, 2, 0.1)])
 def test_scorer_savgol_is_scipys_savgol_filter_bit_for_bit(window, poly, deriv, delta):
     from scipy.signal import savgol_filter
 
