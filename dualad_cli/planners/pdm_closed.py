@@ -45,6 +45,7 @@ from dualad_cli.planners.parts.pdm_scorer import (
     ProposalStates,
     boxes_intersect,
 )
+from dualad_cli.planners.parts.pdm_route import corrected_route
 from dualad_cli.planners.parts.route import PathProjector, chain_path, extend_chain, starting_lane
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, Scenario, VehicleParams
@@ -111,6 +112,9 @@ class PDMOptions:
     """Named options of ``pdm-closed`` (planner spec ``pdm-closed:key=value``). The defaults
     drive as tuplan_garage's PDMClosedPlanner; each option switches one of ours on."""
 
+    route_correction: bool = field(default=True, metadata={
+        "help": "bridge unlinked consecutive route roadblocks by tuplan's breadth-first search "
+                "before planning (its iteration-0 route correction); false: the route as logged"})
     extend_route: bool = field(default=False, metadata={
         "help": "extend the centreline along the straightest successors to cover the scenario "
                 "plus one horizon (tuplan: it ends with the route and the ego stops there)"})
@@ -422,6 +426,9 @@ class PDMClosedPlanner:
         cx, cy = ego.center(p)
         footprint = box_polygons(cx, cy, ego.heading, p.length, p.width)
         rb_ids = self._scenario.route_roadblock_ids
+        if self.options.route_correction:
+            # tuplan's iteration-0 correction: unlinked consecutive roadblocks bridged.
+            rb_ids = corrected_route(mi, rb_ids)
         start = starting_lane(mi, rb_ids, np.array([ego.x, ego.y]), ego.heading, footprint)
         chain = dijkstra_chain(mi, start, rb_ids, c.dijkstra_window)
         if self.options.extend_route:

@@ -27,9 +27,6 @@ KNOWN: dict[tuple[str, str, str], str] = {
                                         "tied proposals (docs/planners.md)"
        for sid in ("synth-lead_vehicle_hard_braking-5-00017", "synth-starting_left_turn-5-00000",
                    "synth-unprotected_left_turn_oncoming-5-00018")},
-    # Real logs (docs/planners.md): CLS ours vs original.
-    ("pdm-closed", "nuscenes-scene-0655", "cls"):
-        "1.000 vs 0.963, paths 34 m apart from step 29; untraced",
 }
 
 
