@@ -25,8 +25,10 @@ CLS_TOL = 0.01
 KNOWN: dict[tuple[str, str, str], str] = {
     **{("pdm-closed", sid, "position"): "same CLS, positions drift after a switch between nearly "
                                         "tied proposals (docs/planners.md)"
-       for sid in ("synth-lead_vehicle_hard_braking-5-00017", "synth-starting_left_turn-5-00000",
-                   "synth-unprotected_left_turn_oncoming-5-00018")},
+       for sid in ("synth-starting_left_turn-5-00000", "synth-unprotected_left_turn_oncoming-5-00018")},
+    ("pdm-closed", "synth-lead_vehicle_hard_braking-5-00017", "position"):
+        "same CLS, 0.41 m from sample 104: one TTC hit at the edge of proposal 6's horizon that "
+        "tuplan does not see (docs/planners.md)",
 }
 
 
