@@ -81,11 +81,13 @@ def bfs_roadblocks(successors: dict[str, list[str]], start: str, target: str,
 def corrected_route(map_index: MapIndex, route_roadblock_ids: tuple[str, ...]) -> tuple[str, ...]:
     """The route as tuplan plans on it: unlinked consecutive roadblocks bridged (the search's
     inner roadblocks inserted when it finds a path of 3 or more), then repeated ids dropped
-    keeping the first (``_load_route_dicts``). Unknown ids are kept as they are."""
+    keeping the first (``_load_route_dicts``). A route with nothing to bridge, or with ids the
+    map does not know, is returned as it is (the planner then plans exactly as without the
+    correction)."""
     route = list(dict.fromkeys(route_roadblock_ids))
     known = map_index.roadblock_lanes
     if len(route) < 2 or not all(r in known for r in route):
-        return tuple(route)
+        return tuple(route_roadblock_ids)
     succ = roadblock_successors(map_index)
     bridges: dict[int, list[str]] = {}
     for i in range(len(route) - 1):
@@ -94,6 +96,8 @@ def corrected_route(map_index: MapIndex, route_roadblock_ids: tuple[str, ...]) -
         path = bfs_roadblocks(succ, route[i], route[i + 1])
         if path is not None and len(path) >= 3:
             bridges[i] = path[1:-1]
+    if not bridges:
+        return tuple(route_roadblock_ids)
     offset = 1
     for i, inner in bridges.items():
         route[i + offset:i + offset] = inner
