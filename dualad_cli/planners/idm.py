@@ -36,7 +36,7 @@ import shapely
 
 from dualad_cli.geometry import Polyline, box_polygons, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
-from dualad_cli.planners.idm_kernel import corner_frenet, idm_steps, poses_on_path, strip_select
+from dualad_cli.planners.parts.idm_kernel import corner_frenet, idm_steps, poses_on_path, strip_select
 from dualad_cli.planners.parts.route import (
     ExactProjector,
     PathProjector,
