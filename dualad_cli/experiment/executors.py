@@ -1,6 +1,6 @@
 """Executors: where the jobs of a run execute. Each takes the jobs and yields their rows.
 
-An executor is anything with ``run(jobs, cfg) -> Iterator[row]`` (``Executor``): it runs every
+An executor is anything with ``run(jobs, cfg) -> Generator[row]`` (``Executor``): it runs every
 job with the one job function (``execute.run_job`` unless a test passes another) and yields
 each row as its job finishes, in any order. The runner stores every row it is given at once
 (``drain``), so an interrupted run keeps all finished work.
@@ -32,7 +32,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from multiprocessing import get_context
 from multiprocessing.util import Finalize
-from typing import Callable, Iterator, Protocol, Sequence
+from typing import Callable, Generator, Iterator, Protocol, Sequence
 
 from dualad_cli.errors import DualadError
 from dualad_cli.experiment.config import RunConfig
@@ -52,12 +52,13 @@ PARENT_POLL_S = 0.5
 
 
 class Executor(Protocol):
-    def run(self, jobs: Sequence[Job], cfg: RunConfig) -> Iterator[Row]:
-        """Run ``jobs``; yield each row as its job finishes (see the module docstring)."""
+    def run(self, jobs: Sequence[Job], cfg: RunConfig) -> Generator[Row, None, None]:
+        """Run ``jobs``; yield each row as its job finishes (see the module docstring). A
+        generator, not any iterator: ``drain`` throws an interruption into it."""
         ...
 
 
-def drain(rows: Iterator[Row], sink: Callable[[Row], None]) -> None:
+def drain(rows: Generator[Row, None, None], sink: Callable[[Row], None]) -> None:
     """Hand every row of an executor to ``sink`` as it comes.
 
     When ``sink`` raises (Ctrl-C lands there now and then), the exception is thrown into the
