@@ -22,6 +22,7 @@ import yaml
 
 from dualad_cli.errors import DualadError
 from dualad_cli.experiment.settings import setting, settings_of
+from dualad_cli.reasoning.providers import provider_choices
 from dualad_cli.sim.state import Mode
 
 #: Ego controllers the simulator offers (nuPlan's two_stage_controller = "lqr").
@@ -161,8 +162,7 @@ class RunConfig:
              "(docs/planners.md).")
     llms: tuple[str, ...] = setting(
         (NO_LLM,), kind="list", flag=("--llm",),
-        help="Comma list of language models: none, local, rules, openai:<m>, zhipu:<m>, "
-             "http://host:port/v1.")
+        help=f"Comma list of language models: {provider_choices()}.")
     encoders: tuple[str, ...] = setting(
         ("paper",), kind="list", flag=("--encoder",),
         help="Comma list of scene encoders: paper, raw (ablation).")

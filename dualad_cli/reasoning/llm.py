@@ -23,6 +23,7 @@ from urllib.parse import urlsplit, urlunsplit
 import httpx
 
 from dualad_cli.errors import DualadError
+from dualad_cli.reasoning.providers import ENDPOINTS, provider_choices
 from dualad_cli.reasoning.ratelimit import RateLimiter
 
 
@@ -104,34 +105,6 @@ class HttpSettings:
     max_backoff_s: float = 60.0
 
 
-@dataclass(frozen=True, slots=True)
-class Endpoint:
-    """A named provider: base URL, default model, and the environment variable of its key.
-
-    The provider table (``ENDPOINTS``) is the one place a provider is declared: a new one with
-    an OpenAI-compatible chat endpoint is one entry here (``--llm <name>:<model>``, the error
-    messages and the key check follow from it); ``greedy_as_do_sample`` is its quirk switch."""
-
-    base_url: str
-    default_model: str
-    key_env: str | None
-    key_required: bool
-    #: Temperature 0 is refused; greedy decoding is asked for as ``do_sample: false`` (Zhipu).
-    greedy_as_do_sample: bool = False
-
-
-#: DualAD: GPT-4o (gpt-4o-2024-08-06) and GLM-4-Flash at Zhipu's OpenAI-compatible endpoint.
-ENDPOINTS = {
-    "openai": Endpoint("https://api.openai.com/v1", "gpt-4o-2024-08-06", "OPENAI_API_KEY", True),
-    "zhipu": Endpoint("https://open.bigmodel.cn/api/paas/v4", "glm-4-flash", "ZHIPUAI_API_KEY",
-                      True, greedy_as_do_sample=True),
-}
-
-
-def provider_choices() -> str:
-    """The ``--llm`` values, for messages: none, local, rules, every provider, a base URL."""
-    return ("none, local, rules, " + ", ".join(f"{n}:<model>" for n in ENDPOINTS)
-            + " or an http(s):// base URL")
 #: Optional key for a self-hosted OpenAI-compatible server.
 CUSTOM_KEY_ENV = "DUALAD_LLM_API_KEY"
 RETRY_STATUS = frozenset({408, 409, 429}) | frozenset(range(500, 600))
