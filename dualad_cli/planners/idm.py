@@ -224,25 +224,9 @@ def project_ego_and_agents(projector: PathProjector | ExactProjector, agents: Ag
     if not straddle:
         return p0
     sel, s_lo, s_hi = sel[:m], s_lo[:m], s_hi[:m]
-    idx = near[sel]
-    speed = np.where(_IS_STATIC[agents.kind[idx]], 0.0, np.hypot(agents.vx[idx], agents.vy[idx]))
-    out.s_lo.extend(s_lo.tolist())
-    out.s_hi.extend(s_hi.tolist())
-    out.speed.extend(speed.tolist())
-    out.heading.extend(agents.heading[idx].tolist())
-    if not keep_corners:
-        out.corners.extend([None] * len(idx))
-        out.world.extend([None] * len(idx))
-        return p0
-    k = len(idx)
-    sm, dm = s[1:].reshape(-1, 4)[sel], d[1:].reshape(-1, 4)[sel]
-    ext = s_lo - sm.min(1)
-    tilted = ext > 1e-9
-    out.frenet, out.world_corners = (sm, dm), pts[1:].reshape(-1, 4)[sel]
-    out.corners.extend([i if t else None for i, t in enumerate(tilted.tolist())])
-    out.world.extend(range(k))
-    if tilted.any():
-        out.reach = float(ext[tilted].max())
+    boxes = ((s[1:].reshape(-1, 4)[sel], d[1:].reshape(-1, 4)[sel], pts[1:].reshape(-1, 4)[sel])
+             if keep_corners else None)
+    _record(out, agents, near[sel], s_lo, s_hi, boxes)
     return p0
 
 
@@ -274,26 +258,34 @@ def _project_ego_and_agents_numpy(projector: ExactProjector, agents: AgentsView,
     idx = near[meets]
     s_lo, s_hi = strip_extent(s[meets], d[meets], half_width)
     hit = np.isfinite(s_lo)
-    idx, s_lo, s_hi = idx[hit], s_lo[hit], s_hi[hit]
+    boxes = (s[meets][hit], d[meets][hit], corners[meets][hit]) if keep_corners else None
+    _record(out, agents, idx[hit], s_lo[hit], s_hi[hit], boxes)
+    return p0
+
+
+def _record(out: CorridorObstacles, agents: AgentsView, idx: np.ndarray, s_lo: np.ndarray,
+            s_hi: np.ndarray, boxes: tuple[np.ndarray, np.ndarray, np.ndarray] | None) -> None:
+    """Append the boxes ``idx`` (K,) of ``agents`` that meet the strip, with their extent along it
+    ``s_lo``, ``s_hi`` (K,) m. ``boxes``: their Frenet corners s, d (K, 4) and world corners
+    (K, 4) complex, kept for the boxes whose polygon distance can differ from the corridor gap
+    (a box whose strip entry s_lo lies beyond its lowest corner s); None keeps no corners."""
     speed = np.where(_IS_STATIC[agents.kind[idx]], 0.0, np.hypot(agents.vx[idx], agents.vy[idx]))
     out.s_lo.extend(s_lo.tolist())
     out.s_hi.extend(s_hi.tolist())
     out.speed.extend(speed.tolist())
     out.heading.extend(agents.heading[idx].tolist())
-    if not keep_corners:
+    if boxes is None:
         out.corners.extend([None] * len(idx))
         out.world.extend([None] * len(idx))
-        return p0
-    k = len(idx)
-    sm = s[meets][hit]
+        return
+    sm, dm, world = boxes
     ext = s_lo - sm.min(1)
     tilted = ext > 1e-9
-    out.frenet, out.world_corners = (sm, d[meets][hit]), corners[meets][hit]
+    out.frenet, out.world_corners = (sm, dm), world
     out.corners.extend([i if t else None for i, t in enumerate(tilted.tolist())])
-    out.world.extend(range(k))
+    out.world.extend(range(len(idx)))
     if tilted.any():
         out.reach = float(ext[tilted].max())
-    return p0
 
 
 #: Heading change (rad) of the path between the ego and its lead above which the gap is the
