@@ -53,13 +53,14 @@ def _edge_design(window: int, poly: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _fit_edge(x: np.ndarray, start: int, stop: int, i_start: int, i_stop: int, poly: int,
               deriv: int, delta: float, y: np.ndarray) -> None:
-    """scipy's ``_fit_edge`` for a 1-D series, step by step: the polynomial fitted to
-    x[start:stop] (scipy's polyfit: the same least-squares solve, ``scipy.linalg.lstsq`` with
-    rcond = window * eps), differentiated ``deriv`` times and evaluated (Horner) at
-    i_start .. i_stop - 1, written into ``y``."""
+    """scipy's ``_fit_edge`` along the last axis of rows ``x`` (P, T), step by step: one
+    polynomial per row fitted to x[:, start:stop] (scipy's polyfit of the (window, P) slice: one
+    ``scipy.linalg.lstsq`` with rcond = window * eps), differentiated ``deriv`` times and
+    evaluated (Horner) at i_start .. i_stop - 1, written into ``y`` (P, T). A 1-D series is the
+    row x[None]: the same solve scipy does for it."""
     w = stop - start
     lhs, scale = _edge_design(w, poly)
-    c, _, rank, _ = lstsq(lhs, x[start:stop].reshape(w, 1), cond=w * np.finfo(float).eps)
+    c, _, rank, _ = lstsq(lhs, x[:, start:stop].T, cond=w * np.finfo(float).eps)
     c = (c.T / scale).T
     if rank != poly + 1:
         warnings.warn("Polyfit may be poorly conditioned", np.exceptions.RankWarning, stacklevel=2)
@@ -75,23 +76,30 @@ def _fit_edge(x: np.ndarray, start: int, stop: int, i_start: int, i_stop: int, p
     v = np.zeros_like(u)
     for j in range(c.shape[0]):  # scipy's polyval
         v = v * u + c[j]
-    y[i_start:i_stop] = (v / (delta ** deriv)).reshape(-1)
+    y[:, i_start:i_stop] = (v / (delta ** deriv)).T
 
 
-def savgol_interp(x: np.ndarray, window: int, poly: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
-    """scipy's ``savgol_filter(x, window, poly, deriv, delta, mode="interp")`` of a 1-D series,
-    bit for bit (tests compare them), without its per-call overhead: the filter coefficients
-    and the edge fits' design matrices are cached (they depend only on the arguments), the
-    interior is the same convolution and the edges the same least-squares fits."""
-    x = np.asarray(x, dtype=float)
+def savgol_rows(x: np.ndarray, window: int, poly: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
+    """scipy's ``savgol_filter(x, window, poly, deriv, delta, axis=-1, mode="interp")`` of rows
+    (P, T), ``window`` <= T, bit for bit (tests compare them), without its per-call overhead: the
+    filter coefficients and the edge fits' design matrices are cached (they depend only on the
+    arguments), the interior is the same convolution and each edge the same least-squares fit of
+    all rows in one solve."""
     n = x.shape[-1]
-    if window > n:
-        raise ValueError("If mode is 'interp', window_length must be less than or equal to the size of x.")
     y = convolve1d(x, _coefficients(window, poly, deriv, float(delta)), axis=-1, mode="constant")
     half = window // 2
     _fit_edge(x, 0, window, 0, half, poly, deriv, delta, y)
     _fit_edge(x, n - window, n, n - half, n, poly, deriv, delta, y)
     return y
+
+
+def savgol_interp(x: np.ndarray, window: int, poly: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
+    """scipy's ``savgol_filter(x, window, poly, deriv, delta, mode="interp")`` of a 1-D series,
+    bit for bit: ``savgol_rows`` of the one row."""
+    x = np.asarray(x, dtype=float)
+    if window > x.shape[-1]:
+        raise ValueError("If mode is 'interp', window_length must be less than or equal to the size of x.")
+    return savgol_rows(x[None], window, poly, deriv, delta)[0]
 
 
 def smooth(series: np.ndarray, cfg: ScoreConfig) -> np.ndarray | None:

@@ -27,18 +27,15 @@ a hit from the proposal's own rear axle, not the projected one.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import shapely
-from scipy.linalg import lstsq
-from scipy.ndimage import convolve1d
 from scipy.signal import savgol_filter
 from shapely import STRtree
 
 from dualad_cli.geometry import box_corners, ring_polygon, unwrap_angle
-from dualad_cli.metrics.comfort import _coefficients, _edge_design
+from dualad_cli.metrics.comfort import savgol_rows
 from dualad_cli.planners.parts.pdm_kernels import boxes_meet_pairs, circle_pairs
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
@@ -417,34 +414,9 @@ class PDMScorer:
 
 def _savgol(y: np.ndarray, window: int, order: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
     """scipy's ``savgol_filter(y, min(window, T), order, deriv, delta, axis=-1, mode="interp")``
-    of rows (P, T), bit for bit, without its per-call set-up: the filter coefficients and the
-    edge fits' scaled Vandermonde matrices are cached (``metrics.comfort``), the interior is the
-    same convolution, each edge the same least-squares fit of all rows in one solve (scipy's
-    ``polyfit`` of the (window, P) slice), differentiated and evaluated as scipy does."""
-    n = y.shape[-1]
-    w = min(window, n)
-    out = convolve1d(y, _coefficients(w, order, deriv, float(delta)), axis=-1, mode="constant")
-    lhs, scale = _edge_design(w, order)
-    half = w // 2
-    for start, i0, i1 in ((0, 0, half), (n - w, n - half, n)):
-        c, _, rank, _ = lstsq(lhs, y[:, start:start + w].T, cond=w * np.finfo(float).eps)
-        c = (c.T / scale).T
-        if rank != order + 1:
-            warnings.warn("Polyfit may be poorly conditioned", np.exceptions.RankWarning, stacklevel=2)
-        if deriv > 0:  # scipy's _polyder
-            k = c.shape[0]
-            if k <= deriv:
-                c = np.zeros_like(c[:1])
-            else:
-                c = c[:-deriv].copy()
-                for d in range(deriv):
-                    c *= np.arange(k - d - 1, deriv - d - 1, -1, dtype=c.dtype).reshape(k - deriv, 1)
-        u = np.arange(i0 - start, i1 - start, dtype=c.dtype).reshape(-1, 1)
-        v = np.zeros_like(u)
-        for j in range(c.shape[0]):  # scipy's polyval
-            v = v * u + c[j]
-        out[:, i0:i1] = (v / (delta ** deriv)).T
-    return out
+    of rows (P, T), bit for bit (``metrics.comfort.savgol_rows``: cached coefficients and edge
+    designs, one least-squares solve per edge for all rows)."""
+    return savgol_rows(y, min(window, y.shape[-1]), order, deriv, delta)
 
 
 def comfort_tuplan(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
