@@ -242,14 +242,15 @@ def circle_pairs(ego_xy, ego_r, obj_xy, obj_r):
     r2 = np.empty(m)
     for q in range(m):
         r2[q] = (ego_r + obj_r[q]) * (ego_r + obj_r[q])
+    hit = np.empty((num_p, num_t, m), np.bool_)
     count = 0
     for p in range(num_p):
         for t in range(num_t):
             for q in range(m):
                 dx = ego_xy[p, t, 0] - obj_xy[t, q, 0]
                 dy = ego_xy[p, t, 1] - obj_xy[t, q, 1]
-                if dx * dx + dy * dy <= r2[q]:
-                    count += 1
+                hit[p, t, q] = dx * dx + dy * dy <= r2[q]
+                count += hit[p, t, q]
     pi = np.empty(count, np.int64)
     ti = np.empty(count, np.int64)
     mi = np.empty(count, np.int64)
@@ -257,9 +258,7 @@ def circle_pairs(ego_xy, ego_r, obj_xy, obj_r):
     for p in range(num_p):
         for t in range(num_t):
             for q in range(m):
-                dx = ego_xy[p, t, 0] - obj_xy[t, q, 0]
-                dy = ego_xy[p, t, 1] - obj_xy[t, q, 1]
-                if dx * dx + dy * dy <= r2[q]:
+                if hit[p, t, q]:
                     pi[k], ti[k], mi[k] = p, t, q
                     k += 1
     return pi, ti, mi
