@@ -37,6 +37,7 @@ from scipy.linalg.lapack import dpbtrs as _pbtrs
 
 from dualad_cli.errors import DualadError
 from dualad_cli.scenario.model import VehicleParams
+from dualad_cli.sim import controller_kernel as _ck
 from dualad_cli.sim.state import EgoState, Trajectory
 
 _TWO_PI = 2.0 * math.pi
@@ -202,7 +203,24 @@ def _resample(trajectory: Trajectory, dt: float, t_extra: float | None
     Returns (R, times, x, y, heading); the arrays have R entries (R + 1 with ``t_extra``, whose
     time and pose are the last entry), heading unwrapped. One query array serves all
     three interpolations, so the tracker's reference pose at the current time costs nothing extra.
+    Compiled (``controller_kernel.resample``); ``_resample_numpy`` is the same in numpy.
     """
+    t = np.asarray(trajectory.t, dtype=float)
+    start_us, end_us = int(round(float(t[0]) * 1e6)), int(round(float(t[-1]) * 1e6))
+    step_us = int(round(dt * 1e6))
+    count = _sample_count(start_us, end_us, step_us)
+    heading = np.asarray(trajectory.heading, dtype=float)
+    if _ck.needs_unwrap(heading):
+        heading = np.unwrap(heading)
+    query, xs, ys, hs = _ck.resample(
+        t, np.asarray(trajectory.x, dtype=float), np.asarray(trajectory.y, dtype=float), heading,
+        start_us, step_us, count, 0.0 if t_extra is None else float(t_extra), t_extra is not None)
+    return count, query, xs, ys, hs
+
+
+def _resample_numpy(trajectory: Trajectory, dt: float, t_extra: float | None
+                    ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``_resample`` in numpy: the reference of the compiled one (``test_controller_kernel``)."""
     t = np.asarray(trajectory.t, dtype=float)
     start_us, end_us = int(round(float(t[0]) * 1e6)), int(round(float(t[-1]) * 1e6))
     step_us = int(round(dt * 1e6))
@@ -228,9 +246,65 @@ def resample_reference(trajectory: Trajectory, dt: float) -> tuple[np.ndarray, n
     return times, np.column_stack([xs, ys, hs])
 
 
+def solve_flags(trials: int = 24) -> tuple[bool, bool] | None:
+    """How this machine's scipy rounds the two banded solves: (dpbtrs fused, dgtsv fused), or
+    None when neither rounding of the compiled solves reproduces it.
+
+    OpenBLAS picks its BLAS kernels for the CPU at run time, and its AVX2 / AVX-512 dot and
+    axpy kernels (inside dpbtrs) fuse multiply-adds while plain ones do not; the reference
+    Fortran of dgtsv is built without FMA here. So the compiled solves are checked against
+    scipy on random systems of the controller's sizes (a wrong rounding differs on nearly
+    every one) and the rounding that matches every time is used.
+    """
+    rng = np.random.default_rng(20261217)
+    cfg = ControllerConfig()
+    dt = cfg.discretization_time
+    pb = {True: True, False: True}
+    gt = {True: True, False: True}
+    for _ in range(trials):
+        m = int(rng.integers(3, 160))
+        factor, off = _fit_factors(m, dt, cfg.jerk_penalty, cfg.curvature_rate_penalty)
+        b = rng.normal(size=m)
+        diag = (rng.uniform(0.0, 2.0, m) ** 2) + 2.0 * cfg.curvature_rate_penalty / (dt * dt)
+        want_pb = _pbtrs(factor, b)[0]
+        want_gt = _gtsv(off, diag, off, b)[3]
+        for fused in (True, False):
+            pb[fused] &= bool(np.array_equal(_ck.pbtrs(factor, b, fused), want_pb))
+            gt[fused] &= bool(np.array_equal(_ck.gtsv(off[0], diag, b, fused), want_gt))
+    pb_ok = [f for f in (True, False) if pb[f]]
+    gt_ok = [f for f in (True, False) if gt[f]]
+    if len(pb_ok) != 1 or len(gt_ok) != 1:
+        return None
+    return pb_ok[0], gt_ok[0]
+
+
+#: The compiled solves' rounding on this machine, or None: then the profiles use scipy's solves.
+_SOLVE_FLAGS = solve_flags()
+
+
 def _profiles(xs: np.ndarray, ys: np.ndarray, hs: np.ndarray, count: int,
               cfg: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Velocity (M,) and curvature (M,) profiles from the first ``count`` = M + 1 poses."""
+    """Velocity (M,) and curvature (M,) profiles from the first ``count`` = M + 1 poses.
+
+    Compiled (``controller_kernel.profiles``: the data terms, both banded solves, the
+    curvature system), bit for bit ``_profiles_numpy`` with scipy's LAPACK; where the compiled
+    solves cannot reproduce this machine's LAPACK (``solve_flags``), the solves are scipy's."""
+    dt = cfg.discretization_time
+    factor, off = _fit_factors(count - 1, dt, cfg.jerk_penalty, cfg.curvature_rate_penalty)
+    if _SOLVE_FLAGS is not None:
+        return _ck.profiles(xs, ys, hs, count, dt, factor, cfg.curvature_rate_penalty,
+                            cfg.initial_curvature_penalty, *_SOLVE_FLAGS)
+    rhs, dpsi = _ck.profile_terms(xs, ys, hs, count, dt)
+    velocity = _pbtrs(factor, rhs)[0]
+    diag, b = _ck.curvature_system(velocity, dpsi, dt, cfg.curvature_rate_penalty,
+                                   cfg.initial_curvature_penalty)
+    # dgtsv copies dl and du (overwrite flags off), so the shared ``off`` is not modified.
+    return velocity, _gtsv(off, diag, off, b)[3]
+
+
+def _profiles_numpy(xs: np.ndarray, ys: np.ndarray, hs: np.ndarray, count: int,
+                    cfg: ControllerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``_profiles`` in numpy: the reference of the compiled one (``test_controller_kernel``)."""
     dt = cfg.discretization_time
     m = count - 1
     factor, off = _fit_factors(m, dt, cfg.jerk_penalty, cfg.curvature_rate_penalty)
@@ -304,7 +378,30 @@ class LQRController:
         self.cfg = cfg or ControllerConfig()
 
     def commands(self, ego: EgoState, trajectory: Trajectory) -> tuple[float, float]:
-        """The tracker's (acceleration m/s^2, steering rate rad/s) for the current state."""
+        """The tracker's (acceleration m/s^2, steering rate rad/s) for the current state.
+
+        The resampling, the fits' data terms and the two LQR laws are compiled
+        (``controller_kernel``), the banded solves are LAPACK's; ``commands_numpy`` is the same
+        step in numpy and plain floats, bit for bit (``tests/sim/test_controller_kernel.py``)."""
+        cfg = self.cfg
+        dt = cfg.discretization_time
+        # The reference pose at t0 rides along as the last query of the resampling.
+        count, times, xs, ys, hs = _resample(trajectory, dt, ego.t)
+        if count < 3:
+            raise DualadError(
+                f"trajectory from t={trajectory.t[0]:.2f} s to {trajectory.t[-1]:.2f} s is too short "
+                f"for the LQR tracker: it needs at least {2 * dt:.1f} s"
+            )
+        velocity, curvature = _profiles(xs, ys, hs, count, cfg)
+        q0, q1, q2 = cfg.q_lateral
+        return _ck.lqr_commands(
+            times, xs, ys, hs, count, velocity, curvature, ego.t, ego.x, ego.y, ego.heading,
+            ego.vx, ego.steering, dt, cfg.tracking_horizon, self.params.wheelbase,
+            cfg.q_longitudinal, cfg.r_longitudinal, q0, q1, q2, cfg.r_lateral,
+            cfg.stopping_velocity, cfg.stopping_proportional_gain)
+
+    def commands_numpy(self, ego: EgoState, trajectory: Trajectory) -> tuple[float, float]:
+        """``commands`` in numpy and plain floats: the reference of the compiled step."""
         cfg = self.cfg
         dt = cfg.discretization_time
         n = cfg.tracking_horizon
@@ -312,13 +409,13 @@ class LQRController:
         t0 = ego.t
 
         # The reference pose at t0 rides along as the last query of the resampling.
-        count, times, xs, ys, hs = _resample(trajectory, dt, t0)
+        count, times, xs, ys, hs = _resample_numpy(trajectory, dt, t0)
         if count < 3:
             raise DualadError(
                 f"trajectory from t={trajectory.t[0]:.2f} s to {trajectory.t[-1]:.2f} s is too short "
                 f"for the LQR tracker: it needs at least {2 * dt:.1f} s"
             )
-        velocity, curvature = _profiles(xs, ys, hs, count, cfg)
+        velocity, curvature = _profiles_numpy(xs, ys, hs, count, cfg)
         # Profile times are the resample times without the last one (spec C.4.4).
         profile_times = times[: count - 1]
         v_ref = float(np.interp(t0 + n * dt, profile_times, velocity))
