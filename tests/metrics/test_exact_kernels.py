@@ -77,3 +77,36 @@ def test_points_within_lanes_is_the_strtree_within_query(scene):
     assert ref.shape[1] > 0
     assert np.array_equal(mi.points_within_lanes(pts), ref)
     assert np.array_equal(mi.points_within_lanes(pts), ref)  # and once prepared
+
+
+@pytest.mark.parametrize("scenario_type", ["starting_left_turn", "changing_lane",
+                                           "unprotected_left_turn_oncoming"])
+def test_locate_on_line_is_shapelys_on_the_scores_own_inputs(scenario_type, monkeypatch):
+    # Every projection the score makes on a closed-loop rollout (route progress, lane
+    # direction), compared with shapely's line_locate_point with ==.
+    from dualad_cli.metrics import direction, progress
+    from dualad_cli.metrics.score import score_rollout
+    from dualad_cli.planners.base import PlannerContext, build_planner
+    from dualad_cli.scenario.synth import generate_scenario
+    from dualad_cli.sim.engine import rollout
+    from dualad_cli.sim.state import Mode
+
+    calls = []
+
+    def checked(line_xy, points):
+        got = locate_on_line(line_xy, points)
+        line = np.asarray(line_xy, dtype=float).reshape(-1, 2)
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        ref = shapely.line_locate_point(shapely.LineString(line), shapely.points(pts))
+        assert np.array_equal(got, ref)
+        calls.append(len(got))
+        return got
+
+    monkeypatch.setattr(progress, "locate_on_line", checked)
+    monkeypatch.setattr(direction, "locate_on_line", checked)
+    sc = generate_scenario(scenario_type, seed=0, index=0)
+    mi = MapIndex(sc.map)
+    r = rollout(sc, build_planner("idm", PlannerContext(sc, mi)), mode=Mode.NON_REACTIVE,
+                map_index=mi)
+    score_rollout(r, mi)
+    assert sum(calls) > 0
