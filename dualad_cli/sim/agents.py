@@ -111,15 +111,17 @@ class LogReplayAgents:
     """Non-reactive agents (spec C.6): every class replayed from the log; they ignore the ego."""
 
     def __init__(self, scenario: Scenario, num_samples: int):
-        self._log = scenario.agents
+        self._log = log = scenario.agents
         self._num_samples = num_samples
         self._views: dict[bytes, tuple] = {}
+        # x, y, heading, vx, vy side by side (T, 5, N): a step's view is one gather, not five.
+        self._dynamic = np.stack([log.x, log.y, log.heading, log.vx, log.vy], axis=1)
 
     def view(self, step: int) -> AgentsView:
         log = self._log
         idx = np.flatnonzero(log.valid[step])
-        return _agents_view(self._views, log, idx, log.x[step, idx], log.y[step, idx],
-                            log.heading[step, idx], log.vx[step, idx], log.vy[step, idx])
+        x, y, heading, vx, vy = self._dynamic[step][:, idx]
+        return _agents_view(self._views, log, idx, x, y, heading, vx, vy)
 
     def advance(self, step: int, ego: EgoState, dt: float) -> None:
         """Nothing to do: the log already holds every future state."""
