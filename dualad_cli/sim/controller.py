@@ -247,39 +247,38 @@ def resample_reference(trajectory: Trajectory, dt: float) -> tuple[np.ndarray, n
 
 
 def solve_flags(trials: int = 24) -> tuple[bool, bool] | None:
-    """How this machine's scipy rounds the two banded solves: (dpbtrs fused, dgtsv fused), or
-    None when neither rounding of the compiled solves reproduces it.
+    """How this machine's scipy rounds the fits' two banded solves: (dpbtrs fused, dgtsv
+    fused), or None when no rounding of the compiled solves reproduces it.
 
     OpenBLAS picks its BLAS kernels for the CPU at run time, and its AVX2 / AVX-512 dot and
     axpy kernels (inside dpbtrs) fuse multiply-adds while plain ones do not; the reference
-    Fortran of dgtsv is built without FMA here. So the compiled solves are checked against
-    scipy on random systems of the controller's sizes (a wrong rounding differs on nearly
-    every one) and the rounding that matches every time is used.
+    Fortran of dgtsv is built without FMA here. So the compiled profiles are compared with
+    ``_profiles_numpy`` (scipy's LAPACK) on random pose sets of the controller's sizes (a wrong
+    rounding differs on nearly every one), and the rounding that matches every time is used.
     """
     rng = np.random.default_rng(20261217)
     cfg = ControllerConfig()
     dt = cfg.discretization_time
-    pb = {True: True, False: True}
-    gt = {True: True, False: True}
+    ok = {(pb, gt): True for pb in (True, False) for gt in (True, False)}
     for _ in range(trials):
-        m = int(rng.integers(3, 160))
-        factor, off = _fit_factors(m, dt, cfg.jerk_penalty, cfg.curvature_rate_penalty)
-        b = rng.normal(size=m)
-        diag = (rng.uniform(0.0, 2.0, m) ** 2) + 2.0 * cfg.curvature_rate_penalty / (dt * dt)
-        want_pb = _pbtrs(factor, b)[0]
-        want_gt = _gtsv(off, diag, off, b)[3]
-        for fused in (True, False):
-            pb[fused] &= bool(np.array_equal(_ck.pbtrs(factor, b, fused), want_pb))
-            gt[fused] &= bool(np.array_equal(_ck.gtsv(off[0], diag, b, fused), want_gt))
-    pb_ok = [f for f in (True, False) if pb[f]]
-    gt_ok = [f for f in (True, False) if gt[f]]
-    if len(pb_ok) != 1 or len(gt_ok) != 1:
-        return None
-    return pb_ok[0], gt_ok[0]
+        r = int(rng.integers(4, 160))
+        hs = np.cumsum(rng.normal(0.0, 0.05, r))
+        step = rng.uniform(0.0, 2.0, r)
+        xs, ys = np.cumsum(step * np.cos(hs)), np.cumsum(step * np.sin(hs))
+        want = _profiles_numpy(xs, ys, hs, r, cfg)
+        factor, _ = _fit_factors(r - 1, dt, cfg.jerk_penalty, cfg.curvature_rate_penalty)
+        for flags in ok:
+            got = _ck.profiles(xs, ys, hs, r, dt, factor, cfg.curvature_rate_penalty,
+                               cfg.initial_curvature_penalty, *flags)
+            ok[flags] &= bool(np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1]))
+    matching = [flags for flags, good in ok.items() if good]
+    return matching[0] if len(matching) == 1 else None
 
 
-#: The compiled solves' rounding on this machine, or None: then the profiles use scipy's solves.
-_SOLVE_FLAGS = solve_flags()
+#: ``solve_flags()``, found at the first fit of the process (not at import: ``dualad --help``
+#: should not pay for it); ``_UNKNOWN`` until then.
+_UNKNOWN = object()
+_solve_flags: object = _UNKNOWN
 
 
 def _profiles(xs: np.ndarray, ys: np.ndarray, hs: np.ndarray, count: int,
@@ -289,11 +288,14 @@ def _profiles(xs: np.ndarray, ys: np.ndarray, hs: np.ndarray, count: int,
     Compiled (``controller_kernel.profiles``: the data terms, both banded solves, the
     curvature system), bit for bit ``_profiles_numpy`` with scipy's LAPACK; where the compiled
     solves cannot reproduce this machine's LAPACK (``solve_flags``), the solves are scipy's."""
+    global _solve_flags
+    if _solve_flags is _UNKNOWN:
+        _solve_flags = solve_flags()
     dt = cfg.discretization_time
     factor, off = _fit_factors(count - 1, dt, cfg.jerk_penalty, cfg.curvature_rate_penalty)
-    if _SOLVE_FLAGS is not None:
+    if _solve_flags is not None:
         return _ck.profiles(xs, ys, hs, count, dt, factor, cfg.curvature_rate_penalty,
-                            cfg.initial_curvature_penalty, *_SOLVE_FLAGS)
+                            cfg.initial_curvature_penalty, *_solve_flags)
     rhs, dpsi = _ck.profile_terms(xs, ys, hs, count, dt)
     velocity = _pbtrs(factor, rhs)[0]
     diag, b = _ck.curvature_system(velocity, dpsi, dt, cfg.curvature_rate_penalty,

@@ -153,3 +153,11 @@ def test_compiled_solves_are_scipys_lapack_including_row_interchanges():
             diag = rng.uniform(-2.0, 2.0, m) * (1.0 if rng.random() < 0.5 else 0.1)
             full = np.full(max(m - 1, 0), -1.0)
             assert np.array_equal(ck.gtsv(-1.0, diag, b, gt_fused), dgtsv(full, diag, full, b)[3])
+
+
+def test_scipy_solves_where_the_compiled_ones_cannot_reproduce_lapack(monkeypatch):
+    # On a machine where no rounding of the compiled solves matches (solve_flags() is None),
+    # the fits use scipy's solves: still the numpy code bit for bit.
+    monkeypatch.setattr(controller, "_solve_flags", None)
+    sc = generate_scenario("changing_lane", seed=0, index=0)
+    assert _checked_rollout(sc, "idm", Mode.NON_REACTIVE).checked == sc.num_steps - 2
