@@ -20,7 +20,9 @@ which their normal equations become banded; the velocity fit's matrix does not d
 reused, which yields the same numbers as factorising afresh. One query array resamples x, y and
 heading and also gives the reference pose at the current time; the heading is unwrapped only when
 it jumps by more than pi. The fits keep the whole horizon (results are nuPlan's, not a truncated
-approximation); the 3x3 lateral problem is solved in plain floats.
+approximation); the 3x3 lateral problem is solved in plain floats. The step runs as three
+compiled calls (``controller_kernel``: resampling, fits, LQR laws), bit for bit the numpy and
+LAPACK code kept beside them (``_resample_numpy``, ``_profiles_numpy``, ``commands_numpy``).
 """
 
 from __future__ import annotations
