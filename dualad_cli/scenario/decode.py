@@ -243,11 +243,14 @@ class _Reader:
         if not isinstance(v, list):
             self.fail(p, f"must be an array of [x, y] points, got {_type_name(v)}")
             return None
-        # set(map(...)) runs in C: far faster than a generator over thousands of points.
+        # set(map(...)) runs in C: far faster than a generator over thousands of points. The
+        # flat list of coordinates converts several times faster than the nested one (numpy
+        # then skips discovering the shape of every pair), with the same float per number.
         shape_ok = set(map(type, v)) <= {list} and set(map(len, v)) <= {2}
-        if shape_ok and set(map(type, itertools.chain.from_iterable(v))) <= _NUM_TYPES:
+        flat = list(itertools.chain.from_iterable(v)) if shape_ok else []
+        if shape_ok and set(map(type, flat)) <= _NUM_TYPES:
             try:
-                arr = np.array(v, dtype=float).reshape(-1, 2)
+                arr = np.array(flat, dtype=float).reshape(-1, 2)
             except (OverflowError, ValueError):
                 arr = None
             if arr is not None:
