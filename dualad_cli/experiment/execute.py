@@ -1,4 +1,4 @@
-"""One job, run where a worker runs it: load, build the planner (optionally wrapped in the
+"""One job, run where a worker runs it: load (once per worker, ``loaded``), build the planner (optionally wrapped in the
 DualAD upper layer), roll out, score, and return the results row.
 
 A job that raises becomes a ``failed`` row with its reason; it never stops the run. The row's
@@ -15,6 +15,7 @@ from dualad_cli.experiment import rollout_store, tables
 from dualad_cli.experiment import sets as set_names
 from dualad_cli.experiment.config import NO_LLM, RunConfig
 from dualad_cli.experiment.grid import Job
+from dualad_cli.experiment.loaded import loaded
 from dualad_cli.experiment.results import BASE_COLUMNS, LLM_COLUMNS, TAIL_COLUMNS
 from dualad_cli.reasoning.resources import WorkerResources
 
@@ -82,12 +83,10 @@ def run_job(job: Job, cfg: RunConfig, resources: WorkerResources) -> dict[str, s
     try:
         from dualad_cli.metrics.score import score_rollout
         from dualad_cli.planners.base import PlannerContext, build_planner
-        from dualad_cli.scenario.io import load_scenario
-        from dualad_cli.scenario.map_index import MapIndex
         from dualad_cli.sim.engine import rollout
 
-        scenario = load_scenario(job.scenario_file)
-        map_index = MapIndex(scenario.map)
+        # Checked and indexed once per worker while its jobs share the file (``loaded``).
+        scenario, map_index = loaded(job.scenario_file, job.scenario_id, job.scenario_type)
         ctx = PlannerContext(scenario, map_index)
         planner = build_planner(job.planner, ctx)
         if job.llm != NO_LLM:

@@ -36,6 +36,7 @@ from typing import Callable, Generator, Iterator, Protocol, Sequence
 
 from dualad_cli.errors import DualadError
 from dualad_cli.experiment.config import RunConfig
+from dualad_cli.experiment import loaded
 from dualad_cli.experiment.execute import run_job
 from dualad_cli.experiment.grid import Job
 from dualad_cli.reasoning.resources import WorkerResources
@@ -87,9 +88,12 @@ class SerialExecutor:
     fn: JobFn = run_job
 
     def run(self, jobs: Sequence[Job], cfg: RunConfig) -> Iterator[Row]:
-        with WorkerResources() as resources:
-            for job in jobs:
-                yield self.fn(job, cfg, resources)
+        try:
+            with WorkerResources() as resources:
+                for job in jobs:
+                    yield self.fn(job, cfg, resources)
+        finally:
+            loaded.clear()  # this process is the worker: its loaded files go with the run
 
 
 @dataclass(frozen=True)

@@ -90,6 +90,23 @@ def test_invalid_files_are_skipped_with_the_validate_message(tmp_path, two_scene
     assert [r["scenario_id"] for r in load_results(tmp_path / "o")] == ["empty"]
 
 
+def test_a_file_bad_deep_inside_fails_its_jobs_and_the_run_says_where(tmp_path, two_scenes):
+    import json
+
+    bad = tmp_path / "bad.json"
+    doc = json.loads((two_scenes / "lead.json").read_text())
+    doc["agents"][0]["heading"][5] = None
+    bad.write_text(json.dumps(doc))
+    shutil.copy(two_scenes / "empty.json", tmp_path / "empty.json")
+    res = invoke("run", "-s", tmp_path, "--planners", "log-replay", "--modes", "nr",
+                 "--workers", 1, "--out", tmp_path / "o", "--no-progress")
+    assert res.exit_code == 3, res.output
+    assert "1 of 2 jobs failed" in res.stderr
+    assert f"{bad}: agents[0].heading[5]: missing value (null) at a valid step" in res.stderr
+    assert {r["scenario_id"]: r["status"] for r in load_results(tmp_path / "o")} == \
+        {"lead": "failed", "empty": "ok"}
+
+
 def test_report_rebuilds_the_summary_from_results(run_dir):
     out, _ = run_dir
     md = (out / "summary.md").read_text()

@@ -153,3 +153,31 @@ def test_no_scenarios_means_the_built_in_suite(two_scenes, tmp_path, monkeypatch
     given = run_experiment(RunConfig(scenarios=(str(two_scenes),), planners=("log-replay",),
                                      modes=("nr",), workers=1, out=str(tmp_path / "g")))
     assert yaml.safe_load((given.out_dir / "run.yaml").read_text())["default_suite"] is False
+
+
+def test_a_file_bad_deep_inside_fails_its_jobs_with_the_file_and_place(two_scenes, tmp_path):
+    """The scan reads headers only (experiment.scan), so a file whose header is fine but whose
+    data are not fails each of its jobs, named; the other scenarios run; a rerun after the fix
+    with --retry-failed runs it."""
+    import json
+    import shutil
+
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    shutil.copyfile(two_scenes / "empty.json", scenes / "empty.json")
+    bad = scenes / "lead.json"
+    doc = json.loads((two_scenes / "lead.json").read_text())
+    doc["agents"][0]["x"][3] = "oops"
+    bad.write_text(json.dumps(doc))
+    run = cfg(scenes, tmp_path / "out", planners=("idm", "log-replay"))
+    res = run_experiment(run)
+    failed = [r for r in res.rows if r["status"] != "ok"]
+    assert {r["scenario_id"] for r in failed} == {"lead"} and len(failed) == 4 == len(res.failed_rows)
+    assert all(r["failure_reason"] == f"ScenarioFormatError: {bad}: invalid scenario (1 problem): "
+               f"{bad}: agents[0].x[3]: must be a number" for r in failed)
+    assert all(r["status"] == "ok" for r in res.rows if r["scenario_id"] == "empty")
+    assert res.invalid == []
+
+    shutil.copyfile(two_scenes / "lead.json", bad)  # fixed
+    again = run_experiment(run, retry_failed=True)
+    assert again.jobs_run == 4 and all(r["status"] == "ok" for r in again.rows)
