@@ -1,10 +1,18 @@
-"""Scenario log speed: save / load / validate a 150-step, 100-agent scenario (target: load < 50 ms).
+"""Scenario log speed: save / load / validate a 150-step, 100-agent scenario (target: load < 50 ms),
+and the start of a run on many files (``--startup``: target 1,000 files start in <= 5 s).
 
-Run: ``python -m benchmarks.bench_io``. Prints median wall times over repeated runs and file sizes.
+Run: ``python -m benchmarks.bench_io`` prints median wall times over repeated runs and file
+sizes. ``python -m benchmarks.bench_io --startup [--files 1000]`` writes that many copies of
+the built-in suite's files (each with its own id) into a temporary folder and times a real
+``run_experiment`` on them (log-replay, non-reactive, 2 workers) up to the moment its grid is
+known and the first job is handed out (``on_start``), then up to its first finished row; the
+run is stopped there. The load average is printed beside the figures.
 """
 
 from __future__ import annotations
 
+import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -82,7 +90,69 @@ def median_time(fn, repeats: int = REPEATS) -> tuple[float, float]:
     return statistics.median(wall), statistics.median(cpu)
 
 
+STARTUP_FILES = 1000
+STARTUP_TARGET_S = 5.0
+
+
+class _Stop(Exception):
+    """Raised from a run's callback to stop it once the figure is taken."""
+
+
+def write_copies(folder: Path, count: int) -> list[Path]:
+    """``count`` copies of the built-in suite's files, each with its own scenario id (the id
+    line of the header, where the format's writer puts it, rewritten)."""
+    from dualad_cli.experiment.scenario_sets import resolve_scenarios
+    from dualad_cli.scenario.synth import ensure_default_suite
+
+    sources = [(f, f.read_bytes()) for f in resolve_scenarios([ensure_default_suite()]).files]
+    out = []
+    for i in range(count):
+        src, data = sources[i % len(sources)]
+        head, rest = data[:300], data[300:]
+        sid = src.name.removesuffix(".json").encode()
+        out.append(folder / f"copy-{i:05d}.json")
+        out[-1].write_bytes(head.replace(b'"' + sid + b'"', b'"' + sid + b"-copy%05d" % i + b'"', 1)
+                            + rest)
+    return out
+
+
+def startup(count: int, workers: int = 2) -> tuple[float, float, float]:
+    """(wall s until the first job is handed out, CPU s of this process until then, wall s
+    until the first row) of a log-replay run on ``count`` copies of the suite's files."""
+    from dualad_cli.experiment.config import RunConfig
+    from dualad_cli.experiment.runner import run_experiment
+
+    marks: dict[str, float] = {}
+
+    def on_start(total: int, to_run: int) -> None:
+        marks["start"], marks["cpu"] = time.perf_counter(), time.process_time()
+
+    def progress(done: int, to_run: int, row) -> None:
+        marks.setdefault("row", time.perf_counter())
+        raise KeyboardInterrupt  # stops the run: finished rows kept, the rest not started
+
+    with tempfile.TemporaryDirectory() as tmp:
+        write_copies(Path(tmp), count)
+        cfg = RunConfig(scenarios=(tmp,), planners=("log-replay",), modes=("nr",),
+                        workers=workers, out=str(Path(tmp) / "out"))
+        t0, c0 = time.perf_counter(), time.process_time()
+        run_experiment(cfg, on_start=on_start, progress=progress)
+    return marks["start"] - t0, marks["cpu"] - c0, marks["row"] - t0
+
+
 def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--startup", action="store_true", help="time the start of a run on many files")
+    ap.add_argument("--files", type=int, default=STARTUP_FILES)
+    args = ap.parse_args()
+    if args.startup:
+        load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+        start, cpu, first = startup(args.files)
+        print(f"{args.files} files (load {load}): grid known and first job handed out after "
+              f"{start:.2f} s wall ({cpu:.2f} CPU-s in this process); first row after {first:.2f} s")
+        ok = start * STARTUP_FILES / args.files <= STARTUP_TARGET_S
+        print(f"target: 1,000 files start in <= {STARTUP_TARGET_S:g} s: {'met' if ok else 'MISSED'}")
+        return 0 if ok else 1
     scenario = benchmark_scenario()
     with tempfile.TemporaryDirectory() as tmp:
         plain, gz = Path(tmp) / "s.json", Path(tmp) / "s.json.gz"
