@@ -1,4 +1,5 @@
-"""The job grid: the scenarios of a run, read and checked once, and the jobs built from them.
+"""The job grid: the scenarios of a run (ids and types read before the first job), and the jobs
+built from them.
 
 One job = (scenario file, planner, llm, encoder, mode). ``plan_jobs`` lays the grid out
 scenario-major, so a partial run covers every variant of the early scenarios.
@@ -18,7 +19,8 @@ from dualad_cli.sim.state import Mode
 
 @dataclass(frozen=True, slots=True)
 class ScenarioInfo:
-    """A scenario file that passed validation, with the id and type read from it."""
+    """A scenario file of the run, with the id and type read from it (its header, or a full
+    check when the header did not read)."""
 
     path: str
     id: str
@@ -50,9 +52,11 @@ class Job:
 
 def scan_scenarios(resolved: ResolvedScenarios, workers: int = 1, memo=None
                    ) -> tuple[list[ScenarioInfo], list[str]]:
-    """Load every file once; returns the valid scenarios and the problems of the invalid ones.
-    Many files are checked in ``workers`` processes (``experiment.scan``), in file order;
-    files an ``experiment.scan.ScanMemo`` holds unchanged are not checked again.
+    """Read every file's id and type; returns the scenarios and the problems of the files
+    skipped. Headers are read here; a file whose header does not read is checked in full, many
+    such files in ``workers`` processes (``experiment.scan``), in file order; files an
+    ``experiment.scan.ScanMemo`` holds unchanged are not read again. The full check of the
+    others runs in their first job (``experiment.loaded``).
 
     Two files holding the same scenario id are an error: results are keyed by id.
     """

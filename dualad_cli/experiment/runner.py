@@ -2,9 +2,11 @@
 
 The parts live beside this module, one concern each:
 
-- ``grid``: the scenarios of a run (read and checked once) and the job grid built from them;
-- ``execute``: one job (load, build the planner, roll out, score) as a results row; a job that
-  raises becomes a ``failed`` row with its reason and never stops the run;
+- ``grid``: the scenarios of a run (ids and types read before the first job, ``scan``) and the
+  job grid built from them;
+- ``execute``: one job (load, once per worker and scenario with ``loaded``, build the planner,
+  roll out, score) as a results row; a job that raises becomes a ``failed`` row with its
+  reason and never stops the run;
 - ``results``: ``results.csv``, its columns, the store rows are appended to and flushed as each
   job finishes (so an interrupted run keeps what it finished), its reader, the folder lock;
 - ``resume``: ``run.yaml``; running again into the same folder resumes: finished jobs are
