@@ -82,7 +82,7 @@ def _header_text(path: str | Path) -> str | None:
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        if exc.start < len(raw) - 3:  # a bad byte, not a character cut by the prefix
+        if len(raw) < HEADER_BYTES or exc.start < len(raw) - 3:  # a bad byte, not a cut
             return None
         return raw[:exc.start].decode("utf-8")
 

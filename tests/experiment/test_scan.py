@@ -81,7 +81,7 @@ def test_the_scan_reads_the_header_of_a_file_and_leaves_its_full_check_to_the_jo
 
 
 def test_a_header_that_does_not_read_gets_the_full_check_before_the_run(two_scenes, tmp_path):
-    from dualad_cli.experiment.scan import check_file, read_header
+    from dualad_cli.experiment.scan import check_file, full_check, read_header
 
     doc = json.loads((two_scenes / "lead.json").read_text())
     reordered = tmp_path / "reordered.json"  # another writer's key order: still a valid file
@@ -89,6 +89,11 @@ def test_a_header_that_does_not_read_gets_the_full_check_before_the_run(two_scen
     gz = tmp_path / "lead.json.gz"
     gz.write_bytes(gzip.compress((two_scenes / "lead.json").read_bytes()))
     assert read_header(reordered) is None and check_file(reordered).id == "lead"
+    accented = tmp_path / "accented.json"  # non-ASCII text and a cut after the header
+    accented.write_text(json.dumps({**doc, "id": "Straße-é", "tags": ["ü" * 200] * 60},
+                                   ensure_ascii=False), encoding="utf-8")
+    assert read_header(accented) == full_check(accented) == FileCheck(
+        "Straße-é", "following_lane_with_lead", ())
     assert read_header(gz) == FileCheck("lead", "following_lane_with_lead", ())
     for name, text in [("empty_id", '{"format_version": 2, "id": "", "scenario_type": "t",'),
                        ("nan_id", '{"format_version": 2, "id": NaN, "scenario_type": "t",'),
