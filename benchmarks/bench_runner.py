@@ -5,7 +5,8 @@ and 2 workers close to twice the rate of 1 (jobs are independent; the pool's sta
 and import, is paid once per worker).
 
 Run: ``python -m benchmarks.bench_runner [--scenarios N] [--planners idm,log-replay]``. Prints the
-scan time (load + validate every file), jobs/s and the mean runtime_s of a job per worker count.
+scan time (what a run reads of every file before its first job: the header, ``experiment.scan``),
+jobs/s and the mean runtime_s of a job per worker count.
 """
 
 from __future__ import annotations
