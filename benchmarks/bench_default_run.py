@@ -8,7 +8,9 @@ quietly, with ``nice``. Job times are the ``runtime_s`` column of ``results.csv`
 job inside its worker); CPU time is this process plus its reaped workers. The load average is
 printed before and after: on a loaded machine the figures are upper bounds, the shares solid.
 
-Run: ``python -m benchmarks.bench_default_run [--workers 2] [--csv PATH]``.
+Run: ``python -m benchmarks.bench_default_run [--workers 2] [--csv PATH] [--planners a,b]``
+(``--planners``: a slice of the grid, e.g. ``log-replay,idm`` for the per-job cost outside the
+heavy planners; the 60 s target is for the whole grid).
 """
 
 from __future__ import annotations
@@ -47,9 +49,11 @@ def shares(rows: list[dict[str, str]]) -> dict[str, tuple[int, float, float, flo
             for p, v in sorted(per.items(), key=lambda kv: -sum(kv[1]))}
 
 
-def run_default_grid(workers: int = WORKERS, keep_csv: Path | None = None
+def run_default_grid(workers: int = WORKERS, keep_csv: Path | None = None,
+                     planners: tuple[str, ...] = ()
                      ) -> tuple[float, float, list[dict[str, str]], bool]:
-    """Run the default grid into a temporary folder: (wall s, CPU s, result rows, interrupted)."""
+    """Run the default grid (or its ``planners`` only) into a temporary folder: (wall s,
+    CPU s, result rows, interrupted)."""
     from benchmarks.bench_targets import default_suite_files
     from dualad_cli.experiment.config import RunConfig
     from dualad_cli.experiment.runner import RESULTS_FILE, run_experiment
@@ -58,7 +62,7 @@ def run_default_grid(workers: int = WORKERS, keep_csv: Path | None = None
         out = Path(tmp) / "run"
         # The defaults of `dualad run` on the built-in suite (every planner, both modes, no llm).
         cfg = RunConfig(scenarios=tuple(str(f) for f in default_suite_files()),
-                        workers=workers, out=str(out))
+                        planners=planners, workers=workers, out=str(out))
         c0, t0 = cpu_seconds(), time.perf_counter()
         result = run_experiment(cfg)
         wall, cpu = time.perf_counter() - t0, cpu_seconds() - c0
@@ -72,15 +76,18 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=WORKERS)
     ap.add_argument("--csv", type=Path, help="also keep the run's results.csv here")
+    ap.add_argument("--planners", default="", help="comma list: run only these planners")
     args = ap.parse_args()
+    planners = tuple(p for p in args.planners.split(",") if p)
     from dualad_cli.experiment import tables
 
     print(f"load average (1, 5, 15 min) before: {load()}", flush=True)
-    wall, cpu, rows, interrupted = run_default_grid(args.workers, args.csv)
+    wall, cpu, rows, interrupted = run_default_grid(args.workers, args.csv, planners)
     failed = [r for r in rows if r.get("status") != tables.STATUS_OK]
     print(f"load average (1, 5, 15 min) after:  {load()}")
+    verdict = f"; target <= {TARGET_S:g} s wall: {'OK' if wall <= TARGET_S else 'MISS'}"
     print(f"\n{len(rows)} jobs ({len(failed)} failed), {args.workers} workers: {wall:.1f} s wall, "
-          f"{cpu:.1f} CPU-s; target <= {TARGET_S:g} s wall: {'OK' if wall <= TARGET_S else 'MISS'}")
+          f"{cpu:.1f} CPU-s" + ("" if planners else verdict))
     print(f"\n{'planner':<14} {'jobs':>5} {'job s':>8} {'median s':>9} {'share':>6}")
     for planner, (n, tot, med, share) in shares(rows).items():
         print(f"{planner:<14} {n:>5} {tot:>8.1f} {med:>9.2f} {100 * share:>5.1f}%")
