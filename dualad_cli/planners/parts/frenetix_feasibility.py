@@ -79,13 +79,17 @@ def direction_extent(path: Polyline, map_index: MapIndex, step: float, reach: fl
     in_lane = np.zeros(len(pts), bool)
     agrees = np.zeros(len(pts), bool)
     if hit_pt.size:
-        lines = np.array([b.linestring() for b in map_index.baselines], dtype=object)[hit_lane]
-        at = shapely.line_locate_point(lines, points[hit_pt])
-        # The lane's direction at the probe: the chord over half a metre ahead (behind at its end).
-        length = shapely.length(lines)
-        a = np.minimum(at, np.maximum(length - 0.5, 0.0))
-        p0 = shapely.get_coordinates(shapely.line_interpolate_point(lines, a))
-        p1 = shapely.get_coordinates(shapely.line_interpolate_point(lines, a + 0.5))
+        # The lane's direction at the probe: the chord over half a metre ahead (behind at its
+        # end), as shapely's line_locate_point and line_interpolate_point on the baseline give
+        # it (compiled: ``frenetix_kernel.lane_chords``).
+        verts = [b.xy for b in map_index.baselines]
+        first = np.concatenate([[0], np.cumsum([len(v) for v in verts])]).astype(np.int64)
+        vx = np.ascontiguousarray(np.concatenate([v[:, 0] for v in verts]), float)
+        vy = np.ascontiguousarray(np.concatenate([v[:, 1] for v in verts]), float)
+        chord = np.empty((hit_pt.size, 4))
+        kernel.lane_chords(vx, vy, first, hit_lane.astype(np.int64), pts[hit_pt, 0].copy(),
+                           pts[hit_pt, 1].copy(), 0.5, chord)
+        p0, p1 = chord[:, :2], chord[:, 2:]
         lane_hd = np.arctan2(p1[:, 1] - p0[:, 1], p1[:, 0] - p0[:, 0])
         dev = np.abs(np.remainder(lane_hd - hdg[hit_pt] + math.pi, 2.0 * math.pi) - math.pi)
         # Connectors cross each other inside intersections: a connector makes a probe oncoming
@@ -140,12 +144,14 @@ class DrivableRaster:
         spacing = float(np.max(np.diff(path.s))) if len(xy) > 1 else cell
         r = int(np.ceil(max(band, spacing) / cell))
         base = np.floor((xy - lo) / cell).astype(np.int64)
-        off = np.arange(-r, r + 1)
-        ix = (base[:, 0, None, None] + off[None, :, None]).clip(0, shape[0] - 1)
-        iy = (base[:, 1, None, None] + off[None, None, :]).clip(0, shape[1] - 1)
-        ix, iy = np.broadcast_arrays(ix, iy)
-        flat = np.unique(ix.ravel() * shape[1] + iy.ravel())
-        cx, cy = np.divmod(flat, shape[1])
+        # The cells within r of some vertex (clipped to the grid), marked square by square: the
+        # marked cells in row-major order are the sorted set of their flat indices.
+        near = np.zeros(tuple(shape), bool)
+        x0, y0 = (base - r).clip(0, shape - 1).T
+        x1, y1 = (base + r).clip(0, shape - 1).T + 1
+        for xa, xb, ya, yb in zip(x0.tolist(), x1.tolist(), y0.tolist(), y1.tolist()):
+            near[xa:xb, ya:yb] = True
+        cx, cy = np.divmod(np.flatnonzero(near), shape[1])
         centres = lo + (np.column_stack([cx, cy]) + 0.5) * cell
         grid = np.zeros(tuple(shape), bool)
         grid[cx, cy] = shapely.contains_xy(drivable, centres[:, 0], centres[:, 1])

@@ -134,3 +134,109 @@ def axis_gap_terms(x, lo, hi, ahead, behind, sigma, over, arg):
                     q = g / sigma[k]
                     q = q * q
                     arg[a, k, m] = -(q if q <= 50.0 else 50.0)
+
+
+@njit(cache=True, nogil=True)
+def _segment_lengths(x, y, first):
+    """Per vertex v of the concatenated lines: the length of segment v .. v+1 (GEOS
+    ``Coordinate::distance``, sqrt(dx^2 + dy^2)) and the running sum of the lengths before it
+    along its line (the measure at v, summed in GEOS's order); the last vertex of a line holds
+    the line's length (``Length::ofLine``) as its measure."""
+    seg = np.zeros(x.size)
+    start = np.zeros(x.size)
+    for i in range(first.size - 1):
+        total = 0.0
+        for v in range(first[i], first[i + 1] - 1):
+            dx = x[v] - x[v + 1]
+            dy = y[v] - y[v + 1]
+            seg[v] = math.sqrt(dx * dx + dy * dy)
+            start[v] = total
+            total += seg[v]
+        start[first[i + 1] - 1] = total
+    return seg, start
+
+
+@njit(cache=True, nogil=True)
+def _geos_project(x, y, seg, start, lo, hi, px, py):
+    """GEOS ``LengthIndexedLine::project`` (shapely's ``line_locate_point``) of the point (px, py)
+    on the line of vertices lo .. hi-1: the measure of the first segment strictly nearest."""
+    min_dist = math.inf
+    measure = -1.0
+    for v in range(lo, hi - 1):
+        ax, ay, bx, by = x[v], y[v], x[v + 1], y[v + 1]
+        # Distance::pointToSegment
+        if ax == bx and ay == by:
+            ex, ey = px - ax, py - ay
+            dist = math.sqrt(ex * ex + ey * ey)
+        else:
+            len2 = (bx - ax) * (bx - ax) + (by - ay) * (by - ay)
+            r = ((px - ax) * (bx - ax) + (py - ay) * (by - ay)) / len2
+            if r <= 0.0:
+                ex, ey = px - ax, py - ay
+                dist = math.sqrt(ex * ex + ey * ey)
+            elif r >= 1.0:
+                ex, ey = px - bx, py - by
+                dist = math.sqrt(ex * ex + ey * ey)
+            else:
+                s = ((ay - py) * (bx - ax) - (ax - px) * (by - ay)) / len2
+                dist = abs(s) * math.sqrt(len2)
+        if not (dist < min_dist):
+            continue
+        # LineSegment::projectionFactor and LengthIndexOfPoint::segmentNearestMeasure (a
+        # zero-length segment's factor is +-inf or NaN: its measure is its start either way)
+        if ax == bx and ay == by:
+            frac = 0.0
+        elif px == ax and py == ay:
+            frac = 0.0
+        elif px == bx and py == by:
+            frac = 1.0
+        else:
+            dx, dy = bx - ax, by - ay
+            frac = ((px - ax) * dx + (py - ay) * dy) / (dx * dx + dy * dy)
+        if frac <= 0.0:
+            seg_measure = start[v]
+        elif frac <= 1.0:
+            seg_measure = start[v] + frac * seg[v]
+        else:
+            seg_measure = start[v] + seg[v]
+        if seg_measure > -1.0:
+            measure = seg_measure
+            min_dist = dist
+    return measure
+
+
+@njit(cache=True, nogil=True)
+def _geos_interpolate(x, y, seg, start, lo, hi, length):
+    """GEOS ``LengthIndexedLine::extractPoint`` (shapely's ``line_interpolate_point``) at a
+    distance ``length`` >= 0 along the line of vertices lo .. hi-1."""
+    if length <= 0.0:
+        return x[lo], y[lo]
+    for v in range(lo, hi - 1):
+        if start[v] + seg[v] > length:
+            frac = (length - start[v]) / seg[v]
+            if frac <= 0.0:
+                return x[v], y[v]
+            if frac >= 1.0:
+                return x[v + 1], y[v + 1]
+            return (x[v + 1] - x[v]) * frac + x[v], (y[v + 1] - y[v]) * frac + y[v]
+    return x[hi - 1], y[hi - 1]
+
+
+@njit(cache=True, nogil=True)
+def lane_chords(vx, vy, first, lane, px, py, ahead, out):
+    """The chord over ``ahead`` metres of each probe's lane at the probe, written to ``out`` (H, 4)
+    as x0, y0, x1, y1 (``direction_extent``: shapely's ``line_locate_point``, ``length`` and two
+    ``line_interpolate_point`` calls, with GEOS's operations in GEOS's order, so bitwise equal).
+
+    ``vx``, ``vy``: the lanes' baseline vertices, concatenated, lane i at ``first[i]`` ..
+    ``first[i + 1]`` - 1 (at least two each); probe h (``px[h]``, ``py[h]``) lies in lane
+    ``lane[h]``. The chord starts at the probe's projection, moved back so that it ends at the
+    baseline's end at most: a = min(at, max(length - ahead, 0))."""
+    seg, start = _segment_lengths(vx, vy, first)
+    for h in range(px.size):
+        lo, hi = first[lane[h]], first[lane[h] + 1]
+        at = _geos_project(vx, vy, seg, start, lo, hi, px[h], py[h])
+        length = start[hi - 1]
+        a = min(at, max(length - ahead, 0.0))
+        out[h, 0], out[h, 1] = _geos_interpolate(vx, vy, seg, start, lo, hi, a)
+        out[h, 2], out[h, 3] = _geos_interpolate(vx, vy, seg, start, lo, hi, a + ahead)
