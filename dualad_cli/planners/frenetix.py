@@ -75,7 +75,8 @@ from dualad_cli.planners.parts.frenetix_feasibility import (
     longitudinal_feasible,
 )
 from dualad_cli.planners.idm import connector_intervals
-from dualad_cli.planners.parts.route import PathProjector, plan_route
+from dualad_cli.planners.parts import frenetix_kernel
+from dualad_cli.planners.parts.route import PathProjector, extend_ends, plan_route
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import Scenario
 from dualad_cli.sim.engine import initial_ego_state
@@ -226,6 +227,29 @@ class FrenetixPlanner:
             s[far], d[far] = s2, d2
         return s, d
 
+    def _project_boxes(self, x, y, vx, vy, heading, length, width, t):
+        """Arc length and offset (K, M, 4) of the corners FL, RL, RR, FR of M boxes (centres
+        ``x``, ``y``, ``heading``, ``length``, ``width`` (M,)) moving at ``vx``, ``vy`` (M,)
+        over the times ``t`` (K,): ``_project`` of ``box_corners`` of the translated centres,
+        bitwise (the corners and the projector's raster look-up in one kernel,
+        ``frenetix_kernel.agent_corners_frenet``; the ends' extension and far corners as
+        ``_project`` does them)."""
+        shape = (t.size, x.size, 4)
+        cx, cy, s, d = (np.empty(shape) for _ in range(4))
+        far = np.empty(shape, bool)
+        args = self._projector.kernel_args()
+        at_end = frenetix_kernel.agent_corners_frenet(
+            x, y, vx, vy, np.cos(heading), np.sin(heading), length / 2.0, width / 2.0, t,
+            *args[:13], args[14], cx, cy, s, d, far)
+        s_f, d_f = s.reshape(-1), d.reshape(-1)
+        if at_end:
+            extend_ends(self._path, cx.reshape(-1) + 1j * cy.reshape(-1), s_f, d_f)
+        if far.any():
+            f = far.reshape(-1)
+            s_f[f], d_f[f], _ = self._path.project(np.column_stack([cx.reshape(-1)[f],
+                                                                    cy.reshape(-1)[f]]))
+        return s, d
+
     def _speed_limit(self, ego: EgoState) -> float:
         lanes = self._map.lanes_containing(np.array([[ego.x, ego.y]]))[0]
         route = [self._map.index_of[l] for l in self.route.lane_ids]
@@ -320,7 +344,7 @@ class FrenetixPlanner:
             n_off, n_wrong = float(off_road.any(1).sum()), float(wrong_way.any(1).sum())
         on_road = ~bad.any(1)
 
-        ext = predicted_boxes(obs.agents, obs.ego.center(p), s, d, t, self._project,
+        ext = predicted_boxes(obs.agents, obs.ego.center(p), s, d, t, self._project_boxes,
                               self._red_extents(s[:, 0].min(), t.shape[0]), c, p)
         collide, unsafe, risk = prediction(s, ds, d, lon, t, ext, feasible, c, p)
         cost = sample_cost(s, ds, d, lon, lat, risk, v_des, c)

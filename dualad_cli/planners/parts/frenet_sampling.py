@@ -15,6 +15,8 @@ import math
 
 import numpy as np
 
+from dualad_cli.planners.parts import frenetix_kernel as kernel
+
 
 def quartic_velocity_keeping(s0: float, v0: float, a0: float, v_end: np.ndarray, horizon: np.ndarray,
                              t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -41,14 +43,21 @@ def quartic_velocity_keeping(s0: float, v0: float, a0: float, v_end: np.ndarray,
 
 
 def quintic(x0: float, dx0: float, ddx0: float, x_end: np.ndarray, length: np.ndarray,
-            u: np.ndarray) -> np.ndarray:
+            u: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
     """x(u) of quintics with zero end slope and curvature, shape (N, K).
 
     x(0) = x0, x'(0) = dx0, x''(0) = ddx0, x(U) = x_end, x'(U) = x''(U) = 0 with U = ``length``
     (N,); ``u`` (N, K) or (K,) is clamped to [0, U] (the sample holds x_end beyond U).
+
+    With ``rows`` (N,), ``length`` (R,) and ``u`` (R, K) are given per distinct row, sample n
+    using row ``rows[n]``: the same values as ``quintic(..., length[rows], u[rows])``, with the
+    powers of u taken once per row (they are most of the work) and the polynomial summed in a
+    kernel (``frenetix_kernel.quintic_rows``, the same operations in the same order).
     """
     U = np.maximum(length, 1e-9)[:, None]
     uu = np.minimum(np.broadcast_to(u, np.broadcast_shapes(np.shape(u), U.shape)), U)
+    if rows is not None:
+        U = U[rows]
     c0, c1, c2 = x0, dx0, 0.5 * ddx0
     # Remaining conditions in the normalised variable: residuals of the cubic part at U.
     r0 = x_end[:, None] - (c0 + c1 * U + c2 * U**2)
@@ -57,7 +66,13 @@ def quintic(x0: float, dx0: float, ddx0: float, x_end: np.ndarray, length: np.nd
     c3 = (10.0 * r0 - 4.0 * r1 * U + 0.5 * r2 * U**2) / U**3
     c4 = (-15.0 * r0 + 7.0 * r1 * U - r2 * U**2) / U**4
     c5 = (6.0 * r0 - 3.0 * r1 * U + 0.5 * r2 * U**2) / U**5
-    return c0 + c1 * uu + c2 * uu**2 + c3 * uu**3 + c4 * uu**4 + c5 * uu**5
+    if rows is None:
+        return c0 + c1 * uu + c2 * uu**2 + c3 * uu**3 + c4 * uu**4 + c5 * uu**5
+    out = np.empty((rows.size, uu.shape[1]))
+    kernel.quintic_rows(float(c0), float(c1), float(c2), c3[:, 0].copy(), c4[:, 0].copy(),
+                        c5[:, 0].copy(), np.ascontiguousarray(uu), uu**2, uu**3, uu**4, uu**5,
+                        rows, out)
+    return out
 
 
 def sample_grid(d_end: np.ndarray, v_end: np.ndarray, horizons: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -100,9 +115,10 @@ class SampleLayout:
         v_end = np.repeat(np.linspace(0.0, max(v_des, 0.0), nv), nt)
         s, ds, dds = quartic_velocity_keeping(s0, v0, a0, v_end, np.tile(self.horizons, nv), t)
         if low_velocity:
-            sigma = (s - s0)[self.lon]
-            d = quintic(d0, math.tan(theta), 0.0, self.d_end, sigma[:, -1].copy(), sigma)
-            d = np.where(sigma[:, -1:] > 1e-3, d, d0)
+            # The distance travelled depends only on the longitudinal profile: per row of s.
+            sigma = s - s0
+            d = quintic(d0, math.tan(theta), 0.0, self.d_end, sigma[:, -1].copy(), sigma, self.lon)
+            d = np.where(sigma[self.lon, -1:] > 1e-3, d, d0)
             lat = np.arange(self.lon.size)
         else:
             d = quintic(d0, v0 * math.sin(theta), a0 * math.sin(theta),

@@ -18,7 +18,6 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
-from dualad_cli.geometry import box_corners
 from dualad_cli.planners.parts import frenetix_kernel as kernel
 from dualad_cli.planners.parts.frenet_sampling import third_difference
 from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, VehicleParams
@@ -35,7 +34,7 @@ _IS_AGENT[[int(k) for k in AGENT_KINDS]] = True
 
 
 def predicted_boxes(agents: AgentsView, center: tuple[float, float], s: np.ndarray, d: np.ndarray,
-                    t: np.ndarray, project: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                    t: np.ndarray, project_boxes: Callable[..., tuple[np.ndarray, np.ndarray]],
                     walls: Extents | None, cfg: "FrenetixConfig", params: VehicleParams
                     ) -> Extents | None:
     """Predicted agents as Frenet boxes per time step, (K, M) each, followed by the ``walls``
@@ -43,8 +42,9 @@ def predicted_boxes(agents: AgentsView, center: tuple[float, float], s: np.ndarr
     (None if nothing is left).
 
     Constant velocity: each box is translated by its velocity (static objects stand); its
-    corners (K, M, 4) are projected onto the path with ``project`` (points (Q, 2) -> s, d (Q,),
-    NaN outside its band) and bounded in (s, d)."""
+    corners (K, M, 4) are projected onto the path with ``project_boxes`` (centres x, y (M,),
+    velocities vx, vy (M,), heading, length, width (M,), times t (K,) -> s, d (K, M, 4) of the
+    corners FL, RL, RR, FR, d infinite outside the projector's band) and bounded in (s, d)."""
     c, p, a = cfg, params, agents
     cx, cy = center
     near = np.flatnonzero(np.hypot(a.x - cx, a.y - cy) < c.agent_radius) if len(a) else np.zeros(0, int)
@@ -53,11 +53,8 @@ def predicted_boxes(agents: AgentsView, center: tuple[float, float], s: np.ndarr
     kind = a.kind[near].astype(int)
     vx = np.where(_IS_AGENT[kind], a.vx[near], 0.0)
     vy = np.where(_IS_AGENT[kind], a.vy[near], 0.0)
-    px = a.x[near][None] + vx[None] * t[:, None]  # (K, M)
-    py = a.y[near][None] + vy[None] * t[:, None]
-    corners = box_corners(px, py, a.heading[near][None], a.length[near][None], a.width[near][None])
-    cs, cd = project(corners.reshape(-1, 2))
-    cs, cd = cs.reshape(corners.shape[:3]), cd.reshape(corners.shape[:3])  # (K, M, 4)
+    cs, cd = project_boxes(a.x[near], a.y[near], vx, vy, a.heading[near], a.length[near],
+                           a.width[near], t)  # (K, M, 4)
     # Boxes outside the projector's band are far from every sample: drop them.
     far = ~np.isfinite(cd).all(-1)
     s_lo, s_hi = cs.min(-1), cs.max(-1)

@@ -19,7 +19,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import intrinsic
 
 
 @njit(cache=True, nogil=True)
@@ -240,3 +241,97 @@ def lane_chords(vx, vy, first, lane, px, py, ahead, out):
         a = min(at, max(length - ahead, 0.0))
         out[h, 0], out[h, 1] = _geos_interpolate(vx, vy, seg, start, lo, hi, a)
         out[h, 2], out[h, 3] = _geos_interpolate(vx, vy, seg, start, lo, hi, a + ahead)
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a * b + c rounded once (LLVM's fma intrinsic), for float64."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cmul(ar, ai, br, bi):
+    """Complex product (ar + i ai)(br + i bi) rounded as numpy's array loop (which fuses with
+    FMA on this kind of machine): (re, im)."""
+    return _fma(ar, br, -(ai * bi)), _fma(ar, bi, ai * br)
+
+
+@njit(cache=True, nogil=True)
+def agent_corners_frenet(x, y, vx, vy, cos, sin, half_l, half_w, t, grid, origin_x, origin_y,
+                         cell, max_ix, max_iy, a_re, a_im, ab_re, ab_im, seg_len, seg_len2,
+                         seg_s0, path_length, cx, cy, s, d, far):
+    """The corners of M agents' boxes predicted at constant velocity over K time steps, and
+    their Frenet coordinates on the path (``frenetix_cost.predicted_boxes``: ``box_corners`` of
+    the translated centres, then ``PathProjector.project_complex``), written in place.
+
+    Inputs: the agents' centres ``x``, ``y`` (M,) m, velocities ``vx``, ``vy`` (M,) m/s (0 for
+    objects), numpy's ``cos``, ``sin`` of their headings (M,), half length and width (M,) m;
+    the times ``t`` (K,) s; the projector's raster and padded segment arrays
+    (``PathProjector.kernel_args``).
+    Out, (K, M, 4) each, corners FL, RL, RR, FR: ``cx``, ``cy`` the corner, ``s``, ``d`` its arc
+    length and signed offset on the path, ``far`` its cell outside the projector's band (s, d
+    to be replaced, as the projector does after extending the ends).
+
+    Returns True when some s lies within 1e-9 m of an end of the path (0 or ``path_length``):
+    only then has ``route.extend_ends`` anything to do.
+    """
+    num_k, num_m = t.size, x.size
+    at_end = False
+    for k in range(num_k):
+        for m in range(num_m):
+            # box_corners: x + lon cos - lat sin, y + lon sin + lat cos of the centre at t.
+            px = x[m] + vx[m] * t[k]
+            py = y[m] + vy[m] * t[k]
+            for c in range(4):
+                lon = half_l[m] if c == 0 or c == 3 else -half_l[m]
+                lat = half_w[m] if c < 2 else -half_w[m]
+                zr = px + lon * cos[m] - lat * sin[m]
+                zi = py + lon * sin[m] + lat * cos[m]
+                cx[k, m, c], cy[k, m, c] = zr, zi
+                # PathProjector.project_complex: the cell's vertex, the four segments around
+                # it, the first smallest distance wins (np.argmin).
+                ix = min(max(int((zr - origin_x) / cell), 0), max_ix)
+                iy = min(max(int((zi - origin_y) / cell), 0), max_iy)
+                g = grid[ix, iy]
+                far[k, m, c] = g < 0
+                base = max(g, 2)
+                best_j = -1
+                best_d2 = best_t = best_rr = best_ri = 0.0
+                for j in range(base - 2, base + 2):
+                    apr, api = zr - a_re[j], zi - a_im[j]
+                    dot, _ = _cmul(apr, api, ab_re[j], -ab_im[j])  # (ap * conj(ab)).real
+                    tt = min(max(dot / seg_len2[j], 0.0), 1.0)
+                    tr, ti = _cmul(tt, 0.0, ab_re[j], ab_im[j])  # t * ab, t cast to t + 0i
+                    rr, ri = apr - tr, api - ti
+                    d2 = rr * rr + ri * ri
+                    if best_j < 0 or d2 < best_d2:
+                        best_j, best_d2, best_t, best_rr, best_ri = j, d2, tt, rr, ri
+                sk = seg_s0[best_j] + best_t * seg_len[best_j]
+                _, side = _cmul(ab_re[best_j], -ab_im[best_j], best_rr, best_ri)
+                s[k, m, c] = sk
+                d[k, m, c] = math.copysign(math.sqrt(best_d2), side)
+                if abs(sk - 0.0) < 1e-9 or abs(sk - path_length) < 1e-9:
+                    at_end = True
+    return at_end
+
+
+@njit(cache=True, nogil=True)
+def quintic_rows(c0, c1, c2, c3, c4, c5, uu, p2, p3, p4, p5, rows, out):
+    """Quintics c0 + c1 u + c2 u^2 + c3 u^3 + c4 u^4 + c5 u^5 of N samples, written to ``out``
+    (N, K), summed left to right as numpy's expression (``frenet_sampling.quintic``).
+
+    ``c0``, ``c1``, ``c2``: shared coefficients; ``c3``, ``c4``, ``c5`` (N,) per sample; ``uu``
+    (R, K) the clamped parameter per distinct row and ``p2`` .. ``p5`` (R, K) numpy's powers of
+    it (``**``: numpy's power loop rounds differently from the C library's ``pow``); sample n
+    uses row ``rows[n]``."""
+    num_n, num_k = out.shape
+    for n in range(num_n):
+        r = rows[n]
+        for k in range(num_k):
+            out[n, k] = (c0 + c1 * uu[r, k] + c2 * p2[r, k] + c3[n] * p3[r, k]
+                         + c4[n] * p4[r, k] + c5[n] * p5[r, k])
