@@ -53,7 +53,7 @@ from scipy.interpolate import CubicSpline
 
 from dualad_cli.geometry import Polyline, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
-from dualad_cli.planners.parts.bezier import cubic_bezier, discrete_curvature
+from dualad_cli.planners.parts.bezier import cubic_beziers_from, discrete_curvature
 from dualad_cli.planners.parts.lattice_kernel import project_point
 from dualad_cli.planners.idm import (
     CorridorObstacles,
@@ -169,6 +169,8 @@ class LatticeIDMPlanner:
                                   dtype=object)
         self._chains: dict[int, list[LaneChain]] = {}
         self._path_poses: np.ndarray | None = None
+        #: The last ``_smooth`` call: its candidate polyline and the poses (see there).
+        self._smoothed: tuple[np.ndarray, np.ndarray] | None = None
         #: Route connectors whose entry the ego's front has passed: a red light there is ignored.
         self._entered_red: set[int] = set()
         self.last_info: dict[str, float] = {}
@@ -251,7 +253,7 @@ class LatticeIDMPlanner:
             if reach:
                 targets = np.array([[*chains[order[c]].line.xy[i_cuts[c] + j],
                                      chains[order[c]].line.heading[i_cuts[c] + j]] for c in reach])
-                beziers.update(((c, j), b) for c, b in zip(reach, cubic_bezier(ego_pose, targets, j + 1)))
+                beziers.update(((c, j), b) for c, b in zip(reach, cubic_beziers_from(ego_pose, targets, j + 1)))
         for i, i_cut in zip(order, i_cuts):
             ch, (s_cut, offset) = chains[i], cuts[i]
             c = len(kept)
@@ -345,7 +347,19 @@ class LatticeIDMPlanner:
                 + cfg.w_curvature * curvature - cfg.w_target_lane * bonus[np.array(cand_chain)])
 
     def _smooth(self, xy: np.ndarray) -> np.ndarray:
-        """Every 10th point, cubic spline in arc length sampled every 0.1 m, <= 1200 poses."""
+        """Every 10th point, cubic spline in arc length sampled every 0.1 m, <= 1200 poses.
+
+        A standing ego plans the same candidate from the same pose step after step: the poses
+        of the last call are reused (read-only) when ``xy`` is bitwise the same."""
+        last = self._smoothed
+        if last is not None and last[0].shape == xy.shape and np.array_equal(last[0], xy):
+            return last[1]
+        poses = self._spline_poses(xy)
+        poses.flags.writeable = False
+        self._smoothed = (xy.copy(), poses)
+        return poses
+
+    def _spline_poses(self, xy: np.ndarray) -> np.ndarray:
         cfg = self.cfg
         pts = xy[:: cfg.spline_every]
         if len(pts) < 2 or not _allclose(pts[-1], xy[-1]):

@@ -1,5 +1,6 @@
 """The compiled chain projection of Lattice-IDM (``lattice_kernel.project_point``) is bitwise
-``Polyline.project``, and the compiled Bezier weights leave ``cubic_bezier`` as it was."""
+``Polyline.project``, the compiled Bezier weights leave ``cubic_bezier`` as it was, and the
+compiled connectors (``bezier.cubic_beziers_from``) are bitwise ``cubic_bezier``."""
 
 from __future__ import annotations
 
@@ -7,11 +8,14 @@ import numpy as np
 import pytest
 
 from dualad_cli.geometry import Polyline, resample_polyline
+from dualad_cli.planners import lattice_idm
 from dualad_cli.planners.lattice_idm import LatticeIDMPlanner
-from dualad_cli.planners.parts.bezier import cubic_bezier
+from dualad_cli.planners.parts.bezier import cubic_bezier, cubic_beziers_from
 from dualad_cli.planners.parts.lattice_kernel import project_point
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.synth import generate_scenario
+from dualad_cli.sim.engine import rollout
+from dualad_cli.sim.state import Mode
 
 
 def lines():
@@ -53,3 +57,52 @@ def test_cubic_bezier_weights_are_cached_without_changing_the_points():
             + b[3] * end[:, None, :2])
     for _ in range(2):
         assert np.array_equal(cubic_bezier(start, end, num), want)
+
+
+def test_compiled_beziers_equal_cubic_bezier_on_random_poses():
+    rng = np.random.default_rng(5)
+    for num in (21, 41, 61, 81, 2):
+        start = np.array([rng.uniform(-500, 500), rng.uniform(-500, 500), rng.uniform(-4, 4)])
+        ends = np.column_stack([start[0] + rng.normal(0, 20, 50), start[1] + rng.normal(0, 20, 50),
+                                rng.uniform(-4, 4, 50)])
+        ends[0] = start  # zero chord
+        assert np.array_equal(cubic_beziers_from(start, ends, num), cubic_bezier(start, ends, num))
+
+
+@pytest.mark.parametrize("scenario_type", ["changing_lane", "starting_left_turn", "near_multiple_vehicles"])
+def test_compiled_beziers_equal_cubic_bezier_in_rollouts(scenario_type, monkeypatch):
+    """Every lattice connector of a closed-loop rollout, against ``cubic_bezier``."""
+    calls = []
+
+    def checked(start, ends, num):
+        got = cubic_beziers_from(start, ends, num)
+        assert np.array_equal(got, cubic_bezier(start, ends, num))
+        calls.append(len(ends))
+        return got
+
+    monkeypatch.setattr(lattice_idm, "cubic_beziers_from", checked)
+    sc = generate_scenario(scenario_type, seed=0, index=0)
+    mi = MapIndex(sc.map)
+    rollout(sc, LatticeIDMPlanner(sc, mi), mode=Mode.NON_REACTIVE, map_index=mi)
+    assert len(calls) >= sc.num_steps - 1 and sum(calls) > len(calls)
+
+
+@pytest.mark.parametrize("scenario_type", ["stationary_in_traffic"])
+def test_reused_smoothed_path_equals_a_fresh_spline(scenario_type):
+    """A standing ego reuses the last call's smoothed poses; they equal a fresh spline of the
+    chosen candidate at every step, and the reuse does happen."""
+    sc = generate_scenario(scenario_type, seed=0, index=0)
+    mi = MapIndex(sc.map)
+    planner = LatticeIDMPlanner(sc, mi)
+    smooth, hits = planner._smooth, []
+
+    def checked(xy):
+        last = planner._smoothed
+        got = smooth(xy)
+        hits.append(last is not None and got is last[1])
+        assert np.array_equal(got, planner._spline_poses(xy))
+        return got
+
+    planner._smooth = checked
+    rollout(sc, planner, mode=Mode.NON_REACTIVE, map_index=mi)
+    assert len(hits) == sc.num_steps - 1 and any(hits) and not all(hits)

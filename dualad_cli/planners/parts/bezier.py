@@ -11,6 +11,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from dualad_cli.planners.parts import lattice_kernel
+
 
 @lru_cache(maxsize=64)
 def _bernstein(num: int) -> tuple[np.ndarray, ...]:
@@ -40,6 +42,19 @@ def cubic_bezier(start: np.ndarray, end: np.ndarray, num: int) -> np.ndarray:
     b = _bernstein(num)
     return (b[0] * p0[..., None, :] + b[1] * p1[..., None, :] + b[2] * p2[..., None, :]
             + b[3] * p3[..., None, :])
+
+
+def cubic_beziers_from(start: np.ndarray, ends: np.ndarray, num: int) -> np.ndarray:
+    """``cubic_bezier(start, ends, num)`` for one start pose (3,) and R end poses (R, 3):
+    points (R, num, 2), bitwise the same (compiled: ``lattice_kernel.bezier_points``)."""
+    start, ends = np.asarray(start, float), np.asarray(ends, float)
+    b = _bernstein(num)
+    out = np.empty((len(ends), num, 2))
+    lattice_kernel.bezier_points(float(start[0]), float(start[1]), float(np.cos(start[2])),
+                                 float(np.sin(start[2])), ends[:, 0].copy(), ends[:, 1].copy(),
+                                 np.cos(ends[:, 2]), np.sin(ends[:, 2]), b[0][:, 0].copy(),
+                                 b[1][:, 0].copy(), b[2][:, 0].copy(), b[3][:, 0].copy(), out)
+    return out
 
 
 def discrete_curvature(xy: np.ndarray) -> np.ndarray:

@@ -42,3 +42,21 @@ def project_point(xy, s, px, py):
     cross = best_bx * best_ey - best_by * best_ex
     sign = 1.0 if cross > 0.0 else (-1.0 if cross < 0.0 else 0.0)  # np.sign
     return s_out, sign * math.sqrt(best), best_k
+
+
+@njit(cache=True, nogil=True)
+def bezier_points(sx, sy, s_cos, s_sin, ex, ey, e_cos, e_sin, b0, b1, b2, b3, out):
+    """Points of R cubic Beziers from one start pose to R end poses, written to ``out``
+    (R, num, 2) (``bezier.cubic_bezier``: the same operations in the same order).
+
+    ``sx``, ``sy``, ``s_cos``, ``s_sin``: the start point and numpy's cosine and sine of its
+    heading; ``ex``, ``ey``, ``e_cos``, ``e_sin`` (R,) the same of the end poses; ``b0`` ..
+    ``b3`` (num,) the Bernstein weights. Inner control points one third of the chord along
+    each heading."""
+    for r in range(ex.size):
+        c = math.hypot(ex[r] - sx, ey[r] - sy) / 3.0
+        p1x, p1y = sx + c * s_cos, sy + c * s_sin
+        p2x, p2y = ex[r] - c * e_cos[r], ey[r] - c * e_sin[r]
+        for i in range(b0.size):
+            out[r, i, 0] = b0[i] * sx + b1[i] * p1x + b2[i] * p2x + b3[i] * ex[r]
+            out[r, i, 1] = b0[i] * sy + b1[i] * p1y + b2[i] * p2y + b3[i] * ey[r]
