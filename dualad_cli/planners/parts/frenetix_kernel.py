@@ -19,7 +19,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import intrinsic
 
 
 @njit(cache=True, nogil=True)
@@ -134,3 +135,203 @@ def axis_gap_terms(x, lo, hi, ahead, behind, sigma, over, arg):
                     q = g / sigma[k]
                     q = q * q
                     arg[a, k, m] = -(q if q <= 50.0 else 50.0)
+
+
+@njit(cache=True, nogil=True)
+def _segment_lengths(x, y, first):
+    """Per vertex v of the concatenated lines: the length of segment v .. v+1 (GEOS
+    ``Coordinate::distance``, sqrt(dx^2 + dy^2)) and the running sum of the lengths before it
+    along its line (the measure at v, summed in GEOS's order); the last vertex of a line holds
+    the line's length (``Length::ofLine``) as its measure."""
+    seg = np.zeros(x.size)
+    start = np.zeros(x.size)
+    for i in range(first.size - 1):
+        total = 0.0
+        for v in range(first[i], first[i + 1] - 1):
+            dx = x[v] - x[v + 1]
+            dy = y[v] - y[v + 1]
+            seg[v] = math.sqrt(dx * dx + dy * dy)
+            start[v] = total
+            total += seg[v]
+        start[first[i + 1] - 1] = total
+    return seg, start
+
+
+@njit(cache=True, nogil=True)
+def _geos_project(x, y, seg, start, lo, hi, px, py):
+    """GEOS ``LengthIndexedLine::project`` (shapely's ``line_locate_point``) of the point (px, py)
+    on the line of vertices lo .. hi-1: the measure of the first segment strictly nearest."""
+    min_dist = math.inf
+    measure = -1.0
+    for v in range(lo, hi - 1):
+        ax, ay, bx, by = x[v], y[v], x[v + 1], y[v + 1]
+        # Distance::pointToSegment
+        if ax == bx and ay == by:
+            ex, ey = px - ax, py - ay
+            dist = math.sqrt(ex * ex + ey * ey)
+        else:
+            len2 = (bx - ax) * (bx - ax) + (by - ay) * (by - ay)
+            r = ((px - ax) * (bx - ax) + (py - ay) * (by - ay)) / len2
+            if r <= 0.0:
+                ex, ey = px - ax, py - ay
+                dist = math.sqrt(ex * ex + ey * ey)
+            elif r >= 1.0:
+                ex, ey = px - bx, py - by
+                dist = math.sqrt(ex * ex + ey * ey)
+            else:
+                s = ((ay - py) * (bx - ax) - (ax - px) * (by - ay)) / len2
+                dist = abs(s) * math.sqrt(len2)
+        if not (dist < min_dist):
+            continue
+        # LineSegment::projectionFactor and LengthIndexOfPoint::segmentNearestMeasure (a
+        # zero-length segment's factor is +-inf or NaN: its measure is its start either way)
+        if ax == bx and ay == by:
+            frac = 0.0
+        elif px == ax and py == ay:
+            frac = 0.0
+        elif px == bx and py == by:
+            frac = 1.0
+        else:
+            dx, dy = bx - ax, by - ay
+            frac = ((px - ax) * dx + (py - ay) * dy) / (dx * dx + dy * dy)
+        if frac <= 0.0:
+            seg_measure = start[v]
+        elif frac <= 1.0:
+            seg_measure = start[v] + frac * seg[v]
+        else:
+            seg_measure = start[v] + seg[v]
+        if seg_measure > -1.0:
+            measure = seg_measure
+            min_dist = dist
+    return measure
+
+
+@njit(cache=True, nogil=True)
+def _geos_interpolate(x, y, seg, start, lo, hi, length):
+    """GEOS ``LengthIndexedLine::extractPoint`` (shapely's ``line_interpolate_point``) at a
+    distance ``length`` >= 0 along the line of vertices lo .. hi-1."""
+    if length <= 0.0:
+        return x[lo], y[lo]
+    for v in range(lo, hi - 1):
+        if start[v] + seg[v] > length:
+            frac = (length - start[v]) / seg[v]
+            if frac <= 0.0:
+                return x[v], y[v]
+            if frac >= 1.0:
+                return x[v + 1], y[v + 1]
+            return (x[v + 1] - x[v]) * frac + x[v], (y[v + 1] - y[v]) * frac + y[v]
+    return x[hi - 1], y[hi - 1]
+
+
+@njit(cache=True, nogil=True)
+def lane_chords(vx, vy, first, lane, px, py, ahead, out):
+    """The chord over ``ahead`` metres of each probe's lane at the probe, written to ``out`` (H, 4)
+    as x0, y0, x1, y1 (``direction_extent``: shapely's ``line_locate_point``, ``length`` and two
+    ``line_interpolate_point`` calls, with GEOS's operations in GEOS's order, so bitwise equal).
+
+    ``vx``, ``vy``: the lanes' baseline vertices, concatenated, lane i at ``first[i]`` ..
+    ``first[i + 1]`` - 1 (at least two each); probe h (``px[h]``, ``py[h]``) lies in lane
+    ``lane[h]``. The chord starts at the probe's projection, moved back so that it ends at the
+    baseline's end at most: a = min(at, max(length - ahead, 0))."""
+    seg, start = _segment_lengths(vx, vy, first)
+    for h in range(px.size):
+        lo, hi = first[lane[h]], first[lane[h] + 1]
+        at = _geos_project(vx, vy, seg, start, lo, hi, px[h], py[h])
+        length = start[hi - 1]
+        a = min(at, max(length - ahead, 0.0))
+        out[h, 0], out[h, 1] = _geos_interpolate(vx, vy, seg, start, lo, hi, a)
+        out[h, 2], out[h, 3] = _geos_interpolate(vx, vy, seg, start, lo, hi, a + ahead)
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a * b + c rounded once (LLVM's fma intrinsic), for float64."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cmul(ar, ai, br, bi):
+    """Complex product (ar + i ai)(br + i bi) rounded as numpy's array loop (which fuses with
+    FMA on this kind of machine): (re, im)."""
+    return _fma(ar, br, -(ai * bi)), _fma(ar, bi, ai * br)
+
+
+@njit(cache=True, nogil=True)
+def agent_corners_frenet(x, y, vx, vy, cos, sin, half_l, half_w, t, grid, origin_x, origin_y,
+                         cell, max_ix, max_iy, a_re, a_im, ab_re, ab_im, seg_len, seg_len2,
+                         seg_s0, path_length, cx, cy, s, d, far):
+    """The corners of M agents' boxes predicted at constant velocity over K time steps, and
+    their Frenet coordinates on the path (``frenetix_cost.predicted_boxes``: ``box_corners`` of
+    the translated centres, then ``PathProjector.project_complex``), written in place.
+
+    Inputs: the agents' centres ``x``, ``y`` (M,) m, velocities ``vx``, ``vy`` (M,) m/s (0 for
+    objects), numpy's ``cos``, ``sin`` of their headings (M,), half length and width (M,) m;
+    the times ``t`` (K,) s; the projector's raster and padded segment arrays
+    (``PathProjector.kernel_args``).
+    Out, (K, M, 4) each, corners FL, RL, RR, FR: ``cx``, ``cy`` the corner, ``s``, ``d`` its arc
+    length and signed offset on the path, ``far`` its cell outside the projector's band (s, d
+    to be replaced, as the projector does after extending the ends).
+
+    Returns True when some s lies within 1e-9 m of an end of the path (0 or ``path_length``):
+    only then has ``route.extend_ends`` anything to do.
+    """
+    num_k, num_m = t.size, x.size
+    at_end = False
+    for k in range(num_k):
+        for m in range(num_m):
+            # box_corners: x + lon cos - lat sin, y + lon sin + lat cos of the centre at t.
+            px = x[m] + vx[m] * t[k]
+            py = y[m] + vy[m] * t[k]
+            for c in range(4):
+                lon = half_l[m] if c == 0 or c == 3 else -half_l[m]
+                lat = half_w[m] if c < 2 else -half_w[m]
+                zr = px + lon * cos[m] - lat * sin[m]
+                zi = py + lon * sin[m] + lat * cos[m]
+                cx[k, m, c], cy[k, m, c] = zr, zi
+                # PathProjector.project_complex: the cell's vertex, the four segments around
+                # it, the first smallest distance wins (np.argmin).
+                ix = min(max(int((zr - origin_x) / cell), 0), max_ix)
+                iy = min(max(int((zi - origin_y) / cell), 0), max_iy)
+                g = grid[ix, iy]
+                far[k, m, c] = g < 0
+                base = max(g, 2)
+                best_j = -1
+                best_d2 = best_t = best_rr = best_ri = 0.0
+                for j in range(base - 2, base + 2):
+                    apr, api = zr - a_re[j], zi - a_im[j]
+                    dot, _ = _cmul(apr, api, ab_re[j], -ab_im[j])  # (ap * conj(ab)).real
+                    tt = min(max(dot / seg_len2[j], 0.0), 1.0)
+                    tr, ti = _cmul(tt, 0.0, ab_re[j], ab_im[j])  # t * ab, t cast to t + 0i
+                    rr, ri = apr - tr, api - ti
+                    d2 = rr * rr + ri * ri
+                    if best_j < 0 or d2 < best_d2:
+                        best_j, best_d2, best_t, best_rr, best_ri = j, d2, tt, rr, ri
+                sk = seg_s0[best_j] + best_t * seg_len[best_j]
+                _, side = _cmul(ab_re[best_j], -ab_im[best_j], best_rr, best_ri)
+                s[k, m, c] = sk
+                d[k, m, c] = math.copysign(math.sqrt(best_d2), side)
+                if abs(sk - 0.0) < 1e-9 or abs(sk - path_length) < 1e-9:
+                    at_end = True
+    return at_end
+
+
+@njit(cache=True, nogil=True)
+def quintic_rows(c0, c1, c2, c3, c4, c5, uu, p2, p3, p4, p5, rows, out):
+    """Quintics c0 + c1 u + c2 u^2 + c3 u^3 + c4 u^4 + c5 u^5 of N samples, written to ``out``
+    (N, K), summed left to right as numpy's expression (``frenet_sampling.quintic``).
+
+    ``c0``, ``c1``, ``c2``: shared coefficients; ``c3``, ``c4``, ``c5`` (N,) per sample; ``uu``
+    (R, K) the clamped parameter per distinct row and ``p2`` .. ``p5`` (R, K) numpy's powers of
+    it (``**``: numpy's power loop rounds differently from the C library's ``pow``); sample n
+    uses row ``rows[n]``."""
+    num_n, num_k = out.shape
+    for n in range(num_n):
+        r = rows[n]
+        for k in range(num_k):
+            out[n, k] = (c0 + c1 * uu[r, k] + c2 * p2[r, k] + c3[n] * p3[r, k]
+                         + c4[n] * p4[r, k] + c5[n] * p5[r, k])
