@@ -50,6 +50,7 @@ from tests.planners.reference.pdm_scorer_v1 import (
     boxes_intersect,
 )
 from dualad_cli.planners.parts.pdm_route import corrected_route
+from dualad_cli.planners.parts.pdm_tracker_fit import tuplan_profiles
 from dualad_cli.planners.parts.route import PathProjector, chain_path, extend_chain, starting_lane
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, Scenario, VehicleParams
@@ -149,6 +150,11 @@ class PDMOptions:
         "choices": ("tuplan", "smooth"),
         "help": "tuplan: pdm_comfort_metrics as it runs (yaw terms over 5 samples); smooth: "
                 "every signal over the whole 4 s horizon"})
+    proposal_fit: str = field(default="tuplan", metadata={
+        "choices": ("tuplan", "nuplan"),
+        "help": "the proposal simulation's velocity fit. tuplan: its BatchLQRTracker's, whose "
+                "regulariser penalises the accelerations (batch_lqr_utils); nuplan: the jerk, "
+                "as nuPlan's tracker (the simulation's controller)"})
 
 
 # ------------------------------------------------------------------------------ centreline
@@ -221,7 +227,7 @@ def offset_path(path: Polyline, offset: float) -> Polyline:
 
 # ------------------------------------------------------------------------------ batch LQR
 def simulate_proposals(ego: EgoState, poses: np.ndarray, dt: float, params: VehicleParams,
-                       cfg: ControllerConfig) -> ProposalStates:
+                       cfg: ControllerConfig, fit: str = "tuplan") -> ProposalStates:
     """nuPlan's LQR tracker + kinematic bicycle, batched over P proposals (tuplan batch_lqr.py).
 
     ``poses`` (P, T+1, 3) rear-axle references at t0 + k dt. Velocity and curvature profiles are
@@ -232,9 +238,15 @@ def simulate_proposals(ego: EgoState, poses: np.ndarray, dt: float, params: Vehi
     m = num_k - 1
     n = cfg.tracking_horizon
     wb = params.wheelbase
-    fits = [velocity_curvature_profiles(poses[i], cfg) for i in range(num_p)]
-    velocity = np.stack([f[0] for f in fits])  # (P, m) m/s
-    curvature = np.stack([f[1] for f in fits])  # (P, m) 1/m
+    if fit == "tuplan":
+        # tuplan's BatchLQRTracker fits: its velocity fit's regulariser penalises the
+        # accelerations, not the jerk (pdm_tracker_fit); the curvature fit is nuPlan's.
+        velocity, curvature = tuplan_profiles(poses, dt, cfg.jerk_penalty, cfg.curvature_rate_penalty,
+                                              cfg.initial_curvature_penalty)  # (P, m) m/s, 1/m
+    else:
+        fits = [velocity_curvature_profiles(poses[i], cfg) for i in range(num_p)]
+        velocity = np.stack([f[0] for f in fits])  # (P, m) m/s
+        curvature = np.stack([f[1] for f in fits])  # (P, m) 1/m
     k_idx = np.arange(n)
     big_b = n * dt
     q0, q1, q2 = cfg.q_lateral
@@ -545,7 +557,8 @@ class PDMClosedPlanner:
         progress, speed = self._unroll(ego, fc, obs.red_connectors, targets, cap)
         poses = self._poses_along(progress)  # (P, 81, 3) rear axle
         k = c.proposal_steps
-        states = replace(simulate_proposals(ego, poses[:, :k + 1], c.dt, p, self._ctrl_cfg), ay0=ego.ay)
+        states = replace(simulate_proposals(ego, poses[:, :k + 1], c.dt, p, self._ctrl_cfg,
+                                                  self.options.proposal_fit), ay0=ego.ay)
         self._scorer.local_area((cx, cy))
         # The scorer reads forecast maps per simulation step: map index = step // resolution.
         steps = np.arange(k + 10)
