@@ -22,15 +22,7 @@ POSITION_TOL_M = 0.1
 CLS_TOL = 0.01
 
 #: (planner, scenario id, check) -> why it still differs (docs/planners.md, "Remaining differences").
-KNOWN: dict[tuple[str, str, str], str] = {
-    **{("pdm-closed", sid, "position"): "same CLS, positions drift after a switch between nearly "
-                                        "tied proposals (docs/planners.md)"
-       for sid in ("synth-starting_left_turn-5-00000", "synth-unprotected_left_turn_oncoming-5-00018")},
-    ("pdm-closed", "synth-lead_vehicle_hard_braking-5-00017", "position"):
-        "same CLS, 0.41 m from sample 104: one TTC hit at the edge of proposal 6's horizon that "
-        "tuplan does not see (docs/planners.md)",
-}
-
+KNOWN: dict[tuple[str, str, str], str] = {}
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):

@@ -198,13 +198,12 @@ def dijkstra_chain(map_index: MapIndex, start: int, route_roadblock_ids: tuple[s
 def baseline_path(map_index: MapIndex, chain: list[int]) -> Polyline:
     """The chain's baseline vertices concatenated, each with its lane's heading there (the
     segment leaving it; a lane's last vertex repeats its last segment's), as tuplan's
-    ``_get_discrete_centerline``. Of a junction's two coinciding vertices the second (the next
-    lane's first, with its heading) is kept: the arc length does not advance between them."""
+    ``_get_discrete_centerline``. A junction's two coinciding vertices are both kept, as there:
+    the arc length does not advance between them, but up to the junction the heading is
+    interpolated towards the ending lane's last heading (not the next lane's), and the offset
+    paths (``parallel_path``) move the two along different headings, a short step apart."""
     xy = np.vstack([map_index.baselines[l].xy for l in chain])
     heading = np.concatenate([map_index.baselines[l].heading for l in chain])
-    step = np.hypot(*np.diff(xy, axis=0).T)
-    keep = np.concatenate([step > 1e-9, [True]])
-    xy, heading = xy[keep], heading[keep]
     if len(xy) == 1:
         return Polyline.from_xy(xy)
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
