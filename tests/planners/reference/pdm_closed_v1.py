@@ -231,7 +231,9 @@ def simulate_proposals(ego: EgoState, poses: np.ndarray, dt: float, params: Vehi
 
     ``poses`` (P, T+1, 3) rear-axle references at t0 + k dt. Velocity and curvature profiles are
     fitted once per proposal; at step i the reference speed is profile[min(i + 10, last)] and the
-    curvatures are profile[i .. i + 9] (clamped). Returns T+1 states per proposal.
+    curvatures are profile[i .. i + 9] (clamped). Returns T+1 states per proposal. ``fit``:
+    ``tuplan`` fits the speeds as tuplan's BatchLQRTracker does (``pdm_tracker_fit``: its
+    regulariser penalises the accelerations), ``nuplan`` as nuPlan's tracker (the jerk).
     """
     num_p, num_k, _ = poses.shape
     m = num_k - 1
@@ -557,7 +559,7 @@ class PDMClosedPlanner:
         poses = self._poses_along(progress)  # (P, 81, 3) rear axle
         k = c.proposal_steps
         states = replace(simulate_proposals(ego, poses[:, :k + 1], c.dt, p, self._ctrl_cfg,
-                                                  self.options.proposal_fit), ay0=ego.ay)
+                                            self.options.proposal_fit), ay0=ego.ay)
         self._scorer.local_area((cx, cy))
         # The scorer reads forecast maps per simulation step: map index = step // resolution.
         steps = np.arange(k + 10)
