@@ -50,6 +50,7 @@ from tests.planners.reference.pdm_scorer_v1 import (
     boxes_intersect,
 )
 from dualad_cli.planners.parts.pdm_route import corrected_route
+from dualad_cli.planners.parts.pdm_tracker_fit import tuplan_profiles
 from dualad_cli.planners.parts.route import PathProjector, chain_path, extend_chain, starting_lane
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, Scenario, VehicleParams
@@ -149,6 +150,11 @@ class PDMOptions:
         "choices": ("tuplan", "smooth"),
         "help": "tuplan: pdm_comfort_metrics as it runs (yaw terms over 5 samples); smooth: "
                 "every signal over the whole 4 s horizon"})
+    proposal_fit: str = field(default="tuplan", metadata={
+        "choices": ("tuplan", "nuplan"),
+        "help": "the proposal simulation's velocity fit. tuplan: its BatchLQRTracker's, whose "
+                "regulariser penalises the accelerations (batch_lqr_utils); nuplan: the jerk, "
+                "as nuPlan's tracker (the simulation's controller)"})
 
 
 # ------------------------------------------------------------------------------ centreline
@@ -192,13 +198,12 @@ def dijkstra_chain(map_index: MapIndex, start: int, route_roadblock_ids: tuple[s
 def baseline_path(map_index: MapIndex, chain: list[int]) -> Polyline:
     """The chain's baseline vertices concatenated, each with its lane's heading there (the
     segment leaving it; a lane's last vertex repeats its last segment's), as tuplan's
-    ``_get_discrete_centerline``. Of a junction's two coinciding vertices the second (the next
-    lane's first, with its heading) is kept: the arc length does not advance between them."""
+    ``_get_discrete_centerline``. A junction's two coinciding vertices are both kept, as there:
+    the arc length does not advance between them, but up to the junction the heading is
+    interpolated towards the ending lane's last heading (not the next lane's), and the offset
+    paths (``parallel_path``) move the two along different headings, a short step apart."""
     xy = np.vstack([map_index.baselines[l].xy for l in chain])
     heading = np.concatenate([map_index.baselines[l].heading for l in chain])
-    step = np.hypot(*np.diff(xy, axis=0).T)
-    keep = np.concatenate([step > 1e-9, [True]])
-    xy, heading = xy[keep], heading[keep]
     if len(xy) == 1:
         return Polyline.from_xy(xy)
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
@@ -221,20 +226,28 @@ def offset_path(path: Polyline, offset: float) -> Polyline:
 
 # ------------------------------------------------------------------------------ batch LQR
 def simulate_proposals(ego: EgoState, poses: np.ndarray, dt: float, params: VehicleParams,
-                       cfg: ControllerConfig) -> ProposalStates:
+                       cfg: ControllerConfig, fit: str = "tuplan") -> ProposalStates:
     """nuPlan's LQR tracker + kinematic bicycle, batched over P proposals (tuplan batch_lqr.py).
 
     ``poses`` (P, T+1, 3) rear-axle references at t0 + k dt. Velocity and curvature profiles are
     fitted once per proposal; at step i the reference speed is profile[min(i + 10, last)] and the
-    curvatures are profile[i .. i + 9] (clamped). Returns T+1 states per proposal.
+    curvatures are profile[i .. i + 9] (clamped). Returns T+1 states per proposal. ``fit``:
+    ``tuplan`` fits the speeds as tuplan's BatchLQRTracker does (``pdm_tracker_fit``: its
+    regulariser penalises the accelerations), ``nuplan`` as nuPlan's tracker (the jerk).
     """
     num_p, num_k, _ = poses.shape
     m = num_k - 1
     n = cfg.tracking_horizon
     wb = params.wheelbase
-    fits = [velocity_curvature_profiles(poses[i], cfg) for i in range(num_p)]
-    velocity = np.stack([f[0] for f in fits])  # (P, m) m/s
-    curvature = np.stack([f[1] for f in fits])  # (P, m) 1/m
+    if fit == "tuplan":
+        # tuplan's BatchLQRTracker fits: its velocity fit's regulariser penalises the
+        # accelerations, not the jerk (pdm_tracker_fit); the curvature fit is nuPlan's.
+        velocity, curvature = tuplan_profiles(poses, dt, cfg.jerk_penalty, cfg.curvature_rate_penalty,
+                                              cfg.initial_curvature_penalty)  # (P, m) m/s, 1/m
+    else:
+        fits = [velocity_curvature_profiles(poses[i], cfg) for i in range(num_p)]
+        velocity = np.stack([f[0] for f in fits])  # (P, m) m/s
+        curvature = np.stack([f[1] for f in fits])  # (P, m) 1/m
     k_idx = np.arange(n)
     big_b = n * dt
     q0, q1, q2 = cfg.q_lateral
@@ -545,7 +558,8 @@ class PDMClosedPlanner:
         progress, speed = self._unroll(ego, fc, obs.red_connectors, targets, cap)
         poses = self._poses_along(progress)  # (P, 81, 3) rear axle
         k = c.proposal_steps
-        states = replace(simulate_proposals(ego, poses[:, :k + 1], c.dt, p, self._ctrl_cfg), ay0=ego.ay)
+        states = replace(simulate_proposals(ego, poses[:, :k + 1], c.dt, p, self._ctrl_cfg,
+                                            self.options.proposal_fit), ay0=ego.ay)
         self._scorer.local_area((cx, cy))
         # The scorer reads forecast maps per simulation step: map index = step // resolution.
         steps = np.arange(k + 10)
