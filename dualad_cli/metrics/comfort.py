@@ -16,6 +16,7 @@ from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import lstsq
+from scipy.linalg.lapack import _compute_lwork, get_lapack_funcs
 from scipy.ndimage import convolve1d
 from scipy.signal import savgol_coeffs
 
@@ -51,19 +52,36 @@ def _edge_design(window: int, poly: int) -> tuple[np.ndarray, np.ndarray]:
     return lhs, scale
 
 
-def _fit_edge(x: np.ndarray, start: int, stop: int, i_start: int, i_stop: int, poly: int,
-              deriv: int, delta: float, y: np.ndarray) -> None:
-    """scipy's ``_fit_edge`` along the last axis of rows ``x`` (P, T), step by step: one
-    polynomial per row fitted to x[:, start:stop] (scipy's polyfit of the (window, P) slice: one
-    ``scipy.linalg.lstsq`` with rcond = window * eps), differentiated ``deriv`` times and
-    evaluated (Horner) at i_start .. i_stop - 1, written into ``y`` (P, T). A 1-D series is the
-    row x[None]: the same solve scipy does for it."""
+@lru_cache(maxsize=64)
+def _gelsd(m: int, n: int, nrhs: int, cond: float):
+    """``scipy.linalg.lstsq``'s LAPACK driver (gelsd) for float64 (m, n) systems with ``nrhs``
+    right-hand sides, and the workspace sizes lstsq computes for it: (driver, lwork, iwork)."""
+    func, lwork_func = get_lapack_funcs(("gelsd", "gelsd_lwork"), (np.empty((m, n)), np.empty((m, nrhs))))
+    lwork, iwork = _compute_lwork(lwork_func, m, n, nrhs, cond)
+    return func, lwork, iwork
+
+
+def _edge_poly(x: np.ndarray, start: int, stop: int, poly: int, deriv: int) -> np.ndarray:
+    """scipy's ``_fit_edge`` fit along the last axis of rows ``x`` (P, T): one polynomial per
+    row fitted to x[:, start:stop] (scipy's polyfit of the (window, P) slice: lstsq with rcond
+    = window * eps), differentiated ``deriv`` times (scipy's ``_polyder``). Coefficients
+    (order + 1 - deriv, P), highest power first. The solve is lstsq's own LAPACK call (gelsd,
+    the same workspace), without its per-call checks and look-ups; non-finite input goes
+    through lstsq itself, which raises."""
     w = stop - start
     lhs, scale = _edge_design(w, poly)
-    c, _, rank, _ = lstsq(lhs, x[:, start:stop].T, cond=w * np.finfo(float).eps)
+    rhs = x[:, start:stop].T
+    cond = w * np.finfo(float).eps
+    func, lwork, iwork = _gelsd(w, poly + 1, rhs.shape[1], cond)
+    finite = bool(np.isfinite(rhs).all())
+    if finite:
+        sol, _, rank, info = func(lhs, rhs, lwork, iwork, cond, False, False)
+        c = sol[:poly + 1]
+    if not finite or info != 0:
+        c, _, rank, _ = lstsq(lhs, rhs, cond=cond)
     c = (c.T / scale).T
     if rank != poly + 1:
-        warnings.warn("Polyfit may be poorly conditioned", np.exceptions.RankWarning, stacklevel=2)
+        warnings.warn("Polyfit may be poorly conditioned", np.exceptions.RankWarning, stacklevel=3)
     if deriv > 0:  # scipy's _polyder
         n = c.shape[0]
         if n <= deriv:
@@ -72,6 +90,14 @@ def _fit_edge(x: np.ndarray, start: int, stop: int, i_start: int, i_stop: int, p
             c = c[:-deriv].copy()
             for k in range(deriv):
                 c *= np.arange(n - k - 1, deriv - k - 1, -1, dtype=c.dtype).reshape(n - deriv, 1)
+    return c
+
+
+def _edge_values(c: np.ndarray, start: int, i_start: int, i_stop: int, deriv: int, delta: float,
+                 y: np.ndarray) -> None:
+    """scipy's ``_fit_edge`` evaluation: the polynomials ``c`` (``_edge_poly``) at i_start ..
+    i_stop - 1 (Horner, scipy's polyval, from the window's ``start``), / delta ** deriv, written
+    into ``y`` (P, T)."""
     u = np.arange(i_start - start, i_stop - start, dtype=c.dtype).reshape(-1, 1)
     v = np.zeros_like(u)
     for j in range(c.shape[0]):  # scipy's polyval
@@ -84,12 +110,16 @@ def savgol_rows(x: np.ndarray, window: int, poly: int, deriv: int = 0, delta: fl
     (P, T), ``window`` <= T, bit for bit (tests compare them), without its per-call overhead: the
     filter coefficients and the edge fits' design matrices are cached (they depend only on the
     arguments), the interior is the same convolution and each edge the same least-squares fit of
-    all rows in one solve."""
+    all rows in one solve (one for both edges when the window is the whole series: scipy fits
+    the same slice twice)."""
     n = x.shape[-1]
     y = convolve1d(x, _coefficients(window, poly, deriv, float(delta)), axis=-1, mode="constant")
     half = window // 2
-    _fit_edge(x, 0, window, 0, half, poly, deriv, delta, y)
-    _fit_edge(x, n - window, n, n - half, n, poly, deriv, delta, y)
+    c = _edge_poly(x, 0, window, poly, deriv)
+    _edge_values(c, 0, 0, half, deriv, delta, y)
+    if n != window:
+        c = _edge_poly(x, n - window, n, poly, deriv)
+    _edge_values(c, n - window, n - half, n, deriv, delta, y)
     return y
 
 
