@@ -36,6 +36,7 @@ from shapely import STRtree
 
 from dualad_cli.geometry import box_corners, ring_polygon, unwrap_angle
 from dualad_cli.metrics.comfort import savgol_rows
+from dualad_cli.planners.parts.pdm_area_kernel import AreaTable, contains_any, corner_flags
 from dualad_cli.planners.parts.pdm_kernels import boxes_meet_pairs, circle_pairs
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
@@ -208,6 +209,10 @@ class PDMScorer:
         self._local_lanes = np.ones(len(map_index.lanes) + 1, bool)
         # The whole-map variant tests lanes for the lane flags and the union for the area.
         self._local_carparks = self._carparks if self._drivable is None else self._carparks[:0]
+        # The compiled point-in-polygon tests (pdm_area_kernel) of the local variant: lanes, car
+        # parks and the intersection area in one table, built on the first call.
+        self._table: AreaTable | None = None
+        self._local_carpark_ids = np.arange(len(self._carparks))
 
     # -------------------------------------------------------------------- drivable-area map
     def local_area(self, center: tuple[float, float]) -> None:
@@ -223,14 +228,46 @@ class PDMScorer:
             local[self._rb_lanes[k]] = True
         self._local_lanes = local
         if self._carpark_tree is not None:
-            self._local_carparks = self._carparks[self._carpark_tree.query(box, predicate="intersects")]
+            self._local_carpark_ids = self._carpark_tree.query(box, predicate="intersects")
+            self._local_carparks = self._carparks[self._local_carpark_ids]
 
     # -------------------------------------------------------------------- area flags
     def area_flags(self, corners: np.ndarray, center: np.ndarray, rear: np.ndarray):
         """Per-state flags (P, T): multiple_lanes, non_drivable, oncoming, in_intersection.
 
         ``corners`` (P, T, 4, 2), ``center`` and ``rear`` (P, T, 2) rear axle. The polygons are
-        the drivable-area map's (``local_area``): lanes and car parks."""
+        the drivable-area map's (``local_area``): lanes and car parks. Compiled
+        (``pdm_area_kernel``: GEOS's interior test, the same flags as ``area_flags_shapely``)
+        except for the whole-map variant."""
+        if self._table is None and self._drivable is None:
+            self._table = AreaTable(np.concatenate([self.map.lane_polygons, self._carparks,
+                                                    np.array([self._intersection], dtype=object)]))
+        t = self._table
+        if t is None or not t.polygonal:
+            return self.area_flags_shapely(corners, center, rear)
+        shape = center.shape[:2]
+        n = int(np.prod(shape))
+        num_lanes = len(self.map.lanes)
+        args = t.args()
+        pts = np.ascontiguousarray(corners, dtype=float).reshape(n, 4, 2)
+        local = np.flatnonzero(self._local_lanes[:num_lanes])
+        cand = t.candidates(np.concatenate([local, num_lanes + self._local_carpark_ids]), pts.reshape(-1, 2))
+        multiple_lanes = np.empty(n, bool)
+        non_drivable = np.empty(n, bool)
+        corner_flags(pts, cand, *args, multiple_lanes, non_drivable)
+        cc = np.ascontiguousarray(center, dtype=float).reshape(n, 2)
+        on_route = np.zeros(n, bool)
+        contains_any(cc, t.candidates(local[self.route_lanes[local]], cc), *args, on_route)
+        rr = np.ascontiguousarray(rear, dtype=float).reshape(n, 2)
+        inter = np.concatenate([[num_lanes + len(self._carparks)], np.flatnonzero(self.map.is_connector)])
+        in_inter = np.zeros(n, bool)
+        contains_any(rr, t.candidates(inter, rr), *args, in_inter)
+        return (multiple_lanes.reshape(shape), non_drivable.reshape(shape),
+                ~on_route.reshape(shape), in_inter.reshape(shape))
+
+    def area_flags_shapely(self, corners: np.ndarray, center: np.ndarray, rear: np.ndarray):
+        """``area_flags`` with shapely's point queries (the whole-map variant's, and the
+        reference of the compiled tests)."""
         shape = center.shape[:2]
         n = int(np.prod(shape))
         pts = corners.reshape(n * 4, 2)

@@ -1,0 +1,269 @@
+"""Compiled point-in-polygon tests of the PDM scorer's drivable-area flags (``area_flags``).
+
+``PDMScorer.area_flags`` asks, for every corner, centre and rear axle of the 15 x 41 simulated
+states, which lanes, car parks and intersections contain it: with shapely that is a few
+thousand point geometries, tree queries and prepared-polygon tests per call. Here each point is
+tested against the bounding boxes of the few polygons of the call, then against the segments of
+the polygon's rings that span the point's y (a band index built once per map).
+
+The test is GEOS's: ``contains(polygon, point)`` is true when the point lies in the polygon's
+interior, which GEOS decides with its ray-crossing counter (``RayCrossingCounter::countSegment``,
+reproduced step by step in ``_count_segment``) over every segment of every ring: a point on a
+segment or a vertex is on the boundary (not contained), otherwise the parity of the upward
+crossings of the ray to +x decides. Segments whose y-range misses the point's y change neither
+the count nor the boundary flag, so only the band's segments are visited. GEOS's orientation
+predicate (``Orientation::index``) returns the exact sign of the orientation determinant (a
+floating-point filter, then double-double arithmetic); ``_orientation`` returns the exact sign
+too: the same filter, then an exact expansion sum of the determinant's error-free products.
+Polygons are those of ``geometry.ring_polygon`` and shapely's unions: valid, so the parity over
+all rings (holes and parts included) is GEOS's interior test.
+``tests/planners/test_pdm_area_kernel.py`` compares the flags with shapely's with ``==``.
+
+Table layout (``AreaTable``): geometry g's ring segments are rows ``seg_off[g]:seg_off[g + 1]``
+of ``seg`` (S, 4) x1, y1, x2, y2; ``bbox`` (G, 4) x_min, y_min, x_max, y_max; its y bands are
+``band_off[g]:band_off[g + 1]`` of the CSR ``band_start`` (into ``band_seg``), with band
+origin ``band_y0[g]`` and inverse height ``band_inv[g]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+from numba import njit, types
+from numba.extending import intrinsic
+
+#: GEOS's DP_SAFE_EPSILON of its orientation filter (CGAlgorithmsDD).
+_DP_SAFE_EPSILON = 1e-15
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a * b + c rounded once (LLVM's fma intrinsic), for float64."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _two_sum(a, b):
+    """a + b = s + e exactly (Knuth)."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+@njit(cache=True, nogil=True)
+def _exact_sign(terms, n):
+    """Sign (-1, 0, 1) of the exact sum of terms[:n] (Shewchuk's grow-expansion: the
+    components are nonoverlapping and of increasing magnitude, so the largest nonzero one
+    carries the sign)."""
+    e = np.zeros(n + 1)
+    m = 0
+    for i in range(n):
+        q = terms[i]
+        for j in range(m):
+            q, e[j] = _two_sum(q, e[j])
+        e[m] = q
+        m += 1
+    for j in range(m - 1, -1, -1):
+        if e[j] > 0.0:
+            return 1
+        if e[j] < 0.0:
+            return -1
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def _orientation(p1x, p1y, p2x, p2y, qx, qy):
+    """GEOS's ``Orientation::index(p1, p2, q)``: 1 when q lies left of p1 -> p2, -1 right, 0 on
+    the line; the exact sign. GEOS's filter first (``orientationIndexFilter``, the same float
+    operations), then the exact sign of (p2x - p1x)(qy - p2y) - (p2y - p1y)(qx - p2x) from the
+    differences split error-free (two-sum) and their products error-free (fma)."""
+    detleft = (p1x - qx) * (p2y - qy)
+    detright = (p1y - qy) * (p2x - qx)
+    det = detleft - detright
+    if detleft > 0.0:
+        if detright <= 0.0:
+            return 1 if det > 0.0 else (-1 if det < 0.0 else 0)
+        detsum = detleft + detright
+    elif detleft < 0.0:
+        if detright >= 0.0:
+            return 1 if det > 0.0 else (-1 if det < 0.0 else 0)
+        detsum = -detleft - detright
+    else:
+        return 1 if det > 0.0 else (-1 if det < 0.0 else 0)
+    errbound = _DP_SAFE_EPSILON * detsum
+    if det >= errbound or -det >= errbound:
+        return 1 if det > 0.0 else (-1 if det < 0.0 else 0)
+    # Exact: each difference as hi + lo, each product of two such as four exact products,
+    # each product as two doubles (fma's remainder).
+    ax, axl = _two_sum(p2x, -p1x)
+    ay, ayl = _two_sum(p2y, -p1y)
+    bx, bxl = _two_sum(qx, -p2x)
+    by, byl = _two_sum(qy, -p2y)
+    terms = np.empty(16)
+    k = 0
+    for u, v, sgn in ((ax, by, 1.0), (ax, byl, 1.0), (axl, by, 1.0), (axl, byl, 1.0),
+                      (ay, bx, -1.0), (ay, bxl, -1.0), (ayl, bx, -1.0), (ayl, bxl, -1.0)):
+        p = u * v
+        terms[k] = sgn * p
+        terms[k + 1] = sgn * _fma(u, v, -p)
+        k += 2
+    return _exact_sign(terms, 16)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _count_segment(px, py, x1, y1, x2, y2):
+    """GEOS's ``RayCrossingCounter::countSegment`` for the point (px, py) and the segment
+    (x1, y1) -> (x2, y2): -1 when the point is on the segment, 1 when the segment crosses the
+    ray from the point to +x (upward edges include their start, downward edges their end),
+    else 0."""
+    if x1 < px and x2 < px:
+        return 0
+    if px == x2 and py == y2:
+        return -1
+    if y1 == py and y2 == py:
+        lo, hi = (x1, x2) if x1 <= x2 else (x2, x1)
+        return -1 if lo <= px <= hi else 0
+    if (y1 > py and y2 <= py) or (y2 > py and y1 <= py):
+        orient = _orientation(x1, y1, x2, y2, px, py)
+        if orient == 0:
+            return -1
+        if y2 < y1:
+            orient = -orient
+        return 1 if orient == 1 else 0
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def _contains(g, px, py, seg, seg_off, bbox, band_off, band_start, band_seg, band_y0, band_inv):
+    """Whether geometry ``g`` of the table contains (px, py) in its interior (GEOS's contains)."""
+    if not (bbox[g, 0] < px < bbox[g, 2] and bbox[g, 1] < py < bbox[g, 3]):
+        return False  # the interior lies inside the open bounding box
+    nb = band_off[g + 1] - band_off[g]
+    b = min(max(int((py - band_y0[g]) * band_inv[g]), 0), nb - 1)
+    row = band_off[g] + b
+    crossings = 0
+    for i in range(band_start[row], band_start[row + 1]):
+        k = seg_off[g] + band_seg[i]
+        c = _count_segment(px, py, seg[k, 0], seg[k, 1], seg[k, 2], seg[k, 3])
+        if c < 0:
+            return False
+        crossings += c
+    return crossings % 2 == 1
+
+
+@njit(cache=True, nogil=True)
+def _band_fill(seg, seg_off, band_off, band_y0, band_inv, band_start, band_seg, count_only):
+    """The y-band CSR of every geometry: band b of geometry g lists the segments whose y-range
+    meets the band (the band of y is int((y - y0) * inv), clamped). With ``count_only`` the
+    band sizes are written to ``band_start[row + 1]``; else the segments are filled in."""
+    fill = band_start[:-1].copy()
+    for g in range(seg_off.size - 1):
+        nb = band_off[g + 1] - band_off[g]
+        for k in range(seg_off[g], seg_off[g + 1]):
+            ylo, yhi = min(seg[k, 1], seg[k, 3]), max(seg[k, 1], seg[k, 3])
+            b0 = min(max(int((ylo - band_y0[g]) * band_inv[g]), 0), nb - 1)
+            b1 = min(max(int((yhi - band_y0[g]) * band_inv[g]), 0), nb - 1)
+            for b in range(b0, b1 + 1):
+                row = band_off[g] + b
+                if count_only:
+                    band_start[row + 1] += 1
+                else:
+                    band_seg[fill[row]] = k - seg_off[g]
+                    fill[row] += 1
+
+
+class AreaTable:
+    """The rings of a list of shapely geometries, flat, with per-geometry boxes and y bands
+    (the layout of the module docstring). Built once per map. Only polygon parts are kept:
+    the tests are GEOS's for tables whose geometries are all ``polygonal``."""
+
+    def __init__(self, geoms):
+        geoms = np.asarray(geoms, dtype=object)
+        #: Whether every geometry is a polygon, a multipolygon or empty: only then is the ring
+        #: parity GEOS's interior (a collection's line parts have interior points of their own).
+        kinds = shapely.get_type_id(geoms)
+        self.polygonal = bool(np.all((kinds == 3) | (kinds == 6) | shapely.is_empty(geoms)))
+        # Every ring of every polygon part, in geometry order (shapely's vectorised accessors).
+        parts, part_of = shapely.get_parts(geoms, return_index=True)
+        poly = shapely.get_type_id(parts) == 3
+        parts, part_of = parts[poly], part_of[poly]
+        rings, ring_of = shapely.get_rings(parts, return_index=True)
+        coords, coord_of = shapely.get_coordinates(rings, return_index=True)
+        same = coord_of[:-1] == coord_of[1:]  # consecutive vertices of one ring: a segment
+        self.seg = np.ascontiguousarray(np.hstack([coords[:-1][same], coords[1:][same]]))
+        geom_of = part_of[ring_of[coord_of[:-1][same]]]
+        nseg = np.bincount(geom_of, minlength=len(geoms)).astype(np.int64)
+        self.seg_off = np.concatenate([[0], np.cumsum(nseg)]).astype(np.int64)
+        bbox = np.asarray(shapely.bounds(geoms), dtype=float).reshape(-1, 4)
+        bbox[nseg == 0] = (np.inf, np.inf, -np.inf, -np.inf)
+        self.bbox = np.ascontiguousarray(bbox)
+        # About four segments per band; one band for a geometry without segments.
+        nb = np.clip(nseg // 4, 1, 4096)
+        self.band_off = np.concatenate([[0], np.cumsum(nb)]).astype(np.int64)
+        span = np.where(nseg > 0, bbox[:, 3] - bbox[:, 1], 0.0)
+        self.band_y0 = np.where(nseg > 0, bbox[:, 1], 0.0)
+        self.band_inv = np.where(span > 0.0, nb / np.where(span > 0.0, span, 1.0), 0.0)
+        start = np.zeros(int(self.band_off[-1]) + 1, dtype=np.int64)
+        _band_fill(self.seg, self.seg_off, self.band_off, self.band_y0, self.band_inv, start,
+                   np.zeros(0, np.int64), True)
+        self.band_start = np.cumsum(start)
+        self.band_seg = np.empty(int(self.band_start[-1]), dtype=np.int64)
+        _band_fill(self.seg, self.seg_off, self.band_off, self.band_y0, self.band_inv,
+                   self.band_start, self.band_seg, False)
+
+    def args(self) -> tuple:
+        return (self.seg, self.seg_off, self.bbox, self.band_off, self.band_start, self.band_seg,
+                self.band_y0, self.band_inv)
+
+    def candidates(self, ids: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        """The geometries of ``ids`` whose bounding box meets the points' (M, 2) one."""
+        if len(pts) == 0 or len(ids) == 0:
+            return ids[:0]
+        lo, hi = pts.min(0), pts.max(0)
+        b = self.bbox[ids]
+        return ids[(b[:, 0] <= hi[0]) & (b[:, 2] >= lo[0]) & (b[:, 1] <= hi[1]) & (b[:, 3] >= lo[1])]
+
+
+@njit(cache=True, nogil=True)
+def contains_any(pts, cand, seg, seg_off, bbox, band_off, band_start, band_seg, band_y0, band_inv,
+                 out):
+    """``out`` (M,) |= whether some geometry of ``cand`` contains each point of ``pts`` (M, 2)."""
+    for i in range(pts.shape[0]):
+        if out[i]:
+            continue
+        for g in cand:
+            if _contains(g, pts[i, 0], pts[i, 1], seg, seg_off, bbox, band_off, band_start,
+                         band_seg, band_y0, band_inv):
+                out[i] = True
+                break
+
+
+@njit(cache=True, nogil=True)
+def corner_flags(corners, cand, seg, seg_off, bbox, band_off, band_start, band_seg, band_y0,
+                 band_inv, multiple, off_area):
+    """Per state, from its four corners (N, 4, 2) and the polygons ``cand`` of the drivable-area
+    map: ``multiple`` (N,) the corners lie in more than one polygon and no polygon holds all
+    four; ``off_area`` (N,) a corner lies in none (``area_flags``' lane flags)."""
+    covered = np.zeros(4, np.bool_)
+    for n in range(corners.shape[0]):
+        touched = 0
+        all_four = False
+        covered[:] = False
+        for g in cand:
+            inside = 0
+            for c in range(4):
+                if _contains(g, corners[n, c, 0], corners[n, c, 1], seg, seg_off, bbox, band_off,
+                             band_start, band_seg, band_y0, band_inv):
+                    inside += 1
+                    covered[c] = True
+            if inside > 0:
+                touched += 1
+            if inside == 4:
+                all_four = True
+        multiple[n] = touched > 1 and not all_four
+        off_area[n] = not (covered[0] and covered[1] and covered[2] and covered[3])
