@@ -46,11 +46,13 @@ from dualad_cli.planners.parts.pdm_scorer import (
     boxes_intersect,
 )
 from dualad_cli.planners.parts.pdm_kernels import (
-    lead_candidates,
-    lead_update,
+    corridor_near,
     locate_on_path,
+    locate_tables,
     poses_along,
     quad_distance_table,
+    unroll_step,
+    unroll_finish,
 )
 from dualad_cli.planners.parts.pdm_lqr_kernel import lqr_step
 from dualad_cli.planners.parts.pdm_route import corrected_route
@@ -419,6 +421,8 @@ class PDMClosedPlanner:
         off = np.cumsum([0] + [len(pa.s) for pa in paths])
         self._packed = (off, np.concatenate([pa.s for pa in paths]), np.vstack([pa.xy for pa in paths]),
                         np.concatenate(self._paths.unwrapped), np.array([pa.length for pa in paths]))
+        # The exact projection's per-path tables (pdm_kernels.locate_setup).
+        self._locate = [locate_tables(pa.xy) for pa in paths]
         for pa in paths:
             self._paths.red.append(connector_intervals(route, mi, rb_ids, pa, p.width / 2.0))
         route_lanes = set(mi.route_lanes(rb_ids)) | set(chain)
@@ -442,7 +446,7 @@ class PDMClosedPlanner:
         compiled ``pdm_kernels.locate_on_path``)."""
         pts = np.ascontiguousarray(pts, dtype=float).reshape(-1, 2)
         out = np.empty(len(pts))
-        locate_on_path(self._paths.paths[j].xy, pts, out)
+        locate_on_path(self._paths.paths[j].xy, *self._locate[j], pts, out)
         return out
 
     def _path_s(self, j: int, s: np.ndarray) -> np.ndarray:
@@ -670,10 +674,8 @@ class PDMClosedPlanner:
                 b = shapely.bounds(corridors[j])
                 cand = ((hi_xy[..., 0] >= b[0]) & (lo_xy[..., 0] <= b[2])
                         & (hi_xy[..., 1] >= b[1]) & (lo_xy[..., 1] <= b[3]))
-                lo, hi = self._strip_extents(j, fc.corners[cand], hw)
                 near = np.zeros((f_num, m), bool)
-                near[cand] = (np.isfinite(lo) & (hi >= p0[j] - hw - diag[cand] - 1.0)
-                              & (lo <= end[j] + hw + diag[cand] + 1.0))
+                near[cand] = self._corridor_near(j, fc.corners[cand], diag[cand], p0[j], end[j], hw)
                 if near.any():
                     polys = shapely.polygons(fc.corners[near])
                     shapely.prepare(corridors[j])
@@ -699,42 +701,40 @@ class PDMClosedPlanner:
         steps, k_prop = c.output_steps, c.proposal_steps
         prog = np.empty((num_p, steps + 1))
         vel = np.empty((num_p, steps + 1))
-        pos = p0[pj].copy()
-        v = np.full(num_p, ego.vx)
-        prog[:, 0], vel[:, 0] = pos, v
-        lead_p, lead_v, lead_rear = np.zeros(num_p), np.zeros(num_p), np.zeros(num_p)
+        # state rows: progress, speed, lead progress, lead speed, lead rear length (P,) each;
+        # tuplan's lead array starts as zeros.
+        state = np.zeros((5, num_p))
+        state[0], state[1] = p0[pj], ego.vx
+        prog[:, 0], vel[:, 0] = state[0], state[1]
         v_des = np.maximum(targets, 1e-6)
         ab2 = 2.0 * math.sqrt(c.accel_max * c.decel_max)
+        idm = np.array([c.min_gap, c.headway, ab2, c.accel_max, c.decel_max, c.dt, cap])
+        geo = np.array([p.rear_axle_to_center, p.length, p.width, p.length / 2.0])
         n_frac = len(c.speed_limit_fractions)
         path_end = lengths[pj]
-        # Per update step, the compiled lead search (pdm_kernels) writes the proposals' poses,
-        # ego boxes and gaps to the objects ahead; the red connectors' polygons stay with
-        # shapely's exact distance, asked only when one is ahead.
+        nonneg = self.options.idm_speed == "nonnegative"
+        # One compiled call per step (pdm_kernels.unroll_step): every second step the lead
+        # search (poses, ego boxes, gaps to the objects ahead, tuplan's carried lead state),
+        # then the IDM update. numpy computes the IDM's ``** exponent`` between the calls (its
+        # pow rounds differently from numba's); the red connectors' polygons stay with shapely's
+        # exact distance, asked only when one is ahead.
         pose = np.zeros((num_p, 3))
         ego_box = np.zeros((num_p, 4, 2))
         gap = np.empty((num_p, m + len(red_ids)))
         red_ahead = np.zeros((num_p, len(red_ids)), bool)
+        speed_v = state[1]
         for k in range(1, steps + 1):
-            if k % c.leading_agent_update_rate == 0:
-                f = min(k // c.forecast_resolution, f_num - 1)
-                if lead_candidates(pos, pj, meet[:, f], s_c[:, f], fc.corners[f], red_meet, red_s,
-                                   *self._packed, p.rear_axle_to_center, p.length, p.width, pose,
-                                   ego_box, gap, red_ahead) and red_ahead.any():
-                    ego_polys = shapely.polygons(ego_box)
-                    gap[:, m:] = np.where(red_ahead, shapely.distance(ego_polys[:, None], red_polys[None]),
-                                          np.inf)
-                lead_update(gap, pos, pose[:, 2], fc.speed, fc.heading, m, path_end, p.length / 2.0,
-                            n_frac, k <= k_prop, lead_p, lead_v, lead_rear)
-            s_star = c.min_gap + v * c.headway + v * (v - lead_v) / ab2
-            s_alpha = np.maximum(lead_p - pos - lead_rear, c.min_gap)
-            ratio = np.minimum(v / v_des, 10.0)
-            dv = c.accel_max * (1.0 - ratio ** c.exponent - (s_star / s_alpha) ** 2)
-            dv = np.clip(dv, -c.decel_max, c.accel_max)
-            pos = pos + c.dt * v
-            v = np.minimum(v + c.dt * dv, cap)
-            if self.options.idm_speed == "nonnegative":
-                v = np.maximum(v, 0.0)
-            prog[:, k], vel[:, k] = pos, v
+            update = k % c.leading_agent_update_rate == 0
+            f = min(k // c.forecast_resolution, f_num - 1)
+            pw = np.minimum(speed_v / v_des, 10.0) ** c.exponent
+            if unroll_step(k, update, f, k <= k_prop, pw, state, pj, meet, s_c, fc.corners, red_meet,
+                           red_s, *self._packed, geo, fc.speed, fc.heading, path_end, n_frac, pose,
+                           ego_box, gap, red_ahead, idm, nonneg, prog, vel):
+                ego_polys = shapely.polygons(ego_box)
+                gap[:, m:] = np.where(red_ahead, shapely.distance(ego_polys[:, None], red_polys[None]),
+                                      np.inf)
+                unroll_finish(k, k <= k_prop, pw, state, pose, gap, fc.speed, fc.heading, path_end,
+                              geo[3], n_frac, idm, nonneg, prog, vel)
         return prog, vel
 
     def _project(self, j: int, pts: np.ndarray) -> np.ndarray:
@@ -744,6 +744,24 @@ class PDMClosedPlanner:
         if far.any():
             s[far] = self._paths.paths[j].project(pts[far])[0]
         return s
+
+    def _corridor_near(self, j: int, corners: np.ndarray, diag: np.ndarray, start: float, end: float,
+                       hw: float) -> np.ndarray:
+        """The corridor prefilter of path ``j`` for boxes (K, 4, 2) with bounding-box diagonals
+        ``diag`` (K,): the box's part inside the strip |d| <= hw reaches [start - hw - diag - 1,
+        end + hw + diag + 1] (``_strip_extents``). Shape (K,) bool. Compiled
+        (``pdm_kernels.corridor_near``, the same float operations); the numpy code runs when a
+        corner projects onto a path end, where ``extend_ends`` moves it."""
+        near = np.empty(len(corners), bool)
+        pts = corners.reshape(-1, 2)
+        z = pts[:, 0] + 1j * pts[:, 1]  # as PathProjector.project
+        s_map = self._paths.s_map[j]
+        even_s, path_s = s_map if s_map is not None else (np.zeros(1), np.zeros(1))
+        if corridor_near(z, *self._paths.projectors[j].kernel_args(), s_map is not None, even_s,
+                         path_s, hw, diag, start - hw, end + hw, near):
+            return near
+        lo, hi = self._strip_extents(j, corners, hw)
+        return np.isfinite(lo) & (hi >= start - hw - diag - 1.0) & (lo <= end + hw + diag + 1.0)
 
     def _strip_extents(self, j: int, corners: np.ndarray, hw: float) -> tuple[np.ndarray, np.ndarray]:
         """Arc-length extent (K,), (K,) on path ``j`` of the boxes' (K, 4, 2) parts inside the

@@ -145,10 +145,13 @@ def test_circle_pairs_are_the_numpy_prefilter_pairs():
 def test_locate_on_path_is_shapelys_line_locate_point_bit_for_bit():
     import shapely
 
-    from dualad_cli.planners.parts.pdm_kernels import locate_on_path
+    from dualad_cli.planners.parts.pdm_kernels import locate_on_path, locate_tables
 
     rng = np.random.default_rng(11)
-    lines = [np.column_stack([np.linspace(0.0, 100.0, 41), np.zeros(41)])]
+    lines = [np.column_stack([np.linspace(0.0, 100.0, 41), np.zeros(41)]),
+             np.column_stack([np.linspace(0.0, 400.0, 401), np.zeros(401)])]
+    for _ in range(5):  # long winding paths: many blocks of segments, most of them skipped
+        lines.append(np.cumsum(rng.normal(size=(int(rng.integers(200, 500)), 2)), 0))
     for _ in range(20):
         lines.append(np.cumsum(rng.normal(size=(int(rng.integers(2, 60)), 2)) * 3.0, 0))
     for _ in range(20):  # integer grid: exact ties; a repeated vertex: a zero-length segment
@@ -160,7 +163,7 @@ def test_locate_on_path_is_shapelys_line_locate_point_bit_for_bit():
                          line, 0.5 * (line[:-1] + line[1:])])
         want = shapely.line_locate_point(shapely.LineString(line), shapely.points(pts))
         got = np.empty(len(pts))
-        locate_on_path(line, pts, got)
+        locate_on_path(line, *locate_tables(line), pts, got)
         assert np.array_equal(got, want)
 
 
@@ -181,3 +184,135 @@ def test_boxes_intersect_takes_a_broadcast_box():
     b = _boxes(rng, 50, True)
     got = boxes_intersect(np.broadcast_to(b[0], b.shape), b)
     assert np.array_equal(got, boxes_intersect(np.repeat(b[:1], len(b), 0), b)) and got[0]
+
+
+def test_idm_update_is_the_numpy_idm_step_bit_for_bit():
+    from dualad_cli.planners.parts.pdm_kernels import idm_update
+
+    rng = np.random.default_rng(19)
+    num_p, s0, hw_t, a, b, dt = 15, 1.0, 1.5, 1.5, 3.0, 0.1
+    ab2 = 2.0 * np.sqrt(a * b)
+    for cap, nonneg in ((np.inf, False), (7.5, False), (np.inf, True)):
+        for _ in range(200):
+            v = rng.uniform(-0.5, 15.0, num_p)
+            v[:2] = 0.0, 1e-300
+            pos = rng.uniform(0.0, 100.0, num_p)
+            lead_p = pos + rng.uniform(-2.0, 60.0, num_p)
+            lead_v, lead_rear = rng.uniform(-2.0, 15.0, num_p), rng.choice([0.0, 2.4], num_p)
+            v_des = np.maximum(rng.uniform(0.0, 15.0, num_p), 1e-6)
+            pw = np.minimum(v / v_des, 10.0) ** 10.0
+            # The reference's array step (pdm_closed_v1._unroll_tuplan).
+            s_star = s0 + v * hw_t + v * (v - lead_v) / ab2
+            s_alpha = np.maximum(lead_p - pos - lead_rear, s0)
+            dv = np.clip(a * (1.0 - pw - (s_star / s_alpha) ** 2), -b, a)
+            want_pos, want_v = pos + dt * v, np.minimum(v + dt * dv, cap)
+            if nonneg:
+                want_v = np.maximum(want_v, 0.0)
+            state = np.stack([pos, v, lead_p, lead_v, lead_rear])
+            prog, vel = np.zeros((num_p, 3)), np.zeros((num_p, 3))
+            idm_update(2, pw, state, np.array([s0, hw_t, ab2, a, b, dt, cap]), nonneg, prog, vel)
+            assert np.array_equal(state[0], want_pos) and np.array_equal(state[1], want_v)
+            assert np.array_equal(prog[:, 2], want_pos) and np.array_equal(vel[:, 2], want_v)
+
+
+@pytest.fixture(scope="module")
+def checked_rollouts():
+    """PDM-Closed rollouts of suite scenes in which every compiled step is checked against the
+    numpy / shapely code it replaces, at every planning call: the corridor prefilter
+    (``_strip_extents``), the exact projection (shapely's ``line_locate_point``) and the area
+    flags (``area_flags_shapely``). Returns the number of values compared per check."""
+    import shapely
+
+    from dualad_cli.planners.parts.pdm_scorer import PDMScorer
+    from dualad_cli.planners.pdm_closed import PDMClosedPlanner
+    from dualad_cli.scenario.map_index import MapIndex
+    from dualad_cli.scenario.synth import generate_scenario
+    from dualad_cli.sim.engine import rollout
+    from dualad_cli.sim.state import Mode
+
+    counts = {"near": 0, "near_true": 0, "locate": 0, "area": 0, "area_true": 0}
+    mp = pytest.MonkeyPatch()
+    near, exact, area = PDMClosedPlanner._corridor_near, PDMClosedPlanner._exact_s, PDMScorer.area_flags
+
+    def check_near(self, j, corners, diag, start, end, hw):
+        got = near(self, j, corners, diag, start, end, hw)
+        lo, hi = self._strip_extents(j, corners, hw)
+        want = np.isfinite(lo) & (hi >= start - hw - diag - 1.0) & (lo <= end + hw + diag + 1.0)
+        assert np.array_equal(got, want)
+        counts["near"] += len(want)
+        counts["near_true"] += int(want.sum())
+        return got
+
+    def check_exact(self, j, pts):
+        got = exact(self, j, pts)
+        line = shapely.LineString(self._paths.paths[j].xy)
+        assert np.array_equal(got, shapely.line_locate_point(line, shapely.points(np.reshape(pts, (-1, 2)))))
+        counts["locate"] += len(got)
+        return got
+
+    def check_area(self, corners, center, rear):
+        got = area(self, corners, center, rear)
+        want = self.area_flags_shapely(corners, center, rear)
+        for g, w in zip(got, want):
+            assert np.array_equal(g, w)
+        counts["area"] += sum(w.size for w in want)
+        counts["area_true"] += sum(int(w.sum()) for w in want)
+        return got
+
+    mp.setattr(PDMClosedPlanner, "_corridor_near", check_near)
+    mp.setattr(PDMClosedPlanner, "_exact_s", check_exact)
+    mp.setattr(PDMScorer, "area_flags", check_area)
+    try:
+        for scenario_type in ("starting_left_turn", "near_multiple_vehicles",
+                              "starting_straight_traffic_light_intersection_traversal"):
+            sc = generate_scenario(scenario_type, seed=0, index=0)
+            mi = MapIndex(sc.map)
+            rollout(sc, PDMClosedPlanner(sc, mi), mode=Mode.NON_REACTIVE, map_index=mi)
+    finally:
+        mp.undo()
+    return counts
+
+
+def test_corridor_prefilter_kernel_is_the_numpy_strip_test_on_rollouts(checked_rollouts):
+    assert checked_rollouts["near"] > 10_000
+    assert 0 < checked_rollouts["near_true"] < checked_rollouts["near"]
+
+
+def test_exact_projection_is_shapelys_on_rollouts(checked_rollouts):
+    assert checked_rollouts["locate"] > 10_000
+
+
+def test_area_flags_kernel_is_shapelys_on_rollouts(checked_rollouts):
+    assert checked_rollouts["area"] > 100_000
+    assert 0 < checked_rollouts["area_true"] < checked_rollouts["area"]
+
+
+def test_corridor_prefilter_kernel_hands_path_ends_to_numpy():
+    """Corners projecting onto a path end are moved by ``extend_ends``: the kernel reports them
+    and the planner's numpy code decides, so boxes at and beyond the ends get its answer."""
+    from dualad_cli.planners.pdm_closed import PDMClosedPlanner
+    from dualad_cli.scenario.map_index import MapIndex
+    from dualad_cli.scenario.synth import generate_scenario
+
+    sc = generate_scenario("starting_left_turn", seed=0, index=0)
+    pl = PDMClosedPlanner(sc, MapIndex(sc.map))
+    pa = pl._paths.paths[0]
+    rng = np.random.default_rng(23)
+    ends = np.vstack([pa.xy[:1], pa.xy[-1:]])
+    x = np.concatenate([rng.uniform(pa.xy[:, 0].min(), pa.xy[:, 0].max(), 200), ends[:, 0] + 1.0])
+    y = np.concatenate([rng.uniform(pa.xy[:, 1].min(), pa.xy[:, 1].max(), 200), ends[:, 1]])
+    corners = box_corners(x, y, rng.uniform(-np.pi, np.pi, len(x)), 4.0, 2.0)
+    diag = np.hypot(np.ptp(corners[..., 0], -1), np.ptp(corners[..., 1], -1))
+    hw = 1.15
+    from dualad_cli.planners.parts.pdm_kernels import corridor_near
+
+    pts = corners[-2:].reshape(-1, 2)
+    out = np.empty(2, bool)
+    assert not corridor_near(pts[:, 0] + 1j * pts[:, 1], *pl._paths.projectors[0].kernel_args(), True,
+                             *pl._paths.s_map[0], hw, diag[-2:], -hw, pa.length + hw, out)
+    for start, end in ((0.0, 40.0), (5.0, pa.length), (0.0, pa.length)):
+        lo, hi = pl._strip_extents(0, corners, hw)
+        want = np.isfinite(lo) & (hi >= start - hw - diag - 1.0) & (lo <= end + hw + diag + 1.0)
+        assert np.array_equal(pl._corridor_near(0, corners, diag, start, end, hw), want)
+        for k in range(len(x)):  # one box at a time: the kernel alone, or the numpy fallback
+            assert pl._corridor_near(0, corners[k:k + 1], diag[k:k + 1], start, end, hw)[0] == want[k]

@@ -20,8 +20,11 @@ path's length. Proposal p runs on path ``path_of[p]``. Boxes are (4, 2) corners 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import intrinsic
 
 
 @njit(cache=True, nogil=True)
@@ -265,44 +268,103 @@ def circle_pairs(ego_xy, ego_r, obj_xy, obj_r):
 
 
 # ---------------------------------------------------------------------------- projection
+#: Segments per block of ``locate_setup``'s bounding boxes.
+LOCATE_BLOCK = 8
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _segment_distance(px, py, ax, ay, bx, by):
+    """GEOS's Distance::pointToSegment (m), as ``locate_on_path`` evaluates it."""
+    dax, day = px - ax, py - ay
+    d_a = np.sqrt(dax * dax + day * day)
+    if ax == bx and ay == by:
+        return d_a
+    dxb, dyb = bx - ax, by - ay
+    len2 = dxb * dxb + dyb * dyb
+    r = ((px - ax) * dxb + (py - ay) * dyb) / len2
+    if r <= 0.0:
+        return d_a
+    if r >= 1.0:
+        dbx, dby = px - bx, py - by
+        return np.sqrt(dbx * dbx + dby * dby)
+    s = ((ay - py) * dxb - (ax - px) * dyb) / len2
+    return np.abs(s) * np.sqrt(len2)
+
+
 @njit(cache=True, nogil=True)
-def locate_on_path(line, pts, out):
+def locate_setup(line, box, start):
+    """Per-path tables of ``locate_on_path``: ``box`` (B, 4) x_min, y_min, x_max, y_max of each
+    block of ``LOCATE_BLOCK`` segments of ``line`` (V, 2), and ``start`` (V - 1,) the in-order
+    sum of the segment lengths before each segment (GEOS's running measure)."""
+    nseg = line.shape[0] - 1
+    acc = 0.0
+    for k in range(nseg):
+        start[k] = acc
+        lx, ly = line[k, 0] - line[k + 1, 0], line[k, 1] - line[k + 1, 1]
+        acc += np.sqrt(lx * lx + ly * ly)
+    for b in range(box.shape[0]):
+        lo, hi = b * LOCATE_BLOCK, min((b + 1) * LOCATE_BLOCK, nseg)
+        box[b, 0], box[b, 1] = np.inf, np.inf
+        box[b, 2], box[b, 3] = -np.inf, -np.inf
+        for v in range(lo, hi + 1):
+            box[b, 0], box[b, 1] = min(box[b, 0], line[v, 0]), min(box[b, 1], line[v, 1])
+            box[b, 2], box[b, 3] = max(box[b, 2], line[v, 0]), max(box[b, 3], line[v, 1])
+
+
+def locate_tables(line: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``locate_setup``'s tables of ``line`` (V, 2), V >= 2: block boxes (B, 4), starts (V - 1,)."""
+    line = np.ascontiguousarray(line, dtype=float)
+    nseg = line.shape[0] - 1
+    box = np.empty((-(-nseg // LOCATE_BLOCK), 4))
+    start = np.empty(nseg)
+    locate_setup(line, box, start)
+    return box, start
+
+
+@njit(cache=True, nogil=True)
+def locate_on_path(line, box, start, pts, out):
     """shapely's ``line_locate_point(LineString(line), points)`` (GEOS's project), bit for bit:
     arc length (m) along ``line`` (V, 2) of the closest point to each of ``pts`` (M, 2), into
-    ``out`` (M,). The float operations of ``metrics.locate.locate_on_line`` (GEOS's
-    Distance::pointToSegment over every segment in order, the first strictly smallest wins,
-    the measure the in-order sum of the segment lengths before it plus the clamped projection
-    factor times its length), as one compiled loop instead of k-d tree queries: the paths'
-    few hundred segments cost microseconds per point here."""
+    ``out`` (M,). ``box``, ``start``: ``locate_setup``'s tables.
+
+    The float operations of ``metrics.locate.locate_on_line``: GEOS's Distance::pointToSegment
+    over the segments in order, the first strictly smallest wins, the measure the in-order sum
+    of the segment lengths before it plus the clamped projection factor times its length.
+    Blocks of segments that cannot hold the winner are skipped: an upper bound U of the least
+    distance is the least distance to the segments of the block with the nearest bounding box;
+    a block whose bounding box lies farther than U + 1e-6 (1 + U) m (far beyond the rounding of
+    either distance) holds no segment at or below the least distance, so the in-order scan of
+    the other blocks finds the same first smallest segment."""
     nseg = line.shape[0] - 1
+    nb = box.shape[0]
+    lb = np.empty(nb)
     for i in range(pts.shape[0]):
         px, py = pts[i, 0], pts[i, 1]
-        best, best_k, best_start, start = np.inf, -1, 0.0, 0.0
-        for k in range(nseg):
-            ax, ay, bx, by = line[k, 0], line[k, 1], line[k + 1, 0], line[k + 1, 1]
-            dax, day = px - ax, py - ay
-            d_a = np.sqrt(dax * dax + day * day)
-            if ax == bx and ay == by:
-                d = d_a
-            else:
-                dxb, dyb = bx - ax, by - ay
-                len2 = dxb * dxb + dyb * dyb
-                r = ((px - ax) * dxb + (py - ay) * dyb) / len2
-                if r <= 0.0:
-                    d = d_a
-                elif r >= 1.0:
-                    dbx, dby = px - bx, py - by
-                    d = np.sqrt(dbx * dbx + dby * dby)
-                else:
-                    s = ((ay - py) * dxb - (ax - px) * dyb) / len2
-                    d = np.abs(s) * np.sqrt(len2)
-            if d < best:
-                best, best_k, best_start = d, k, start
-            lx, ly = ax - bx, ay - by
-            start += np.sqrt(lx * lx + ly * ly)
+        # Lower bounds per block, and the block with the nearest bounding box.
+        near_b, near_lb = 0, np.inf
+        for b in range(nb):
+            dx = max(box[b, 0] - px, 0.0, px - box[b, 2])
+            dy = max(box[b, 1] - py, 0.0, py - box[b, 3])
+            lb[b] = np.sqrt(dx * dx + dy * dy)
+            if lb[b] < near_lb:
+                near_b, near_lb = b, lb[b]
+        upper = np.inf
+        for k in range(near_b * LOCATE_BLOCK, min((near_b + 1) * LOCATE_BLOCK, nseg)):
+            upper = min(upper, _segment_distance(px, py, line[k, 0], line[k, 1], line[k + 1, 0],
+                                                 line[k + 1, 1]))
+        limit = upper + 1e-6 * (1.0 + upper)
+        best, best_k = np.inf, -1
+        for b in range(nb):
+            if lb[b] > limit:
+                continue
+            for k in range(b * LOCATE_BLOCK, min((b + 1) * LOCATE_BLOCK, nseg)):
+                d = _segment_distance(px, py, line[k, 0], line[k, 1], line[k + 1, 0], line[k + 1, 1])
+                if d < best:
+                    best, best_k = d, k
         if best_k < 0:
             out[i] = 0.0
             continue
+        best_start = start[best_k]
         ax, ay = line[best_k, 0], line[best_k, 1]
         bx, by = line[best_k + 1, 0], line[best_k + 1, 1]
         lx, ly = ax - bx, ay - by
@@ -327,3 +389,163 @@ def boxes_meet_pairs(a, b, out):
     """``boxes_meet`` of the pairs a[k], b[k] (K, 4, 2) into ``out`` (K,) bool."""
     for k in range(a.shape[0]):
         out[k] = boxes_meet(a[k], b[k])
+
+
+# ---------------------------------------------------------------------------- the unroll step
+@njit(cache=True, nogil=True)
+def idm_update(k, pw, state, idm, nonnegative, prog, vel):
+    """One batch-IDM step of ``_unroll_tuplan`` for every proposal, in place.
+
+    ``state`` (5, P): progress (m), speed (m/s), lead progress (m), lead speed (m/s), lead rear
+    length (m); ``pw`` (P,) numpy's ``min(v / v_des, 10) ** exponent`` at this step's speed (its
+    ``pow`` rounds differently from numba's, so the caller computes it); ``idm`` (7,): s0 (m),
+    T (s), 2 sqrt(a b) (m/s^2), a, b (m/s^2), dt (s), the speed cap (m/s). The new progress and
+    speed go to ``prog[:, k]``, ``vel[:, k]`` (P, K+1). The float operations of the array code:
+    s* = s0 + v T + v (v - v_lead) / 2 sqrt(ab); s_alpha = max(p_lead - p - l_rear, s0);
+    dv = a (1 - pw - (s*/s_alpha)^2) clipped to [-b, a]; p += dt v; v = min(v + dt dv, cap)."""
+    min_gap, headway, ab2, a_max, b_max, dt, cap = idm[0], idm[1], idm[2], idm[3], idm[4], idm[5], idm[6]
+    for p in range(state.shape[1]):
+        pos, v = state[0, p], state[1, p]
+        s_star = min_gap + v * headway + v * (v - state[3, p]) / ab2
+        s_alpha = max(state[2, p] - pos - state[4, p], min_gap)
+        q = s_star / s_alpha
+        dv = a_max * (1.0 - pw[p] - q * q)
+        dv = min(max(dv, -b_max), a_max)
+        pos = pos + dt * v
+        v = min(v + dt * dv, cap)
+        if nonnegative:
+            v = max(v, 0.0)
+        state[0, p], state[1, p] = pos, v
+        prog[p, k], vel[p, k] = pos, v
+
+
+@njit(cache=True, nogil=True)
+def unroll_step(k, update, f, carry, pw, state, path_of, meet, s_c, corners, red_meet, red_s, off,
+                s, xy, hd, plen, geo, speed, heading, path_end, n_frac, pose, ego_box, gap,
+                red_ahead, idm, nonnegative, prog, vel):
+    """Step ``k`` of ``_unroll_tuplan``: on an ``update`` step the lead search of forecast map
+    ``f`` (``lead_candidates`` on ``meet[:, f]``, ``s_c[:, f]``, ``corners[f]``, then
+    ``lead_update``), then ``idm_update``. ``geo`` (4,): rear axle to centre, length, width
+    (m), half the length. Returns True, before the lead update, when a red connector is ahead of
+    a proposal: its polygon distances stay with shapely, and the caller finishes the step with
+    ``unroll_finish`` once it has written them into ``gap[:, M:]``."""
+    if update:
+        if lead_candidates(state[0], path_of, meet[:, f], s_c[:, f], corners[f], red_meet, red_s,
+                           off, s, xy, hd, plen, geo[0], geo[1], geo[2], pose, ego_box, gap,
+                           red_ahead):
+            for p in range(red_ahead.shape[0]):
+                for r in range(red_ahead.shape[1]):
+                    if red_ahead[p, r]:
+                        return True
+        lead_update(gap, state[0], pose[:, 2], speed, heading, speed.size, path_end, geo[3],
+                    n_frac, carry, state[2], state[3], state[4])
+    idm_update(k, pw, state, idm, nonnegative, prog, vel)
+    return False
+
+
+@njit(cache=True, nogil=True)
+def unroll_finish(k, carry, pw, state, pose, gap, speed, heading, path_end, half_length, n_frac,
+                  idm, nonnegative, prog, vel):
+    """The rest of an ``unroll_step`` that returned True: the lead update and the IDM step."""
+    lead_update(gap, state[0], pose[:, 2], speed, heading, speed.size, path_end, half_length,
+                n_frac, carry, state[2], state[3], state[4])
+    idm_update(k, pw, state, idm, nonnegative, prog, vel)
+
+
+# ---------------------------------------------------------------------------- corridor prefilter
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a * b + c rounded once (LLVM's fma intrinsic), for float64."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cmul(ar, ai, br, bi):
+    """Complex product (ar + i ai)(br + i bi) rounded as numpy's array loop (its SIMD loop fuses
+    ``re = fma(ar, br, -(ai bi))``, ``im = fma(ar, bi, ai br)``): (re, im)."""
+    return _fma(ar, br, -(ai * bi)), _fma(ar, bi, ai * br)
+
+
+@njit(cache=True, nogil=True)
+def corridor_near(z, grid, origin_x, origin_y, cell, max_ix, max_iy, a_re, a_im, ab_re, ab_im,
+                  seg_len, seg_len2, seg_s0, seg_heading, path_length, mapped, even_s, path_s, hw,
+                  diag, lim_lo, lim_hi, near):
+    """The Frenet corridor prefilter of ``_unroll_tuplan`` for K boxes, into ``near`` (K,).
+
+    ``z`` (4K,) the boxes' corners as complex x + iy (FL, RL, RR, FR of each box); then the
+    path projector's raster and padded segments (``PathProjector.kernel_args()``); ``mapped``:
+    whether the projector runs on a resampled copy whose arc lengths ``even_s`` map onto the
+    path's ``path_s`` (``_path_s``); ``hw`` the corridor's half width (m), ``diag`` (K,) each
+    box's bounding-box diagonal (m), ``lim_lo`` = p0 - hw and ``lim_hi`` = end + hw (m).
+
+    Per box, the float operations of ``PathProjector.project_complex`` (the four segments
+    around the cell's vertex, the first least squared distance), ``_path_s``, ``strip_extent``
+    and the test ``isfinite(lo) & (hi >= lim_lo - diag - 1) & (lo <= lim_hi + diag + 1)``, where
+    a box with a corner off the projector's band, or wholly on one side of the strip, has
+    lo = inf. Returns False, with ``near`` unfinished, when a corner projects within 1e-9 m of
+    a path end: ``route.extend_ends`` then moves it, and the caller runs the numpy code."""
+    s4 = np.empty(4)
+    d4 = np.empty(4)
+    last = even_s.size - 1
+    for b in range(near.size):
+        bad = False
+        for c in range(4):
+            zr, zi = z[4 * b + c].real, z[4 * b + c].imag
+            ix = min(max(int((zr - origin_x) / cell), 0), max_ix)
+            iy = min(max(int((zi - origin_y) / cell), 0), max_iy)
+            g = grid[ix, iy]
+            base = max(g, 2)
+            best_j = -1
+            best_d2 = best_t = best_rr = best_ri = 0.0
+            for j in range(base - 2, base + 2):
+                apr, api = zr - a_re[j], zi - a_im[j]
+                dot, _ = _cmul(apr, api, ab_re[j], -ab_im[j])  # (ap * conj(ab)).real
+                t = min(max(dot / seg_len2[j], 0.0), 1.0)
+                tr, ti = _cmul(t, 0.0, ab_re[j], ab_im[j])  # t * ab, t cast to t + 0i
+                rr, ri = apr - tr, api - ti
+                d2 = rr * rr + ri * ri
+                if best_j < 0 or d2 < best_d2:
+                    best_j, best_d2, best_t, best_rr, best_ri = j, d2, t, rr, ri
+            sv = seg_s0[best_j] + best_t * seg_len[best_j]
+            if abs(sv - 0.0) < 1e-9 or abs(sv - path_length) < 1e-9:
+                return False
+            if g < 0:
+                bad = True  # off the band: s = nan, d = inf
+                continue
+            _, side = _cmul(ab_re[best_j], -ab_im[best_j], best_rr, best_ri)
+            d4[c] = math.copysign(math.sqrt(best_d2), side)
+            if mapped:
+                m = _interp(sv, even_s, path_s)
+                if sv < 0.0:
+                    m = sv
+                if sv > even_s[last]:
+                    m = path_s[last] + (sv - even_s[last])
+                sv = m
+            s4[c] = sv
+        if bad or max(d4[0], d4[1], d4[2], d4[3]) < -hw or min(d4[0], d4[1], d4[2], d4[3]) > hw:
+            near[b] = False
+            continue
+        lo, hi = np.inf, -np.inf
+        for c in range(4):
+            n = (c + 1) % 4
+            if abs(d4[c]) <= hw:
+                lo, hi = min(lo, s4[c]), max(hi, s4[c])
+            dd = d4[n] - d4[c]
+            if dd != 0.0:  # an edge parallel to the strip crosses nothing
+                ds = s4[n] - s4[c]
+                t_hi = (hw - d4[c]) / dd
+                t_lo = (-hw - d4[c]) / dd
+                if t_hi >= 0.0 and t_hi <= 1.0:
+                    v = s4[c] + t_hi * ds
+                    lo, hi = min(lo, v), max(hi, v)
+                if t_lo >= 0.0 and t_lo <= 1.0:
+                    v = s4[c] + t_lo * ds
+                    lo, hi = min(lo, v), max(hi, v)
+        near[b] = (np.isfinite(lo) and hi >= lim_lo - diag[b] - 1.0
+                   and lo <= lim_hi + diag[b] + 1.0)
+    return True
