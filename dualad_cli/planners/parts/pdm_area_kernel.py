@@ -80,8 +80,7 @@ def _exact_sign(terms, n):
 def _orientation(p1x, p1y, p2x, p2y, qx, qy):
     """GEOS's ``Orientation::index(p1, p2, q)``: 1 when q lies left of p1 -> p2, -1 right, 0 on
     the line; the exact sign. GEOS's filter first (``orientationIndexFilter``, the same float
-    operations), then the exact sign of (p2x - p1x)(qy - p2y) - (p2y - p1y)(qx - p2x) from the
-    differences split error-free (two-sum) and their products error-free (fma)."""
+    operations), then ``_orientation_exact``."""
     detleft = (p1x - qx) * (p2y - qy)
     detright = (p1y - qy) * (p2x - qx)
     det = detleft - detright
@@ -98,8 +97,14 @@ def _orientation(p1x, p1y, p2x, p2y, qx, qy):
     errbound = _DP_SAFE_EPSILON * detsum
     if det >= errbound or -det >= errbound:
         return 1 if det > 0.0 else (-1 if det < 0.0 else 0)
-    # Exact: each difference as hi + lo, each product of two such as four exact products,
-    # each product as two doubles (fma's remainder).
+    return _orientation_exact(p1x, p1y, p2x, p2y, qx, qy)
+
+
+@njit(cache=True, nogil=True)
+def _orientation_exact(p1x, p1y, p2x, p2y, qx, qy):
+    """The exact sign of (p2x - p1x)(qy - p2y) - (p2y - p1y)(qx - p2x): each difference as
+    hi + lo (two-sum), each product of two such as four products, each product as two doubles
+    (fma's remainder), their sum's sign from an exact expansion."""
     ax, axl = _two_sum(p2x, -p1x)
     ay, ayl = _two_sum(p2y, -p1y)
     bx, bxl = _two_sum(qx, -p2x)
@@ -138,11 +143,17 @@ def _count_segment(px, py, x1, y1, x2, y2):
     return 0
 
 
-@njit(cache=True, nogil=True)
-def _contains(g, px, py, seg, seg_off, bbox, band_off, band_start, band_seg, band_y0, band_inv):
-    """Whether geometry ``g`` of the table contains (px, py) in its interior (GEOS's contains)."""
-    if not (bbox[g, 0] < px < bbox[g, 2] and bbox[g, 1] < py < bbox[g, 3]):
-        return False  # the interior lies inside the open bounding box
+@njit(cache=True, nogil=True, inline="always")
+def _in_box(g, px, py, bbox):
+    """Whether (px, py) lies inside geometry ``g``'s open bounding box, which holds its interior.
+    (The callers test it before ``_contains``.)"""
+    return bbox[g, 0] < px < bbox[g, 2] and bbox[g, 1] < py < bbox[g, 3]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _contains(g, px, py, seg, seg_off, band_off, band_start, band_seg, band_y0, band_inv):
+    """Whether geometry ``g`` of the table contains (px, py), a point inside its bounding box
+    (``_in_box``), in its interior (GEOS's contains)."""
     nb = band_off[g + 1] - band_off[g]
     b = min(max(int((py - band_y0[g]) * band_inv[g]), 0), nb - 1)
     row = band_off[g] + b
@@ -236,9 +247,11 @@ def contains_any(pts, cand, seg, seg_off, bbox, band_off, band_start, band_seg, 
     for i in range(pts.shape[0]):
         if out[i]:
             continue
-        for g in cand:
-            if _contains(g, pts[i, 0], pts[i, 1], seg, seg_off, bbox, band_off, band_start,
-                         band_seg, band_y0, band_inv):
+        px, py = pts[i, 0], pts[i, 1]
+        for gi in range(cand.size):
+            g = cand[gi]
+            if _in_box(g, px, py, bbox) and _contains(g, px, py, seg, seg_off, band_off, band_start,
+                                                      band_seg, band_y0, band_inv):
                 out[i] = True
                 break
 
@@ -254,11 +267,13 @@ def corner_flags(corners, cand, seg, seg_off, bbox, band_off, band_start, band_s
         touched = 0
         all_four = False
         covered[:] = False
-        for g in cand:
+        for gi in range(cand.size):
+            g = cand[gi]
             inside = 0
             for c in range(4):
-                if _contains(g, corners[n, c, 0], corners[n, c, 1], seg, seg_off, bbox, band_off,
-                             band_start, band_seg, band_y0, band_inv):
+                px, py = corners[n, c, 0], corners[n, c, 1]
+                if _in_box(g, px, py, bbox) and _contains(g, px, py, seg, seg_off, band_off,
+                                                          band_start, band_seg, band_y0, band_inv):
                     inside += 1
                     covered[c] = True
             if inside > 0:
