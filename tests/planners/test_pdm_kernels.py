@@ -125,19 +125,34 @@ def test_scorer_savgol_is_scipys_savgol_filter_bit_for_bit(window, poly, deriv, 
         assert np.array_equal(_savgol(y, window, poly, deriv, delta), want)
 
 
-def test_circle_pairs_are_the_numpy_prefilter_pairs():
-    from dualad_cli.planners.parts.pdm_kernels import circle_pairs
+@pytest.mark.parametrize("grid", [False, True])
+def test_first_hits_are_the_numpy_pairs_first_contacts(grid):
+    """``first_hits`` against the reference's steps: the numpy circle prefilter, a mask, the
+    numpy separating-axis test, the sort by (p, m, n) and the first of each (p, m)."""
+    from dualad_cli.planners.parts.pdm_kernels import first_hits
+    from tests.planners.reference.pdm_scorer_v1 import _candidate_pairs
+    from tests.planners.reference.pdm_scorer_v1 import boxes_intersect as reference_meet
 
-    rng = np.random.default_rng(5)
-    ego = np.round(rng.uniform(-20.0, 20.0, (15, 41, 2)), 1)
-    obj = np.round(rng.uniform(-20.0, 20.0, (41, 30, 2)), 1)
-    obj_r = np.round(rng.uniform(0.5, 3.0, 30), 1)
+    rng = np.random.default_rng(5 + grid)
+    num_p, num_n, m = 15, 41, 30
+    ego_box = _boxes(rng, num_p * num_n, grid).reshape(num_p, num_n, 4, 2)
+    obj_box = _boxes(rng, num_n * m, grid).reshape(num_n, m, 4, 2)
+    ego_xy, obj_xy = ego_box.mean(2), obj_box.mean(2)
     ego_r = 2.5
-    diff = ego[:, :, None, :] - obj[None]
-    close = np.einsum("ptmd,ptmd->ptm", diff, diff) <= (ego_r + obj_r[None, None]) ** 2
-    want = np.nonzero(close)
-    got = circle_pairs(ego, ego_r, obj, obj_r)
-    assert len(want[0]) > 100
+    obj_r = np.round(rng.uniform(0.5, 3.0, m), 1)
+    ok = rng.uniform(size=(num_p, num_n)) < 0.8
+    pi, ni, mi = _candidate_pairs(ego_xy, ego_r, obj_xy, obj_r)
+    keep = ok[pi, ni]
+    pi, ni, mi = pi[keep], ni[keep], mi[keep]
+    hit = reference_meet(ego_box[pi, ni], obj_box[ni, mi])
+    pi, ni, mi = pi[hit], ni[hit], mi[hit]
+    order = np.lexsort((ni, mi, pi))
+    pi, ni, mi = pi[order], ni[order], mi[order]
+    first = np.ones(pi.size, bool)
+    first[1:] = (pi[1:] != pi[:-1]) | (mi[1:] != mi[:-1])
+    want = pi[first], ni[first], mi[first]
+    got = first_hits(ego_xy, ego_r, obj_xy, obj_r, ego_box, obj_box, ok)
+    assert len(want[0]) > 50 and (want[1] > 0).any()
     for g, w in zip(got, want):
         assert np.array_equal(g, w)
 
@@ -219,8 +234,9 @@ def test_idm_update_is_the_numpy_idm_step_bit_for_bit():
 def checked_rollouts():
     """PDM-Closed rollouts of suite scenes in which every compiled step is checked against the
     numpy / shapely code it replaces, at every planning call: the corridor prefilter
-    (``_strip_extents``), the exact projection (shapely's ``line_locate_point``) and the area
-    flags (``area_flags_shapely``). Returns the number of values compared per check."""
+    (``_strip_extents``), the exact projection (shapely's ``line_locate_point``), the area
+    flags (``area_flags_shapely``), the collision and TTC scores (the reference scorer's).
+    Returns the number of values compared (or hits seen) per check."""
     import shapely
 
     from dualad_cli.planners.parts.pdm_scorer import PDMScorer
@@ -259,6 +275,27 @@ def checked_rollouts():
         counts["area_true"] += sum(int(w.sum()) for w in want)
         return got
 
+    from tests.planners.reference.pdm_scorer_v1 import PDMScorer as ReferenceScorer
+
+    collisions, ttc = PDMScorer._collisions, PDMScorer._ttc
+    counts["collisions"] = counts["ttc"] = 0
+
+    def check_collisions(self, states, corners, center, fc, loose):
+        got = collisions(self, states, corners, center, fc, loose)
+        want = ReferenceScorer._collisions(self, states, corners, center, fc, loose)
+        assert all(np.array_equal(g, w) for g, w in zip(got, want))
+        counts["collisions"] += int((want[0] < 1.0).sum())
+        return got
+
+    def check_ttc(self, states, fc, loose):
+        got = ttc(self, states, fc, loose)
+        want = ReferenceScorer._ttc(self, states, fc, loose)
+        assert np.array_equal(got, want)
+        counts["ttc"] += int((want < 1.0).sum())
+        return got
+
+    mp.setattr(PDMScorer, "_collisions", check_collisions)
+    mp.setattr(PDMScorer, "_ttc", check_ttc)
     mp.setattr(PDMClosedPlanner, "_corridor_near", check_near)
     mp.setattr(PDMClosedPlanner, "_exact_s", check_exact)
     mp.setattr(PDMScorer, "area_flags", check_area)
@@ -280,6 +317,10 @@ def test_corridor_prefilter_kernel_is_the_numpy_strip_test_on_rollouts(checked_r
 
 def test_exact_projection_is_shapelys_on_rollouts(checked_rollouts):
     assert checked_rollouts["locate"] > 10_000
+
+
+def test_collision_and_ttc_contacts_are_the_references_on_rollouts(checked_rollouts):
+    assert checked_rollouts["collisions"] > 0 and checked_rollouts["ttc"] > 0
 
 
 def test_area_flags_kernel_is_shapelys_on_rollouts(checked_rollouts):

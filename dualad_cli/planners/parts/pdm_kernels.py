@@ -233,40 +233,6 @@ def lead_update(gap, pos, pose_heading, speed, heading, num_objects, path_end, h
             lead_rear[p] = 0.0 if np.isnan(new_r) else new_r
 
 
-# ---------------------------------------------------------------------------- scorer
-@njit(cache=True, nogil=True)
-def circle_pairs(ego_xy, ego_r, obj_xy, obj_r):
-    """Index arrays (pi, ti, mi) of the (proposal, step, object) triples whose bounding circles
-    overlap: ``ego_xy`` (P, T, 2) centres of radius ``ego_r`` against ``obj_xy`` (T, M, 2) of
-    radii ``obj_r`` (M,), squared distance <= (ego_r + obj_r)^2, in np.nonzero's (p, t, m)
-    order (``pdm_scorer._candidate_pairs``; the same float operations)."""
-    num_p, num_t = ego_xy.shape[0], ego_xy.shape[1]
-    m = obj_xy.shape[1]
-    r2 = np.empty(m)
-    for q in range(m):
-        r2[q] = (ego_r + obj_r[q]) * (ego_r + obj_r[q])
-    hit = np.empty((num_p, num_t, m), np.bool_)
-    count = 0
-    for p in range(num_p):
-        for t in range(num_t):
-            for q in range(m):
-                dx = ego_xy[p, t, 0] - obj_xy[t, q, 0]
-                dy = ego_xy[p, t, 1] - obj_xy[t, q, 1]
-                hit[p, t, q] = dx * dx + dy * dy <= r2[q]
-                count += hit[p, t, q]
-    pi = np.empty(count, np.int64)
-    ti = np.empty(count, np.int64)
-    mi = np.empty(count, np.int64)
-    k = 0
-    for p in range(num_p):
-        for t in range(num_t):
-            for q in range(m):
-                if hit[p, t, q]:
-                    pi[k], ti[k], mi[k] = p, t, q
-                    k += 1
-    return pi, ti, mi
-
-
 # ---------------------------------------------------------------------------- projection
 #: Segments per block of ``locate_setup``'s bounding boxes.
 LOCATE_BLOCK = 8
@@ -549,3 +515,37 @@ def corridor_near(z, grid, origin_x, origin_y, cell, max_ix, max_iy, a_re, a_im,
         near[b] = (np.isfinite(lo) and hi >= lim_lo - diag[b] - 1.0
                    and lo <= lim_hi + diag[b] + 1.0)
     return True
+
+
+# ---------------------------------------------------------------------------- scorer contacts
+@njit(cache=True, nogil=True)
+def first_hits(ego_xy, ego_r, obj_xy, obj_r, ego_box, obj_box, ok):
+    """The first contact of every (proposal, object) pair: index arrays (pi, ni, mi), ordered
+    by proposal then object, of the least step n at which ``ok[p, n]``, the bounding circles
+    overlap (squared distance <= (ego_r + obj_r)^2, the reference's circle prefilter:
+    ``ego_xy`` (P, N, 2) of radius ``ego_r`` against ``obj_xy`` (N, M, 2) of radii ``obj_r``
+    (M,)) and the boxes ``ego_box`` (P, N, 4, 2),
+    ``obj_box`` (N, M, 4, 2) meet (``boxes_meet``). The scorer's pairs, filtered, sorted by
+    (p, m, n) and cut to the first of each (p, m) (``_collisions``, ``_ttc``) are these."""
+    num_p, num_n = ego_xy.shape[0], ego_xy.shape[1]
+    m = obj_xy.shape[1]
+    r2 = np.empty(m)
+    for q in range(m):
+        r2[q] = (ego_r + obj_r[q]) * (ego_r + obj_r[q])
+    cap = num_p * m
+    pi = np.empty(cap, np.int64)
+    ni = np.empty(cap, np.int64)
+    mi = np.empty(cap, np.int64)
+    k = 0
+    for p in range(num_p):
+        for q in range(m):
+            for n in range(num_n):
+                if not ok[p, n]:
+                    continue
+                dx = ego_xy[p, n, 0] - obj_xy[n, q, 0]
+                dy = ego_xy[p, n, 1] - obj_xy[n, q, 1]
+                if dx * dx + dy * dy <= r2[q] and boxes_meet(ego_box[p, n], obj_box[n, q]):
+                    pi[k], ni[k], mi[k] = p, n, q
+                    k += 1
+                    break
+    return pi[:k], ni[:k], mi[:k]

@@ -37,7 +37,7 @@ from shapely import STRtree
 from dualad_cli.geometry import box_corners, ring_polygon, unwrap_angle
 from dualad_cli.metrics.comfort import savgol_rows
 from dualad_cli.planners.parts.pdm_area_kernel import AreaTable, contains_any, corner_flags
-from dualad_cli.planners.parts.pdm_kernels import boxes_meet_pairs, circle_pairs
+from dualad_cli.planners.parts.pdm_kernels import boxes_meet_pairs, first_hits
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
 
@@ -176,16 +176,6 @@ def _relative_angle(x, y, heading, px, py) -> np.ndarray:
     dx, dy = px - x, py - y
     norm = np.maximum(np.hypot(dx, dy), 1e-9)
     return np.arccos(np.clip((np.cos(heading) * dx + np.sin(heading) * dy) / norm, -1.0, 1.0))
-
-
-def _candidate_pairs(ego_xy: np.ndarray, ego_r: float, obj_xy: np.ndarray, obj_r: np.ndarray):
-    """Index pairs (proposal-state rows, object columns) whose bounding circles overlap.
-
-    ``ego_xy`` (P, T, 2) against ``obj_xy`` (T, M, 2): the circle pre-filter that keeps the
-    separating-axis test to the few pairs that can touch."""
-    # The compiled loop (pdm_kernels) instead of (P, T, M, 2) temporaries: the same pairs.
-    return circle_pairs(np.ascontiguousarray(ego_xy, dtype=float), float(ego_r),
-                        np.ascontiguousarray(obj_xy, dtype=float), np.asarray(obj_r, dtype=float))
 
 
 # ---------------------------------------------------------------------------- the scorer
@@ -355,19 +345,14 @@ class PDMScorer:
             return score, step
         ego_r = 0.5 * float(np.hypot(p.length, p.width))
         obj_r = 0.5 * np.hypot(*(fc.corners[0, :, 0] - fc.corners[0, :, 2]).T)
-        pi, ti, mi = _candidate_pairs(center, ego_r, fc.center[:num_t], obj_r)
+        # First contact per (proposal, object): the circle prefilter, the separating-axis test
+        # and the least step, compiled (pdm_kernels.first_hits).
+        c = np.ascontiguousarray
+        pi, ti, mi = first_hits(c(center, dtype=float), ego_r, c(fc.center[:num_t], dtype=float),
+                                np.asarray(obj_r, dtype=float), c(corners, dtype=float),
+                                c(fc.corners[:num_t], dtype=float), np.ones((num_p, num_t), bool))
         if pi.size == 0:
             return score, step
-        hit = boxes_intersect(corners[pi, ti], fc.corners[ti, mi])
-        pi, ti, mi = pi[hit], ti[hit], mi[hit]
-        if pi.size == 0:
-            return score, step
-        # First contact per (proposal, object): pairs are in (p, t, m) order, so sort by (p, m, t).
-        order = np.lexsort((ti, mi, pi))
-        pi, ti, mi = pi[order], ti[order], mi[order]
-        first = np.ones(pi.size, bool)
-        first[1:] = (pi[1:] != pi[:-1]) | (mi[1:] != mi[:-1])
-        pi, ti, mi = pi[first], ti[first], mi[first]
 
         ego_stopped = states.v[pi, ti] <= cfg.stopped_speed
         track_stopped = ~fc.is_agent[mi] | (fc.speed[mi] <= cfg.stopped_speed)
@@ -416,26 +401,19 @@ class PDMScorer:
         obj_r = 0.5 * np.hypot(*(fc.corners[0, :, 0] - fc.corners[0, :, 2]).T)
         ego_xy = np.stack([cx, cy], -1).reshape(num_p, num_t * len(offsets), 2)
         obj_xy = fc.center[t_obj.ravel()]  # (T*K, M, 2)
-        pi, tk, mi = _candidate_pairs(ego_xy, ego_r, obj_xy, obj_r)
-        ti = tk // len(offsets)
+        ego_box = box_corners(cx.reshape(num_p, -1), cy.reshape(num_p, -1), hd.reshape(num_p, -1),
+                              p.length, p.width)  # (P, T*K, 4, 2)
         # tuplan's TTC ignores only the objects collided with before this call (dropped from the
         # forecast already), not those of a harmless contact in the collision check.
-        keep = states.v[pi, ti] >= cfg.ttc_stopped_speed
-        pi, tk, ti, mi = pi[keep], tk[keep], ti[keep], mi[keep]
+        moving = np.repeat(states.v >= cfg.ttc_stopped_speed, len(offsets), 1)  # (P, T*K)
+        # Only the first hit of each (proposal, object) counts; a harmless one ignores the token
+        # (the circle prefilter, the separating-axis test, the least step: pdm_kernels.first_hits).
+        pi, tk, mi = first_hits(ego_xy, ego_r, np.ascontiguousarray(obj_xy, dtype=float),
+                                np.asarray(obj_r, dtype=float), ego_box,
+                                np.ascontiguousarray(fc.corners[t_obj.ravel()], dtype=float), moving)
         if pi.size == 0:
             return out
-        ego_box = box_corners(cx.reshape(num_p, -1)[pi, tk], cy.reshape(num_p, -1)[pi, tk],
-                              hd.reshape(num_p, -1)[pi, tk], p.length, p.width)
-        hit = boxes_intersect(ego_box, fc.corners[t_obj.ravel()[tk], mi])
-        pi, tk, ti, mi = pi[hit], tk[hit], ti[hit], mi[hit]
-        if pi.size == 0:
-            return out
-        # Only the first hit of each (proposal, object) counts; a harmless one ignores the token.
-        order = np.lexsort((tk, mi, pi))
-        pi, tk, ti, mi = pi[order], tk[order], ti[order], mi[order]
-        first = np.ones(pi.size, bool)
-        first[1:] = (pi[1:] != pi[:-1]) | (mi[1:] != mi[:-1])
-        pi, tk, ti, mi = pi[first], tk[first], ti[first], mi[first]
+        ti = tk // len(offsets)
         obj_c = fc.center[t_obj.ravel()[tk], mi]
         # tuplan classifies from the proposal's own rear axle at step t, not the projected one.
         rel = _relative_angle(states.x[pi, ti], states.y[pi, ti], states.heading[pi, ti],
