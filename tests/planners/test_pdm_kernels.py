@@ -135,9 +135,14 @@ def test_first_hits_are_the_numpy_pairs_first_contacts(grid):
 
     rng = np.random.default_rng(5 + grid)
     num_p, num_n, m = 15, 41, 30
-    ego_box = _boxes(rng, num_p * num_n, grid).reshape(num_p, num_n, 4, 2)
+    x, y = rng.uniform(-8.0, 8.0, (2, num_p, num_n))
+    heading = rng.uniform(-np.pi, np.pi, (num_p, num_n))
+    if grid:  # axis-aligned boxes on a grid: edges that touch, coincide or tie exactly
+        x, y, heading = np.round(x), np.round(y), rng.integers(0, 4, (num_p, num_n)) * (np.pi / 2.0)
+    length, width = 4.0, 2.0
+    ego_box = box_corners(x, y, heading, length, width)
     obj_box = _boxes(rng, num_n * m, grid).reshape(num_n, m, 4, 2)
-    ego_xy, obj_xy = ego_box.mean(2), obj_box.mean(2)
+    ego_xy, obj_xy = np.stack([x, y], -1), obj_box.mean(2)
     ego_r = 2.5
     obj_r = np.round(rng.uniform(0.5, 3.0, m), 1)
     ok = rng.uniform(size=(num_p, num_n)) < 0.8
@@ -151,7 +156,22 @@ def test_first_hits_are_the_numpy_pairs_first_contacts(grid):
     first = np.ones(pi.size, bool)
     first[1:] = (pi[1:] != pi[:-1]) | (mi[1:] != mi[:-1])
     want = pi[first], ni[first], mi[first]
-    got = first_hits(ego_xy, ego_r, obj_xy, obj_r, ego_box, obj_box, ok)
+    # Objects at step n in row n (the collision check) or gathered from fewer maps (TTC).
+    got = first_hits(x, y, heading, length, width, ego_r, obj_xy, obj_r, obj_box, np.arange(num_n), ok)
+    for g, w in zip(got, want):
+        assert np.array_equal(g, w)
+    rows = np.minimum(np.arange(num_n) // 2, 12)
+    pi, ni, mi = _candidate_pairs(ego_xy, ego_r, obj_xy[rows], obj_r)
+    keep = ok[pi, ni]
+    pi, ni, mi = pi[keep], ni[keep], mi[keep]
+    hit = reference_meet(ego_box[pi, ni], obj_box[rows][ni, mi])
+    pi, ni, mi = pi[hit], ni[hit], mi[hit]
+    order = np.lexsort((ni, mi, pi))
+    pi, ni, mi = pi[order], ni[order], mi[order]
+    first = np.ones(pi.size, bool)
+    first[1:] = (pi[1:] != pi[:-1]) | (mi[1:] != mi[:-1])
+    want = pi[first], ni[first], mi[first]
+    got = first_hits(x, y, heading, length, width, ego_r, obj_xy, obj_r, obj_box, rows, ok)
     assert len(want[0]) > 50 and (want[1] > 0).any()
     for g, w in zip(got, want):
         assert np.array_equal(g, w)

@@ -519,15 +519,16 @@ def corridor_near(z, grid, origin_x, origin_y, cell, max_ix, max_iy, a_re, a_im,
 
 # ---------------------------------------------------------------------------- scorer contacts
 @njit(cache=True, nogil=True)
-def first_hits(ego_xy, ego_r, obj_xy, obj_r, ego_box, obj_box, ok):
+def first_hits(ego_x, ego_y, ego_h, length, width, ego_r, obj_xy, obj_r, obj_box, obj_row, ok):
     """The first contact of every (proposal, object) pair: index arrays (pi, ni, mi), ordered
     by proposal then object, of the least step n at which ``ok[p, n]``, the bounding circles
-    overlap (squared distance <= (ego_r + obj_r)^2, the reference's circle prefilter:
-    ``ego_xy`` (P, N, 2) of radius ``ego_r`` against ``obj_xy`` (N, M, 2) of radii ``obj_r``
-    (M,)) and the boxes ``ego_box`` (P, N, 4, 2),
-    ``obj_box`` (N, M, 4, 2) meet (``boxes_meet``). The scorer's pairs, filtered, sorted by
-    (p, m, n) and cut to the first of each (p, m) (``_collisions``, ``_ttc``) are these."""
-    num_p, num_n = ego_xy.shape[0], ego_xy.shape[1]
+    overlap (squared distance <= (ego_r + obj_r)^2, the reference's circle prefilter) and the
+    boxes meet (``boxes_meet``). The ego box at (p, n): centre ``ego_x``, ``ego_y``, heading
+    ``ego_h`` (P, N) (m, rad), ``length`` x ``width`` (``box_corners``' operations); the
+    objects at step n: row ``obj_row[n]`` of ``obj_xy`` (F, M, 2) centres, ``obj_box``
+    (F, M, 4, 2) boxes, radii ``obj_r`` (M,). The scorer's pairs, filtered, sorted by (p, m, n)
+    and cut to the first of each (p, m) (``_collisions``, ``_ttc``) are these."""
+    num_p, num_n = ego_x.shape
     m = obj_xy.shape[1]
     r2 = np.empty(m)
     for q in range(m):
@@ -536,16 +537,20 @@ def first_hits(ego_xy, ego_r, obj_xy, obj_r, ego_box, obj_box, ok):
     pi = np.empty(cap, np.int64)
     ni = np.empty(cap, np.int64)
     mi = np.empty(cap, np.int64)
+    box = np.empty((4, 2))
     k = 0
     for p in range(num_p):
         for q in range(m):
             for n in range(num_n):
                 if not ok[p, n]:
                     continue
-                dx = ego_xy[p, n, 0] - obj_xy[n, q, 0]
-                dy = ego_xy[p, n, 1] - obj_xy[n, q, 1]
-                if dx * dx + dy * dy <= r2[q] and boxes_meet(ego_box[p, n], obj_box[n, q]):
-                    pi[k], ni[k], mi[k] = p, n, q
-                    k += 1
-                    break
+                f = obj_row[n]
+                dx = ego_x[p, n] - obj_xy[f, q, 0]
+                dy = ego_y[p, n] - obj_xy[f, q, 1]
+                if dx * dx + dy * dy <= r2[q]:
+                    _box(ego_x[p, n], ego_y[p, n], ego_h[p, n], length, width, box)
+                    if boxes_meet(box, obj_box[f, q]):
+                        pi[k], ni[k], mi[k] = p, n, q
+                        k += 1
+                        break
     return pi[:k], ni[:k], mi[:k]

@@ -348,9 +348,11 @@ class PDMScorer:
         # First contact per (proposal, object): the circle prefilter, the separating-axis test
         # and the least step, compiled (pdm_kernels.first_hits).
         c = np.ascontiguousarray
-        pi, ti, mi = first_hits(c(center, dtype=float), ego_r, c(fc.center[:num_t], dtype=float),
-                                np.asarray(obj_r, dtype=float), c(corners, dtype=float),
-                                c(fc.corners[:num_t], dtype=float), np.ones((num_p, num_t), bool))
+        pi, ti, mi = first_hits(c(center[..., 0], dtype=float), c(center[..., 1], dtype=float),
+                                c(states.heading, dtype=float), p.length, p.width, ego_r,
+                                c(fc.center, dtype=float), np.asarray(obj_r, dtype=float),
+                                c(fc.corners, dtype=float), np.arange(num_t),
+                                np.ones((num_p, num_t), bool))
         if pi.size == 0:
             return score, step
 
@@ -399,18 +401,16 @@ class PDMScorer:
         t_obj = np.minimum(np.arange(num_t)[:, None] + offsets[None], fc.center.shape[0] - 1)  # (T, K)
         ego_r = 0.5 * float(np.hypot(p.length, p.width))
         obj_r = 0.5 * np.hypot(*(fc.corners[0, :, 0] - fc.corners[0, :, 2]).T)
-        ego_xy = np.stack([cx, cy], -1).reshape(num_p, num_t * len(offsets), 2)
-        obj_xy = fc.center[t_obj.ravel()]  # (T*K, M, 2)
-        ego_box = box_corners(cx.reshape(num_p, -1), cy.reshape(num_p, -1), hd.reshape(num_p, -1),
-                              p.length, p.width)  # (P, T*K, 4, 2)
         # tuplan's TTC ignores only the objects collided with before this call (dropped from the
         # forecast already), not those of a harmless contact in the collision check.
         moving = np.repeat(states.v >= cfg.ttc_stopped_speed, len(offsets), 1)  # (P, T*K)
         # Only the first hit of each (proposal, object) counts; a harmless one ignores the token
         # (the circle prefilter, the separating-axis test, the least step: pdm_kernels.first_hits).
-        pi, tk, mi = first_hits(ego_xy, ego_r, np.ascontiguousarray(obj_xy, dtype=float),
-                                np.asarray(obj_r, dtype=float), ego_box,
-                                np.ascontiguousarray(fc.corners[t_obj.ravel()], dtype=float), moving)
+        c = np.ascontiguousarray
+        pi, tk, mi = first_hits(cx.reshape(num_p, -1), cy.reshape(num_p, -1), c(hd.reshape(num_p, -1)),
+                                p.length, p.width, ego_r, c(fc.center, dtype=float),
+                                np.asarray(obj_r, dtype=float), c(fc.corners, dtype=float),
+                                t_obj.ravel(), moving)
         if pi.size == 0:
             return out
         ti = tk // len(offsets)
