@@ -363,6 +363,7 @@ class PDMClosedPlanner:
         self._params = scenario.ego.params
         self._collided: set[str] = set()
         self._collided_red: set[str] = set()
+        self._corridors: dict[int, tuple] = {}
         self.last_info: dict[str, float] = {}
         c = self.cfg
         n_frac = len(c.speed_limit_fractions)
@@ -660,7 +661,7 @@ class PDMClosedPlanner:
         f_num, m = fc.center.shape[0], fc.num_objects
         lengths = np.array([pa.length for pa in paths.paths])
         end = p0 + float(targets.max(initial=0.0)) * c.output_steps * c.dt
-        corridors = [corridor_polygon(paths.paths[j], p0[j], end[j], hw) for j in range(num_j)]
+        corridors = [self._corridor(j, p0[j], end[j], hw) for j in range(num_j)]
         # Objects meeting each path's corridor per map (J, F, M): a Frenet prefilter (a margin of
         # one box diagonal plus 1 m beyond the corridor's ends) and shapely's exact test on the rest.
         meet = np.zeros((num_j, f_num, m), bool)
@@ -744,6 +745,20 @@ class PDMClosedPlanner:
         if far.any():
             s[far] = self._paths.paths[j].project(pts[far])[0]
         return s
+
+    def _corridor(self, j: int, start: float, end: float, hw: float) -> shapely.Geometry:
+        """``corridor_polygon`` of path ``j``, the last one kept: a call whose clipped
+        [start, end] keeps the same vertices (the ego standing or creeping) buffers the same
+        line, so the polygon is reused."""
+        pa = self._paths.paths[j]
+        lo, hi = float(np.clip(start, 0.0, pa.length)), float(np.clip(end, 0.0, pa.length))
+        i0, i1 = np.searchsorted(pa.s, lo, side="left"), np.searchsorted(pa.s, hi, side="right")
+        # Two or more vertices: the line is those vertices; else shapely's substring of (lo, hi).
+        key = (i0, i1, hw) if i1 - i0 > 1 else (lo, hi, hw)
+        cached = self._corridors.get(j)
+        if cached is None or cached[0] != key:
+            cached = self._corridors[j] = (key, corridor_polygon(pa, start, end, hw))
+        return cached[1]
 
     def _corridor_near(self, j: int, corners: np.ndarray, diag: np.ndarray, start: float, end: float,
                        hw: float) -> np.ndarray:

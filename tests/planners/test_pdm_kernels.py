@@ -377,3 +377,26 @@ def test_corridor_prefilter_kernel_hands_path_ends_to_numpy():
         assert np.array_equal(pl._corridor_near(0, corners, diag, start, end, hw), want)
         for k in range(len(x)):  # one box at a time: the kernel alone, or the numpy fallback
             assert pl._corridor_near(0, corners[k:k + 1], diag[k:k + 1], start, end, hw)[0] == want[k]
+
+
+def test_comfort_is_the_references_bit_for_bit():
+    """The scorer's comfort (cached Savitzky-Golay fits, rows unwrapped at once) against the
+    reference scorer's, on proposals near the bounds and with headings across +-pi."""
+    from dualad_cli.planners.parts.pdm_scorer import PDMScorerConfig, ProposalStates, _unwrap_rows, comfort_tuplan
+    from dualad_cli.geometry import unwrap_angle
+    from tests.planners.reference.pdm_scorer_v1 import comfort_tuplan as reference
+
+    rng = np.random.default_rng(29)
+    cfg = PDMScorerConfig()
+    seen = []
+    for _ in range(30):
+        ax = np.cumsum(rng.normal(size=(15, 41)), 1) * rng.uniform(0.01, 0.4)
+        heading = np.pi - 0.05 + np.cumsum(rng.normal(size=(15, 41)) * rng.uniform(0.001, 0.05), 1)
+        heading = (heading + np.pi) % (2 * np.pi) - np.pi
+        states = ProposalStates(x=np.zeros((15, 41)), y=np.zeros((15, 41)), heading=heading,
+                                v=np.ones((15, 41)), ax=ax, dt=0.1, ay0=float(rng.normal()))
+        assert np.array_equal(_unwrap_rows(heading), np.apply_along_axis(unwrap_angle, 1, heading))
+        want = reference(states, cfg)
+        assert np.array_equal(comfort_tuplan(states, cfg), want)
+        seen.append(want)
+    assert 0.0 in np.concatenate(seen) and 1.0 in np.concatenate(seen)

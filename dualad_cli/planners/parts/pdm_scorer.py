@@ -434,6 +434,15 @@ def _savgol(y: np.ndarray, window: int, order: int, deriv: int = 0, delta: float
     return savgol_rows(y, min(window, y.shape[-1]), order, deriv, delta)
 
 
+def _unwrap_rows(a: np.ndarray) -> np.ndarray:
+    """``geometry.unwrap_angle`` of every row of ``a`` (P, T) at once: the same elementwise
+    operations, and cumsum along a row is the same running sum as along a 1-D series."""
+    if a.shape[-1] < 2:
+        return a.copy()
+    corr = -2.0 * np.pi * np.cumsum(np.round(np.diff(a, axis=-1) / (2.0 * np.pi)), axis=-1)
+    return np.concatenate([a[..., :1], a[..., 1:] + corr], -1)
+
+
 def comfort_tuplan(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
     """tuplan's ``ego_is_comfortable`` as its code runs it (pdm_comfort_metrics.py), (P,).
 
@@ -455,7 +464,7 @@ def comfort_tuplan(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
     lat = r(_savgol(ay, num_t, 2))
     jerk_mag = r(_savgol(r(_savgol(np.hypot(states.ax, ay), 8, 2)), num_t, 2, 1, dt))
     jerk_lon = r(_savgol(r(_savgol(states.ax, 8, 2)), num_t, 2, 1, dt))
-    hd = np.apply_along_axis(unwrap_angle, 1, states.heading)
+    hd = _unwrap_rows(states.heading)
     yaw_rate = r(_savgol(hd, 5, 2, 1, dt))
     yaw_acc = r(_savgol(hd, 5, 3, 2, dt))
     ok = ((lon > cfg.min_lon_accel) & (lon < cfg.max_lon_accel)
