@@ -36,7 +36,8 @@ from shapely import STRtree
 
 from dualad_cli.geometry import box_corners, ring_polygon, unwrap_angle
 from dualad_cli.metrics.comfort import savgol_rows
-from dualad_cli.planners.parts.pdm_kernels import boxes_meet_pairs, circle_pairs
+from dualad_cli.planners.parts.pdm_area_kernel import AreaTable, contains_any, corner_flags
+from dualad_cli.planners.parts.pdm_kernels import boxes_meet_pairs, first_hits
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
 
@@ -177,16 +178,6 @@ def _relative_angle(x, y, heading, px, py) -> np.ndarray:
     return np.arccos(np.clip((np.cos(heading) * dx + np.sin(heading) * dy) / norm, -1.0, 1.0))
 
 
-def _candidate_pairs(ego_xy: np.ndarray, ego_r: float, obj_xy: np.ndarray, obj_r: np.ndarray):
-    """Index pairs (proposal-state rows, object columns) whose bounding circles overlap.
-
-    ``ego_xy`` (P, T, 2) against ``obj_xy`` (T, M, 2): the circle pre-filter that keeps the
-    separating-axis test to the few pairs that can touch."""
-    # The compiled loop (pdm_kernels) instead of (P, T, M, 2) temporaries: the same pairs.
-    return circle_pairs(np.ascontiguousarray(ego_xy, dtype=float), float(ego_r),
-                        np.ascontiguousarray(obj_xy, dtype=float), np.asarray(obj_r, dtype=float))
-
-
 # ---------------------------------------------------------------------------- the scorer
 class PDMScorer:
     """Scores batches of simulated proposals on one map (built once per planner)."""
@@ -208,6 +199,10 @@ class PDMScorer:
         self._local_lanes = np.ones(len(map_index.lanes) + 1, bool)
         # The whole-map variant tests lanes for the lane flags and the union for the area.
         self._local_carparks = self._carparks if self._drivable is None else self._carparks[:0]
+        # The compiled point-in-polygon tests (pdm_area_kernel) of the local variant: lanes, car
+        # parks and the intersection area in one table, built on the first call.
+        self._table: AreaTable | None = None
+        self._local_carpark_ids = np.arange(len(self._carparks))
 
     # -------------------------------------------------------------------- drivable-area map
     def local_area(self, center: tuple[float, float]) -> None:
@@ -223,14 +218,46 @@ class PDMScorer:
             local[self._rb_lanes[k]] = True
         self._local_lanes = local
         if self._carpark_tree is not None:
-            self._local_carparks = self._carparks[self._carpark_tree.query(box, predicate="intersects")]
+            self._local_carpark_ids = self._carpark_tree.query(box, predicate="intersects")
+            self._local_carparks = self._carparks[self._local_carpark_ids]
 
     # -------------------------------------------------------------------- area flags
     def area_flags(self, corners: np.ndarray, center: np.ndarray, rear: np.ndarray):
         """Per-state flags (P, T): multiple_lanes, non_drivable, oncoming, in_intersection.
 
         ``corners`` (P, T, 4, 2), ``center`` and ``rear`` (P, T, 2) rear axle. The polygons are
-        the drivable-area map's (``local_area``): lanes and car parks."""
+        the drivable-area map's (``local_area``): lanes and car parks. Compiled
+        (``pdm_area_kernel``: GEOS's interior test, the same flags as ``area_flags_shapely``)
+        except for the whole-map variant."""
+        if self._table is None and self._drivable is None:
+            self._table = AreaTable(np.concatenate([self.map.lane_polygons, self._carparks,
+                                                    np.array([self._intersection], dtype=object)]))
+        t = self._table
+        if t is None or not t.polygonal:
+            return self.area_flags_shapely(corners, center, rear)
+        shape = center.shape[:2]
+        n = int(np.prod(shape))
+        num_lanes = len(self.map.lanes)
+        args = t.args()
+        pts = np.ascontiguousarray(corners, dtype=float).reshape(n, 4, 2)
+        local = np.flatnonzero(self._local_lanes[:num_lanes])
+        cand = t.candidates(np.concatenate([local, num_lanes + self._local_carpark_ids]), pts.reshape(-1, 2))
+        multiple_lanes = np.empty(n, bool)
+        non_drivable = np.empty(n, bool)
+        corner_flags(pts, cand, *args, multiple_lanes, non_drivable)
+        cc = np.ascontiguousarray(center, dtype=float).reshape(n, 2)
+        on_route = np.zeros(n, bool)
+        contains_any(cc, t.candidates(local[self.route_lanes[local]], cc), *args, on_route)
+        rr = np.ascontiguousarray(rear, dtype=float).reshape(n, 2)
+        inter = np.concatenate([[num_lanes + len(self._carparks)], np.flatnonzero(self.map.is_connector)])
+        in_inter = np.zeros(n, bool)
+        contains_any(rr, t.candidates(inter, rr), *args, in_inter)
+        return (multiple_lanes.reshape(shape), non_drivable.reshape(shape),
+                ~on_route.reshape(shape), in_inter.reshape(shape))
+
+    def area_flags_shapely(self, corners: np.ndarray, center: np.ndarray, rear: np.ndarray):
+        """``area_flags`` with shapely's point queries (the whole-map variant's, and the
+        reference of the compiled tests)."""
         shape = center.shape[:2]
         n = int(np.prod(shape))
         pts = corners.reshape(n * 4, 2)
@@ -318,19 +345,16 @@ class PDMScorer:
             return score, step
         ego_r = 0.5 * float(np.hypot(p.length, p.width))
         obj_r = 0.5 * np.hypot(*(fc.corners[0, :, 0] - fc.corners[0, :, 2]).T)
-        pi, ti, mi = _candidate_pairs(center, ego_r, fc.center[:num_t], obj_r)
+        # First contact per (proposal, object): the circle prefilter, the separating-axis test
+        # and the least step, compiled (pdm_kernels.first_hits).
+        c = np.ascontiguousarray
+        pi, ti, mi = first_hits(c(center[..., 0], dtype=float), c(center[..., 1], dtype=float),
+                                c(states.heading, dtype=float), p.length, p.width, ego_r,
+                                c(fc.center, dtype=float), np.asarray(obj_r, dtype=float),
+                                c(fc.corners, dtype=float), np.arange(num_t),
+                                np.ones((num_p, num_t), bool))
         if pi.size == 0:
             return score, step
-        hit = boxes_intersect(corners[pi, ti], fc.corners[ti, mi])
-        pi, ti, mi = pi[hit], ti[hit], mi[hit]
-        if pi.size == 0:
-            return score, step
-        # First contact per (proposal, object): pairs are in (p, t, m) order, so sort by (p, m, t).
-        order = np.lexsort((ti, mi, pi))
-        pi, ti, mi = pi[order], ti[order], mi[order]
-        first = np.ones(pi.size, bool)
-        first[1:] = (pi[1:] != pi[:-1]) | (mi[1:] != mi[:-1])
-        pi, ti, mi = pi[first], ti[first], mi[first]
 
         ego_stopped = states.v[pi, ti] <= cfg.stopped_speed
         track_stopped = ~fc.is_agent[mi] | (fc.speed[mi] <= cfg.stopped_speed)
@@ -377,28 +401,19 @@ class PDMScorer:
         t_obj = np.minimum(np.arange(num_t)[:, None] + offsets[None], fc.center.shape[0] - 1)  # (T, K)
         ego_r = 0.5 * float(np.hypot(p.length, p.width))
         obj_r = 0.5 * np.hypot(*(fc.corners[0, :, 0] - fc.corners[0, :, 2]).T)
-        ego_xy = np.stack([cx, cy], -1).reshape(num_p, num_t * len(offsets), 2)
-        obj_xy = fc.center[t_obj.ravel()]  # (T*K, M, 2)
-        pi, tk, mi = _candidate_pairs(ego_xy, ego_r, obj_xy, obj_r)
-        ti = tk // len(offsets)
         # tuplan's TTC ignores only the objects collided with before this call (dropped from the
         # forecast already), not those of a harmless contact in the collision check.
-        keep = states.v[pi, ti] >= cfg.ttc_stopped_speed
-        pi, tk, ti, mi = pi[keep], tk[keep], ti[keep], mi[keep]
+        moving = np.repeat(states.v >= cfg.ttc_stopped_speed, len(offsets), 1)  # (P, T*K)
+        # Only the first hit of each (proposal, object) counts; a harmless one ignores the token
+        # (the circle prefilter, the separating-axis test, the least step: pdm_kernels.first_hits).
+        c = np.ascontiguousarray
+        pi, tk, mi = first_hits(cx.reshape(num_p, -1), cy.reshape(num_p, -1), c(hd.reshape(num_p, -1)),
+                                p.length, p.width, ego_r, c(fc.center, dtype=float),
+                                np.asarray(obj_r, dtype=float), c(fc.corners, dtype=float),
+                                t_obj.ravel(), moving)
         if pi.size == 0:
             return out
-        ego_box = box_corners(cx.reshape(num_p, -1)[pi, tk], cy.reshape(num_p, -1)[pi, tk],
-                              hd.reshape(num_p, -1)[pi, tk], p.length, p.width)
-        hit = boxes_intersect(ego_box, fc.corners[t_obj.ravel()[tk], mi])
-        pi, tk, ti, mi = pi[hit], tk[hit], ti[hit], mi[hit]
-        if pi.size == 0:
-            return out
-        # Only the first hit of each (proposal, object) counts; a harmless one ignores the token.
-        order = np.lexsort((tk, mi, pi))
-        pi, tk, ti, mi = pi[order], tk[order], ti[order], mi[order]
-        first = np.ones(pi.size, bool)
-        first[1:] = (pi[1:] != pi[:-1]) | (mi[1:] != mi[:-1])
-        pi, tk, ti, mi = pi[first], tk[first], ti[first], mi[first]
+        ti = tk // len(offsets)
         obj_c = fc.center[t_obj.ravel()[tk], mi]
         # tuplan classifies from the proposal's own rear axle at step t, not the projected one.
         rel = _relative_angle(states.x[pi, ti], states.y[pi, ti], states.heading[pi, ti],
@@ -417,6 +432,15 @@ def _savgol(y: np.ndarray, window: int, order: int, deriv: int = 0, delta: float
     of rows (P, T), bit for bit (``metrics.comfort.savgol_rows``: cached coefficients and edge
     designs, one least-squares solve per edge for all rows)."""
     return savgol_rows(y, min(window, y.shape[-1]), order, deriv, delta)
+
+
+def _unwrap_rows(a: np.ndarray) -> np.ndarray:
+    """``geometry.unwrap_angle`` of every row of ``a`` (P, T) at once: the same elementwise
+    operations, and cumsum along a row is the same running sum as along a 1-D series."""
+    if a.shape[-1] < 2:
+        return a.copy()
+    corr = -2.0 * np.pi * np.cumsum(np.round(np.diff(a, axis=-1) / (2.0 * np.pi)), axis=-1)
+    return np.concatenate([a[..., :1], a[..., 1:] + corr], -1)
 
 
 def comfort_tuplan(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
@@ -440,7 +464,7 @@ def comfort_tuplan(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
     lat = r(_savgol(ay, num_t, 2))
     jerk_mag = r(_savgol(r(_savgol(np.hypot(states.ax, ay), 8, 2)), num_t, 2, 1, dt))
     jerk_lon = r(_savgol(r(_savgol(states.ax, 8, 2)), num_t, 2, 1, dt))
-    hd = np.apply_along_axis(unwrap_angle, 1, states.heading)
+    hd = _unwrap_rows(states.heading)
     yaw_rate = r(_savgol(hd, 5, 2, 1, dt))
     yaw_acc = r(_savgol(hd, 5, 3, 2, dt))
     ok = ((lon > cfg.min_lon_accel) & (lon < cfg.max_lon_accel)
