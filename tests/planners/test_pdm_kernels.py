@@ -192,6 +192,9 @@ def test_locate_on_path_is_shapelys_line_locate_point_bit_for_bit():
     for _ in range(20):  # integer grid: exact ties; a repeated vertex: a zero-length segment
         g = np.round(rng.uniform(-10.0, 10.0, (int(rng.integers(3, 30)), 2)))
         lines.append(np.insert(g, 1, g[1], axis=0))
+        # A repeated first vertex: the degenerate segment is the first smallest for the points
+        # behind the start (0 / 0 there, GEOS's NaN, the segment's end).
+        lines.append(np.insert(g, 0, g[0], axis=0))
     for line in lines:
         lo, hi = line.min(0) - 5.0, line.max(0) + 5.0
         pts = np.vstack([rng.uniform(lo, hi, (100, 2)), np.round(rng.uniform(lo, hi, (100, 2))),

@@ -287,7 +287,10 @@ def locate_tables(line: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return box, start
 
 
-@njit(cache=True, nogil=True)
+# error_model="numpy": a degenerate closest segment (the two coinciding vertices of a lane join,
+# kept as tuplan keeps them) divides 0 by 0, which must give NaN and land on the segment's end
+# below, as in GEOS, not raise ZeroDivisionError.
+@njit(cache=True, nogil=True, error_model="numpy")
 def locate_on_path(line, box, start, pts, out):
     """shapely's ``line_locate_point(LineString(line), points)`` (GEOS's project), bit for bit:
     arc length (m) along ``line`` (V, 2) of the closest point to each of ``pts`` (M, 2), into
@@ -342,6 +345,7 @@ def locate_on_path(line, box, start, pts, out):
         else:
             dx, dy = bx - ax, by - ay
             f = ((px - ax) * dx + (py - ay) * dy) / (dx * dx + dy * dy)
+        # f <= 0: the start; f <= 1: inside; else (also NaN, a degenerate segment): the end.
         if f <= 0.0:
             out[i] = best_start
         elif f <= 1.0:
