@@ -24,29 +24,19 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
+
+from dualad_cli.fp_kernels import fma
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
-
-
-@intrinsic
-def _fma(typingctx, a, b, c):
-    """a * b + c rounded once (LLVM's fma intrinsic), for float64."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(*args)
-
-    return sig, codegen
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _mul_add(a, b, c, fused):
     """a * b + c, rounded once when ``fused`` (an FMA), else twice."""
     if fused:
-        return _fma(a, b, c)
+        return fma(a, b, c)
     return a * b + c
 
 

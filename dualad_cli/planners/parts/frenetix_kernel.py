@@ -19,8 +19,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
+
+from dualad_cli.fp_kernels import cmul
 
 
 @njit(cache=True, nogil=True)
@@ -243,24 +244,6 @@ def lane_chords(vx, vy, first, lane, px, py, ahead, out):
         out[h, 2], out[h, 3] = _geos_interpolate(vx, vy, seg, start, lo, hi, a + ahead)
 
 
-@intrinsic
-def _fma(typingctx, a, b, c):
-    """a * b + c rounded once (LLVM's fma intrinsic), for float64."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(*args)
-
-    return sig, codegen
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _cmul(ar, ai, br, bi):
-    """Complex product (ar + i ai)(br + i bi) rounded as numpy's array loop (which fuses with
-    FMA on this kind of machine): (re, im)."""
-    return _fma(ar, br, -(ai * bi)), _fma(ar, bi, ai * br)
-
-
 @njit(cache=True, nogil=True)
 def agent_corners_frenet(x, y, vx, vy, cos, sin, half_l, half_w, t, grid, origin_x, origin_y,
                          cell, max_ix, max_iy, a_re, a_im, ab_re, ab_im, seg_len, seg_len2,
@@ -304,15 +287,15 @@ def agent_corners_frenet(x, y, vx, vy, cos, sin, half_l, half_w, t, grid, origin
                 best_d2 = best_t = best_rr = best_ri = 0.0
                 for j in range(base - 2, base + 2):
                     apr, api = zr - a_re[j], zi - a_im[j]
-                    dot, _ = _cmul(apr, api, ab_re[j], -ab_im[j])  # (ap * conj(ab)).real
+                    dot, _ = cmul(apr, api, ab_re[j], -ab_im[j])  # (ap * conj(ab)).real
                     tt = min(max(dot / seg_len2[j], 0.0), 1.0)
-                    tr, ti = _cmul(tt, 0.0, ab_re[j], ab_im[j])  # t * ab, t cast to t + 0i
+                    tr, ti = cmul(tt, 0.0, ab_re[j], ab_im[j])  # t * ab, t cast to t + 0i
                     rr, ri = apr - tr, api - ti
                     d2 = rr * rr + ri * ri
                     if best_j < 0 or d2 < best_d2:
                         best_j, best_d2, best_t, best_rr, best_ri = j, d2, tt, rr, ri
                 sk = seg_s0[best_j] + best_t * seg_len[best_j]
-                _, side = _cmul(ab_re[best_j], -ab_im[best_j], best_rr, best_ri)
+                _, side = cmul(ab_re[best_j], -ab_im[best_j], best_rr, best_ri)
                 s[k, m, c] = sk
                 d[k, m, c] = math.copysign(math.sqrt(best_d2), side)
                 if abs(sk - 0.0) < 1e-9 or abs(sk - path_length) < 1e-9:

@@ -10,12 +10,10 @@ IDM loop of ``idm_profile`` (with ``box_gap``, ``quad_distance``, ``ego_quad``),
 microseconds here, where the array version pays ~100 us of dispatch per numpy call chain.
 
 Bit for bit the numpy code: every product and sum is the one numpy evaluates, in its order.
-numpy's complex multiplication on arrays is ``re = fma(ar, br, -(ai bi))``,
-``im = fma(ar, bi, ai br)`` (its SIMD loop), so ``cmul`` fuses the same way; a real times a
-complex array is a complex product with a zero imaginary part, which ``fma`` rounds like a plain
-product. ``tests/planners/test_idm_kernel.py`` checks the kernel against the numpy code with
-``==``. The extension beyond the path ends (``route.extend_ends``) and the far points stay with
-the caller, in numpy, on the same arrays as before.
+Complex products go through ``fp_kernels.cmul``, which fuses as numpy's array loop does.
+``tests/planners/test_idm_kernel.py`` checks the kernel against the numpy code with ``==``.
+The extension beyond the path ends (``route.extend_ends``) and the far points stay with the
+caller, in numpy, on the same arrays as before.
 
 Compiled once per machine (``cache=True``); ``nogil=True`` as ``sim.agents_kernel``.
 """
@@ -25,25 +23,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
 
-
-@intrinsic
-def fma(typingctx, a, b, c):
-    """a * b + c rounded once (LLVM's fma intrinsic), for float64."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(*args)
-
-    return sig, codegen
-
-
-@njit(cache=True, nogil=True, inline="always")
-def cmul(ar, ai, br, bi):
-    """Complex product (ar + i ai)(br + i bi) rounded as numpy's array loop: (re, im)."""
-    return fma(ar, br, -(ai * bi)), fma(ar, bi, ai * br)
+from dualad_cli.fp_kernels import cmul
 
 
 #: Box corners FL, RL, RR, FR as multiples of (length/2, width/2) (``idm._CORNER_LON/_LAT``).

@@ -29,22 +29,12 @@ from __future__ import annotations
 
 import numpy as np
 import shapely
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
+
+from dualad_cli.fp_kernels import fma
 
 #: GEOS's DP_SAFE_EPSILON of its orientation filter (CGAlgorithmsDD).
 _DP_SAFE_EPSILON = 1e-15
-
-
-@intrinsic
-def _fma(typingctx, a, b, c):
-    """a * b + c rounded once (LLVM's fma intrinsic), for float64."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(*args)
-
-    return sig, codegen
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -115,7 +105,7 @@ def _orientation_exact(p1x, p1y, p2x, p2y, qx, qy):
                       (ay, bx, -1.0), (ay, bxl, -1.0), (ayl, bx, -1.0), (ayl, bxl, -1.0)):
         p = u * v
         terms[k] = sgn * p
-        terms[k + 1] = sgn * _fma(u, v, -p)
+        terms[k + 1] = sgn * fma(u, v, -p)
         k += 2
     return _exact_sign(terms, 16)
 

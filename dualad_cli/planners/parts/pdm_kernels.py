@@ -23,8 +23,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
+
+from dualad_cli.fp_kernels import cmul
 
 
 @njit(cache=True, nogil=True)
@@ -423,24 +424,6 @@ def unroll_finish(k, carry, pw, state, pose, gap, speed, heading, path_end, half
 
 
 # ---------------------------------------------------------------------------- corridor prefilter
-@intrinsic
-def _fma(typingctx, a, b, c):
-    """a * b + c rounded once (LLVM's fma intrinsic), for float64."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        return builder.fma(*args)
-
-    return sig, codegen
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _cmul(ar, ai, br, bi):
-    """Complex product (ar + i ai)(br + i bi) rounded as numpy's array loop (its SIMD loop fuses
-    ``re = fma(ar, br, -(ai bi))``, ``im = fma(ar, bi, ai br)``): (re, im)."""
-    return _fma(ar, br, -(ai * bi)), _fma(ar, bi, ai * br)
-
-
 @njit(cache=True, nogil=True)
 def corridor_near(z, grid, origin_x, origin_y, cell, max_ix, max_iy, a_re, a_im, ab_re, ab_im,
                   seg_len, seg_len2, seg_s0, seg_heading, path_length, mapped, even_s, path_s, hw,
@@ -474,9 +457,9 @@ def corridor_near(z, grid, origin_x, origin_y, cell, max_ix, max_iy, a_re, a_im,
             best_d2 = best_t = best_rr = best_ri = 0.0
             for j in range(base - 2, base + 2):
                 apr, api = zr - a_re[j], zi - a_im[j]
-                dot, _ = _cmul(apr, api, ab_re[j], -ab_im[j])  # (ap * conj(ab)).real
+                dot, _ = cmul(apr, api, ab_re[j], -ab_im[j])  # (ap * conj(ab)).real
                 t = min(max(dot / seg_len2[j], 0.0), 1.0)
-                tr, ti = _cmul(t, 0.0, ab_re[j], ab_im[j])  # t * ab, t cast to t + 0i
+                tr, ti = cmul(t, 0.0, ab_re[j], ab_im[j])  # t * ab, t cast to t + 0i
                 rr, ri = apr - tr, api - ti
                 d2 = rr * rr + ri * ri
                 if best_j < 0 or d2 < best_d2:
@@ -487,7 +470,7 @@ def corridor_near(z, grid, origin_x, origin_y, cell, max_ix, max_iy, a_re, a_im,
             if g < 0:
                 bad = True  # off the band: s = nan, d = inf
                 continue
-            _, side = _cmul(ab_re[best_j], -ab_im[best_j], best_rr, best_ri)
+            _, side = cmul(ab_re[best_j], -ab_im[best_j], best_rr, best_ri)
             d4[c] = math.copysign(math.sqrt(best_d2), side)
             if mapped:
                 m = _interp(sv, even_s, path_s)
