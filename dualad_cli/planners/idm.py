@@ -36,7 +36,13 @@ import shapely
 
 from dualad_cli.geometry import Polyline, box_polygons, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
-from dualad_cli.planners.parts.idm_kernel import corner_frenet, idm_steps, poses_on_path, strip_select
+from dualad_cli.planners.parts.idm_kernel import (
+    corner_frenet,
+    idm_steps,
+    obstacle_fields,
+    poses_on_path,
+    strip_select,
+)
 from dualad_cli.planners.parts.route import (
     ExactProjector,
     PathProjector,
@@ -119,23 +125,25 @@ class IDMOptions:
 
 @dataclass(slots=True)
 class CorridorObstacles:
-    """Obstacles meeting the corridor strip, as plain Python lists for the Euler loop.
+    """Obstacles meeting the corridor strip, for the Euler loop.
 
     ``s_lo``/``s_hi``: arc-length extent (m) of each obstacle's part inside the strip;
     ``speed`` |v| (m/s) and ``heading`` (rad) for agents; static objects and red lights have
-    ``speed`` 0, so their projected lead speed is 0.
+    ``speed`` 0, so their projected lead speed is 0. The agent boxes are recorded as arrays
+    (K,) (no conversion per step); ``add`` turns the fields into lists first.
     """
 
-    s_lo: list[float] = field(default_factory=list)
-    s_hi: list[float] = field(default_factory=list)
-    speed: list[float] = field(default_factory=list)
-    heading: list[float] = field(default_factory=list)
+    s_lo: list[float] | np.ndarray = field(default_factory=list)
+    s_hi: list[float] | np.ndarray = field(default_factory=list)
+    speed: list[float] | np.ndarray = field(default_factory=list)
+    heading: list[float] | np.ndarray = field(default_factory=list)
     #: Per obstacle, the row in ``frenet`` of a box whose polygon distance to the ego can be
     #: shorter than the corridor gap (a corner outside the strip lies behind its strip part), and
     #: the row in ``world`` of an agent box (for the Euclidean gap on curves); None otherwise (red
-    #: lights, aligned boxes). Rows are read lazily: most calls never need them.
-    corners: list[int | None] = field(default_factory=list)
-    world: list[int | None] = field(default_factory=list)
+    #: lights, aligned boxes). Rows are read lazily: most calls never need them. As arrays
+    #: (int64), -1 stands for None.
+    corners: list[int | None] | np.ndarray = field(default_factory=list)
+    world: list[int | None] | np.ndarray = field(default_factory=list)
     #: Frenet corners (s (K, 4), d (K, 4)) and world corners (K, 4) complex of the agent boxes.
     frenet: tuple[np.ndarray, np.ndarray] | None = None
     world_corners: np.ndarray | None = None
@@ -143,12 +151,46 @@ class CorridorObstacles:
     reach: float = 0.0
 
     def add(self, s_lo: float, s_hi: float, speed: float = 0.0, heading: float = 0.0) -> None:
+        if isinstance(self.s_lo, np.ndarray):
+            self._as_lists()
         self.s_lo.append(s_lo)
         self.s_hi.append(s_hi)
         self.speed.append(speed)
         self.heading.append(heading)
         self.corners.append(None)
         self.world.append(None)
+
+    def _as_lists(self) -> None:
+        """The fields as Python lists (None for the rows -1), so ``add`` can append."""
+        self.s_lo, self.s_hi = self.s_lo.tolist(), self.s_hi.tolist()
+        self.speed, self.heading = self.speed.tolist(), self.heading.tolist()
+        self.corners = [None if c < 0 else c for c in self.corners.tolist()]
+        self.world = [None if w < 0 else w for w in self.world.tolist()]
+
+    def rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """``corners`` and ``world`` as int64 arrays (K,), -1 for None."""
+        if isinstance(self.corners, np.ndarray):
+            return self.corners, self.world
+        none = -1
+        return (np.array([none if c is None else c for c in self.corners], np.int64),
+                np.array([none if w is None else w for w in self.world], np.int64))
+
+    def store(self, s_lo: np.ndarray, s_hi: np.ndarray, speed: np.ndarray, heading: np.ndarray,
+              corners: np.ndarray, world: np.ndarray) -> None:
+        """Record a batch of agent boxes (K,) each (rows -1 for None): as the arrays themselves
+        when nothing was recorded before, else appended to the lists."""
+        if len(self.s_lo) == 0:
+            self.s_lo, self.s_hi, self.speed, self.heading = s_lo, s_hi, speed, heading
+            self.corners, self.world = corners, world
+            return
+        if isinstance(self.s_lo, np.ndarray):
+            self._as_lists()
+        self.s_lo.extend(s_lo.tolist())
+        self.s_hi.extend(s_hi.tolist())
+        self.speed.extend(speed.tolist())
+        self.heading.extend(heading.tolist())
+        self.corners.extend(None if c < 0 else c for c in corners.tolist())
+        self.world.extend(None if w < 0 else w for w in world.tolist())
 
 
 _NEXT_CORNER = np.array([1, 2, 3, 0])  # ring successor of each box corner
@@ -203,30 +245,41 @@ def project_ego_and_agents(projector: PathProjector | ExactProjector, agents: Ag
     if not isinstance(projector, PathProjector):
         return _project_ego_and_agents_numpy(projector, agents, center, radius, half_width, out,
                                              keep_corners)
-    zc = complex(center[0], center[1])
-    z = agents.x + 1j * agents.y
-    near = np.flatnonzero(np.abs(z - zc) < radius)
-    if near.size == 0:
-        return float(projector.project_complex(np.array([zc]))[0][0])
-    rot = np.exp(1j * agents.heading[near])
-    n = 4 * near.size + 1
+    n_agents = agents.x.size
+    n = 4 * n_agents + 1
     pts = np.empty(n, complex)
     s, d, heading = np.empty(n), np.empty(n), np.empty(n)
     far = np.empty(n, np.bool_)
-    at_end = corner_frenet(center[0], center[1], near, agents.x, agents.y, agents.length,
-                           agents.width, rot, *projector.kernel_args(), pts, s, d, heading, far)
+    near = np.empty(n_agents, np.int64)
+    args = (agents.x, agents.y, agents.heading, agents.length, agents.width,
+            *projector.kernel_args(), pts, s, d, heading, far)
+    k, at_end = corner_frenet(center[0], center[1], radius, False, near, *args)
+    if k < 0:  # a centre within NEAR_MARGIN of the radius: numpy's abs decides (as before)
+        z = agents.x + 1j * agents.y
+        near = np.flatnonzero(np.abs(z - complex(center[0], center[1])) < radius)
+        k, at_end = corner_frenet(center[0], center[1], radius, True, near, *args)
+    n = 4 * k + 1  # with no near box the ego centre alone (as project_complex would give it)
+    pts, s, d, far = pts[:n], s[:n], d[:n], far[:n]
     if at_end:
         extend_ends(projector.path, pts, s, d)
-    s_lo, s_hi = np.empty(near.size), np.empty(near.size)
-    sel = np.empty(near.size, np.int64)
+    s_lo, s_hi = np.empty(k), np.empty(k)
+    sel = np.empty(k, np.int64)
     m, straddle = strip_select(s, d, far, half_width, s_lo, s_hi, sel)
     p0 = float(s[0])
     if not straddle:
         return p0
-    sel, s_lo, s_hi = sel[:m], s_lo[:m], s_hi[:m]
-    boxes = ((s[1:].reshape(-1, 4)[sel], d[1:].reshape(-1, 4)[sel], pts[1:].reshape(-1, 4)[sel])
-             if keep_corners else None)
-    _record(out, agents, near[sel], s_lo, s_hi, boxes)
+    speed, hdg = np.empty(m), np.empty(m)
+    corners, world = np.empty(m, np.int64), np.empty(m, np.int64)
+    shape = (m, 4) if keep_corners else (0, 4)
+    fs, fd, fw = np.empty(shape), np.empty(shape), np.empty(shape, complex)
+    reach = obstacle_fields(m, sel, near, s, d, pts, s_lo, _IS_STATIC, agents.kind, agents.vx,
+                            agents.vy, agents.heading, keep_corners, speed, hdg, corners, world,
+                            fs, fd, fw)
+    out.store(s_lo[:m], s_hi[:m], speed, hdg, corners, world)
+    if keep_corners:
+        out.frenet, out.world_corners = (fs, fd), fw
+        if reach > -math.inf:
+            out.reach = reach
     return p0
 
 
@@ -265,25 +318,21 @@ def _project_ego_and_agents_numpy(projector: ExactProjector, agents: AgentsView,
 
 def _record(out: CorridorObstacles, agents: AgentsView, idx: np.ndarray, s_lo: np.ndarray,
             s_hi: np.ndarray, boxes: tuple[np.ndarray, np.ndarray, np.ndarray] | None) -> None:
-    """Append the boxes ``idx`` (K,) of ``agents`` that meet the strip, with their extent along it
+    """Record the boxes ``idx`` (K,) of ``agents`` that meet the strip, with their extent along it
     ``s_lo``, ``s_hi`` (K,) m. ``boxes``: their Frenet corners s, d (K, 4) and world corners
     (K, 4) complex, kept for the boxes whose polygon distance can differ from the corridor gap
     (a box whose strip entry s_lo lies beyond its lowest corner s); None keeps no corners."""
     speed = np.where(_IS_STATIC[agents.kind[idx]], 0.0, np.hypot(agents.vx[idx], agents.vy[idx]))
-    out.s_lo.extend(s_lo.tolist())
-    out.s_hi.extend(s_hi.tolist())
-    out.speed.extend(speed.tolist())
-    out.heading.extend(agents.heading[idx].tolist())
+    rows = np.arange(len(idx))
     if boxes is None:
-        out.corners.extend([None] * len(idx))
-        out.world.extend([None] * len(idx))
+        none = np.full(len(idx), -1, np.int64)
+        out.store(s_lo, s_hi, speed, agents.heading[idx], none, none)
         return
     sm, dm, world = boxes
     ext = s_lo - sm.min(1)
     tilted = ext > 1e-9
+    out.store(s_lo, s_hi, speed, agents.heading[idx], np.where(tilted, rows, -1), rows)
     out.frenet, out.world_corners = (sm, dm), world
-    out.corners.extend([i if t else None for i, t in enumerate(tilted.tolist())])
-    out.world.extend(range(len(idx)))
     if tilted.any():
         out.reach = float(ext[tilted].max())
 
@@ -370,10 +419,9 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: Floa
     # Sorted by the start of their part in the corridor: the first obstacle not yet behind the
     # ego's rear is the nearest lead, and the progress only grows, so passed ones drop for good.
     # The Euler loop runs in ``idm_kernel.idm_steps`` (plain floats before: the same arithmetic).
-    order = np.argsort(np.asarray(obstacles.s_lo, dtype=float), kind="stable")
-    none = -1
-    corners = np.array([none if c is None else c for c in obstacles.corners], np.int64)
-    world = np.array([none if w is None else w for w in obstacles.world], np.int64)
+    s_lo = np.asarray(obstacles.s_lo, dtype=float)
+    order = np.argsort(s_lo, kind="stable")
+    corners, world = obstacles.rows()
     if obstacles.frenet is not None:
         frenet_s, frenet_d = obstacles.frenet
         # (K, 4) complex as (K, 8) x0, y0, .., x3, y3: a view of the interleaved storage.
@@ -390,7 +438,7 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: Floa
     progress, speed = np.empty(n), np.empty(n)
     pose0 = ego_pose0 if ego_pose0 is not None else (0.0, 0.0, 0.0)
     gap, lead = idm_steps(
-        p0, v0, np.asarray(obstacles.s_lo, dtype=float)[order],
+        p0, v0, s_lo[order],
         np.asarray(obstacles.s_hi, dtype=float)[order], np.asarray(obstacles.speed, dtype=float)[order],
         np.asarray(obstacles.heading, dtype=float)[order], corners[order] if polygon_gap else corners,
         world[order] if use_world else world, frenet_s, frenet_d, world_xy, obstacles.reach,

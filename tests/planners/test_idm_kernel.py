@@ -24,6 +24,24 @@ def same(a: float, b: float) -> bool:
     return a == b or (math.isnan(a) and math.isnan(b))
 
 
+def as_list(obstacles, name: str) -> list:
+    """A recorded field as the reference's list: arrays (the agent boxes) with -1 as None."""
+    v = getattr(obstacles, name)
+    if not isinstance(v, np.ndarray):
+        return v
+    assert v.dtype == (np.int64 if name in ("corners", "world") else np.float64), name
+    return [None if c < 0 else c for c in v.tolist()] if name in ("corners", "world") else v.tolist()
+
+
+def as_reference(obstacles) -> idm_v1.CorridorObstacles:
+    """The recorded obstacles as the reference's lists (what its plain-float loop reads)."""
+    ref = idm_v1.CorridorObstacles(**{f: as_list(obstacles, f) for f in
+                                      ("s_lo", "s_hi", "speed", "heading", "corners", "world")})
+    ref.frenet, ref.world_corners, ref.reach = (obstacles.frenet, obstacles.world_corners,
+                                                obstacles.reach)
+    return ref
+
+
 class Checked(IDMPlanner):
     """Runs the new and the reference corridor geometry on every observation, then plans."""
 
@@ -32,16 +50,19 @@ class Checked(IDMPlanner):
     def plan(self, obs, speed_cap=math.inf):
         p = self._params
         center = obs.ego.center(p)
-        for keep in (False, True):
+        # The planner's radius, and one equal to numpy's distance of an agent's centre: that box
+        # lies on the radius (not near, strict <), which the kernel leaves to numpy's abs.
+        dist = np.abs(obs.agents.x + 1j * obs.agents.y - complex(*center))
+        radii = [self.cfg.occupancy_radius] + ([float(dist[len(dist) // 2])] if len(dist) else [])
+        for keep, radius in ((k, r) for k in (False, True) for r in radii):
             got, want = CorridorObstacles(), idm_v1.CorridorObstacles()
-            radius = self.cfg.occupancy_radius
             g = project_ego_and_agents(self._projector, obs.agents, center, radius, p.width / 2,
                                        got, keep)
             w = idm_v1.project_ego_and_agents(self._projector, obs.agents, center, radius,
                                               p.width / 2, want, keep)
             assert same(g, w), obs.step
             for f in ("s_lo", "s_hi", "speed", "heading", "corners", "world"):
-                assert getattr(got, f) == getattr(want, f), (obs.step, f)
+                assert as_list(got, f) == getattr(want, f), (obs.step, f)
             assert got.reach == want.reach, obs.step
             if want.frenet is not None:
                 assert np.array_equal(got.frenet[0], want.frenet[0]), obs.step
@@ -113,7 +134,7 @@ def test_idm_profile_is_the_python_loop_bit_for_bit(planner, gap, monkeypatch):
 
     def checked(*args, **kwargs):
         got = new(*args, **kwargs)
-        want = idm_v1.idm_profile(*args, **kwargs)
+        want = idm_v1.idm_profile(args[0], args[1], as_reference(args[2]), *args[3:], **kwargs)
         assert got.progress == want.progress and got.speed == want.speed, len(calls)
         assert same(got.lead_gap, want.lead_gap) and got.lead_speed == want.lead_speed, len(calls)
         calls.append(len(args[2].s_lo))

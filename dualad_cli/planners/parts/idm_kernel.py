@@ -33,37 +33,65 @@ _LON = (1.0, -1.0, -1.0, 1.0)
 _LAT = (1.0, 1.0, -1.0, -1.0)
 
 
-@njit(cache=True, nogil=True)
-def corner_frenet(zc_re, zc_im, near, x, y, length, width, rot, grid, origin_x, origin_y,
-                  cell, max_ix, max_iy, a_re, a_im, ab_re, ab_im, seg_len, seg_len2, seg_s0,
-                  seg_heading, path_length, pts, s, d, heading, far):
-    """Ego centre and box corners, projected on the path (``PathProjector.project_complex``).
+#: Relative margin around the occupancy radius inside which numpy's complex ``abs`` decides
+#: whether a box is near (its SIMD loop rounds neither as ``hypot`` nor as the naive square
+#: root; both are within 4e-16 of it relatively, far inside this margin).
+NEAR_MARGIN = 1e-12
 
-    Inputs: ego centre (``zc_re``, ``zc_im``) m; ``near`` (K,) the indices of the near boxes
-    into the agents' centres ``x``, ``y``, ``length``, ``width`` (m); ``rot`` (K,) numpy's
-    exp(i heading) of the near boxes;
-    the projector's raster ``grid`` (int64, padded vertex index or -1), origin, cell size and
-    largest cell indices, and its padded per-segment arrays (start point, direction, length,
-    squared length, start arc length, heading).
+
+@njit(cache=True, nogil=True)
+def corner_frenet(zc_re, zc_im, radius, given, near, x, y, heading, length, width, grid,
+                  origin_x, origin_y, cell, max_ix, max_iy, a_re, a_im, ab_re, ab_im, seg_len,
+                  seg_len2, seg_s0, seg_heading, path_length, pts, s, d, hd, far):
+    """The boxes near the ego, then the ego centre and their corners projected on the path
+    (``PathProjector.project_complex``).
+
+    Inputs: ego centre (``zc_re``, ``zc_im``) m and the occupancy ``radius`` (m); the agents'
+    centres ``x``, ``y``, ``heading``, ``length``, ``width`` (N,) (m, rad); the projector's raster
+    ``grid`` (int64, padded vertex index or -1), origin, cell size and largest cell indices, and
+    its padded per-segment arrays (start point, direction, length, squared length, start arc
+    length, heading).
+
+    ``near``: with ``given`` the K indices of the near boxes (numpy's ``abs(z - zc) < radius``,
+    taken by the caller); else a buffer (N,) this kernel fills with them: a box is near when the
+    distance of its centre is below the radius. A distance within ``NEAR_MARGIN`` of the radius
+    is not decided here (numpy's complex ``abs`` rounds differently): the kernel then returns
+    K = -1 and writes nothing else, and the caller passes numpy's ``near``.
 
     Outputs, written in place, 1 + 4K entries (the ego centre first, then FL, RL, RR, FR of
     each box): the points ``pts`` (complex), arc length ``s``, signed offset ``d``, the
-    segment ``heading`` and ``far`` (the point's cell lies outside the band: its s, d, heading
-    are to be replaced by nan, inf, nan, as the projector does after extending the ends).
+    segment heading ``hd`` and ``far`` (the point's cell lies outside the band: its s, d,
+    heading are to be replaced by nan, inf, nan, as the projector does after extending the
+    ends). The corners are numpy's centre + exp(i heading) (lon + i lat): numpy's exp(i h) is
+    (cos h, sin h) of libm here, and the product is ``cmul``.
 
-    Returns True when a point's s lies within 1e-9 m of an end of the path (0 or
-    ``path_length``): only then has ``route.extend_ends`` anything to do.
+    Returns (K, at_end): at_end is True when a point's s lies within 1e-9 m of an end of the
+    path (0 or ``path_length``): only then has ``route.extend_ends`` anything to do.
     """
+    if given:
+        k_near = near.size
+    else:
+        k_near = 0
+        lo, hi = radius * (1.0 - NEAR_MARGIN), radius * (1.0 + NEAR_MARGIN)
+        for a in range(x.size):
+            dx, dy = x[a] - zc_re, y[a] - zc_im
+            r = math.sqrt(dx * dx + dy * dy)
+            if r < lo:
+                near[k_near] = a
+                k_near += 1
+            elif r <= hi:
+                return -1, False
     pts[0] = complex(zc_re, zc_im)
     at_end = False
-    for k in range(near.size):
+    for k in range(k_near):
         a = near[k]
+        c_h, s_h = math.cos(heading[a]), math.sin(heading[a])
         for c in range(4):
             # local = length (0.5 lon) + 1j width (0.5 lat): numpy's (a + (+-0)) and b.
             lr, li = length[a] * (0.5 * _LON[c]), width[a] * (0.5 * _LAT[c])
-            er, ei = cmul(rot[k].real, rot[k].imag, lr, li)
+            er, ei = cmul(c_h, s_h, lr, li)
             pts[1 + 4 * k + c] = complex(x[a] + er, y[a] + ei)
-    for m in range(pts.size):
+    for m in range(1 + 4 * k_near):
         zr, zi = pts[m].real, pts[m].imag
         ix = int((zr - origin_x) / cell)
         iy = int((zi - origin_y) / cell)
@@ -89,10 +117,10 @@ def corner_frenet(zc_re, zc_im, near, x, y, length, width, rot, grid, origin_x, 
         # Im(conj(ab) r): the side of the segment.
         _, side = cmul(ab_re[best_j], -ab_im[best_j], best_rr, best_ri)
         d[m] = math.copysign(math.sqrt(best_d2), side)
-        heading[m] = seg_heading[best_j]
+        hd[m] = seg_heading[best_j]
         if abs(s[m] - 0.0) < 1e-9 or abs(s[m] - path_length) < 1e-9:
             at_end = True
-    return at_end
+    return k_near, at_end
 
 
 @njit(cache=True, nogil=True)
@@ -146,6 +174,43 @@ def strip_select(s, d, far, half_width, s_lo, s_hi, sel):
             s_lo[count], s_hi[count], sel[count] = lo, hi, k
             count += 1
     return count, straddle
+
+
+@njit(cache=True, nogil=True)
+def obstacle_fields(m, sel, near, s, d, pts, s_lo, kind_static, kind, vx, vy, heading,
+                    keep_corners, speed, hdg, corners, world, frenet_s, frenet_d, world_c):
+    """What ``idm._record`` stores of the m boxes ``strip_select`` kept, in place.
+
+    ``sel[:m]`` their rows among the near boxes, ``near`` those rows' agent indices; ``s``,
+    ``d``, ``pts``: the (1 + 4K,) projections and corners (ego centre first); ``s_lo[:m]`` their
+    strip entries (m). Writes ``speed`` (|v| = hypot(vx, vy), 0 for a static kind:
+    ``kind_static[kind]``), ``hdg`` (rad); with ``keep_corners`` each box's Frenet corners
+    ``frenet_s``/``frenet_d`` (m, 4) and world corners ``world_c`` (m, 4) complex, ``world``
+    = its row and ``corners`` = its row when its strip entry lies more than 1e-9 m beyond its
+    lowest corner s (a tilted box whose polygon distance can be shorter), else -1 (both -1
+    without ``keep_corners``). Returns the largest such reach (m), -inf when none is tilted.
+    """
+    reach = -math.inf
+    for i in range(m):
+        a = near[sel[i]]
+        speed[i] = 0.0 if kind_static[kind[a]] else math.hypot(vx[a], vy[a])
+        hdg[i] = heading[a]
+        if not keep_corners:
+            corners[i] = world[i] = -1
+            continue
+        b = 1 + 4 * sel[i]
+        lowest = s[b]
+        for c in range(4):
+            frenet_s[i, c], frenet_d[i, c], world_c[i, c] = s[b + c], d[b + c], pts[b + c]
+            lowest = min(lowest, s[b + c])
+        ext = s_lo[i] - lowest
+        world[i] = i
+        if ext > 1e-9:
+            corners[i] = i
+            reach = max(reach, ext)
+        else:
+            corners[i] = -1
+    return reach
 
 
 @njit(cache=True, nogil=True)
