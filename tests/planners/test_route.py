@@ -159,3 +159,42 @@ def test_nuplan_bfs_falls_back_to_the_last_edge_queued_and_later_parents_win():
                      "x1": ("B", ()), "x2": ("B", ()), "c1": ("C", ())})
     chain, found = nuplan_bfs_chain(mi, mi.index_of["a1"], ("A", "B", "C"))
     assert not found and [mi.lanes[i].id for i in chain] == ["a1", "b2", "x2"]
+
+
+
+@pytest.mark.parametrize("scenario_type", ["changing_lane", "starting_left_turn", "curve"])
+def test_projector_raster_is_the_np_unique_construction(scenario_type, monkeypatch):
+    """The raster's labelled cells come from ``distinct_cells`` (a mark per cell) instead of
+    ``np.unique``: on IDM's own paths the two give the same values and the same raster."""
+    from dualad_cli.planners.parts import route as route_mod
+
+    if scenario_type == "curve":
+        theta = np.linspace(0.0, 2.0, 400)  # a 300 m arc: the raster labels cells near it
+        path = Polyline.from_xy(resample_polyline(np.column_stack([150 * np.cos(theta),
+                                                                   150 * np.sin(theta)]), 1.0))
+        band = 8.0
+    else:
+        from dualad_cli.planners.idm import IDMPlanner
+        from dualad_cli.scenario.synth import generate_scenario
+
+        sc = generate_scenario(scenario_type, seed=0, index=0)
+        planner = IDMPlanner(sc, MapIndex(sc.map))
+        agents, cfg = sc.agents, planner.cfg
+        band = (sc.ego.params.width / 2 + float(np.hypot(agents.length, agents.width).max())
+                + cfg.band_margin)
+        path = planner._projector.path
+    distinct = route_mod.distinct_cells
+    calls = []
+
+    def unique(flat, n_cells):
+        want = np.unique(flat)
+        got = distinct(flat, n_cells)
+        assert np.array_equal(got, want) and got.dtype == want.dtype
+        calls.append(len(want))
+        return want
+
+    new = PathProjector(path, 1.0, band)
+    monkeypatch.setattr(route_mod, "distinct_cells", unique)
+    old = PathProjector(path, 1.0, band)
+    assert calls and calls[0] > 1000  # the labelled-cells branch ran
+    assert np.array_equal(new._grid, old._grid) and new._shape == old._shape

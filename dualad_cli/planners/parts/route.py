@@ -281,6 +281,15 @@ def extend_ends(path: Polyline, z: np.ndarray, s: np.ndarray, d: np.ndarray) -> 
         s[at], d[at] = end + rel.real, rel.imag
 
 
+def distinct_cells(flat: np.ndarray, n_cells: int) -> np.ndarray:
+    """The distinct values of ``flat`` (int64 cell indices in [0, n_cells)), sorted: exactly
+    ``np.unique(flat)``, as a mark per cell and its flatnonzero (linear in the cells; the
+    indices repeat many times and their sort or hash cost tens of ms a path)."""
+    marked = np.zeros(n_cells, np.bool_)
+    marked[flat] = True
+    return np.flatnonzero(marked)
+
+
 class PathProjector:
     """Fast Frenet coordinates on one fixed path, for per-step use by planners.
 
@@ -340,7 +349,8 @@ class PathProjector:
             ix = (base[:, 0, None, None] + off[None, :, None]).clip(1, self._shape[0] - 2)
             iy = (base[:, 1, None, None] + off[None, None, :]).clip(1, self._shape[1] - 2)
             ix, iy = np.broadcast_arrays(ix, iy)
-            flat = np.unique(ix.ravel() * self._shape[1] + iy.ravel())
+            flat = distinct_cells(ix.ravel() * self._shape[1] + iy.ravel(),
+                                  self._shape[0] * self._shape[1])
             cx, cy = np.divmod(flat, self._shape[1])
         centres = self._origin + (np.column_stack([cx, cy]) + 0.5) * cell
         dist, k = cKDTree(xy).query(centres, distance_upper_bound=band)
