@@ -40,8 +40,8 @@ from dualad_cli.planners.parts.idm_kernel import (
     corner_frenet,
     idm_steps,
     obstacle_fields,
-    poses_on_path,
     strip_select,
+    trajectory_samples,
 )
 from dualad_cli.planners.parts.route import (
     ExactProjector,
@@ -383,10 +383,11 @@ Floats = list[float] | np.ndarray
 
 @dataclass(slots=True)
 class IDMProfile:
-    """The result of the Euler integration: progress (m) and speed (m/s) at 17 states."""
+    """The result of the Euler integration: progress (m) and speed (m/s) at 17 states, (17,)
+    arrays."""
 
-    progress: list[float]
-    speed: list[float]
+    progress: np.ndarray
+    speed: np.ndarray
     lead_gap: float
     lead_speed: float
 
@@ -416,11 +417,10 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: Floa
     distance between the lead's box and the ego box on the path (at the first step the real
     ego's, centre pose ``ego_pose0``), as nuPlan measures it.
     """
-    # Sorted by the start of their part in the corridor: the first obstacle not yet behind the
-    # ego's rear is the nearest lead, and the progress only grows, so passed ones drop for good.
-    # The Euler loop runs in ``idm_kernel.idm_steps`` (plain floats before: the same arithmetic).
-    s_lo = np.asarray(obstacles.s_lo, dtype=float)
-    order = np.argsort(s_lo, kind="stable")
+    # Sorted by the start of their part in the corridor (in the kernel, stable): the first
+    # obstacle not yet behind the ego's rear is the nearest lead, and the progress only grows,
+    # so passed ones drop for good. The Euler loop runs in ``idm_kernel.idm_steps`` (plain
+    # floats before: the same arithmetic).
     corners, world = obstacles.rows()
     if obstacles.frenet is not None:
         frenet_s, frenet_d = obstacles.frenet
@@ -438,10 +438,9 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: Floa
     progress, speed = np.empty(n), np.empty(n)
     pose0 = ego_pose0 if ego_pose0 is not None else (0.0, 0.0, 0.0)
     gap, lead = idm_steps(
-        p0, v0, s_lo[order],
-        np.asarray(obstacles.s_hi, dtype=float)[order], np.asarray(obstacles.speed, dtype=float)[order],
-        np.asarray(obstacles.heading, dtype=float)[order], corners[order] if polygon_gap else corners,
-        world[order] if use_world else world, frenet_s, frenet_d, world_xy, obstacles.reach,
+        p0, v0, np.asarray(obstacles.s_lo, dtype=float), np.asarray(obstacles.s_hi, dtype=float),
+        np.asarray(obstacles.speed, dtype=float), np.asarray(obstacles.heading, dtype=float),
+        corners, world, frenet_s, frenet_d, world_xy, obstacles.reach,
         np.asarray(path_s, dtype=float), np.asarray(path_heading, dtype=float), xs, ys,
         np.asarray(path_turn, dtype=float) if path_turn is not None else _NO_PATH,
         path_length, v_target, speed_cap, half_length, half_width, cfg.sample_interval,
@@ -449,7 +448,7 @@ def idm_profile(p0: float, v0: float, obstacles: CorridorObstacles, path_s: Floa
         cfg.horizon, cfg.max_speed, 2.0, CURVED_GAP_RAD, polygon_gap, use_world,
         ego_heading0 if ego_heading0 is not None else 0.0, ego_heading0 is not None,
         *pose0, ego_pose0 is not None, progress, speed)
-    return IDMProfile(progress.tolist(), speed.tolist(), gap, lead)
+    return IDMProfile(progress, speed, gap, lead)
 
 
 #: Empty stand-ins for the kernel's corner and path arrays when a call has none.
@@ -458,7 +457,7 @@ _NO_WORLD = np.empty((0, 8))
 _NO_PATH = np.empty(0)
 
 
-def trajectory_on_path(path: Polyline, t0: float, dt: float, progress: list[float],
+def trajectory_on_path(path: Polyline, t0: float, dt: float, progress: Floats,
                        speed: list[float], speed_cap: float, params: VehicleParams,
                        interpolate_heading: bool = False) -> Trajectory:
     """Rear-axle trajectory from centre progress along ``path``.
@@ -472,11 +471,12 @@ def trajectory_on_path(path: Polyline, t0: float, dt: float, progress: list[floa
     InterpolatedPath), else it is the segment's.
     """
     n = len(progress)
-    x, y, hd = np.empty(n), np.empty(n), np.empty(n)
-    poses_on_path(path.s, path.xy[:, 0], path.xy[:, 1], path.heading, np.asarray(progress, dtype=float),
-                  interpolate_heading, params.rear_axle_to_center, x, y, hd)
-    v = np.clip(np.asarray(speed), 0.0, max(speed_cap, 0.0))
-    return Trajectory(t=t0 + dt * np.arange(len(progress)), x=x, y=y, heading=hd, v=v)
+    t, x, y, hd, v = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    trajectory_samples(path.s, path.xy[:, 0], path.xy[:, 1], path.heading,
+                       np.asarray(progress, dtype=float), interpolate_heading,
+                       params.rear_axle_to_center, float(t0), float(dt),
+                       np.asarray(speed, dtype=float), max(speed_cap, 0.0), t, x, y, hd, v)
+    return Trajectory(t=t, x=x, y=y, heading=hd, v=v)
 
 
 class IDMPlanner:

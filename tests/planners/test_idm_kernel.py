@@ -110,11 +110,18 @@ def test_trajectory_on_path_is_the_numpy_code_bit_for_bit(interpolate):
         progress[0] = 0.0
         progress[1] = float(path.s[min(2, len(path.s) - 1)])  # exactly on a vertex
         speed = rng.uniform(-0.1, 20.0, 17).tolist()
-        cap = float(rng.uniform(0.0, 25.0))
-        got = trajectory_on_path(path, 1.5, 0.5, progress, speed, cap, params, interpolate)
-        want = idm_v1.trajectory_on_path(path, 1.5, 0.5, progress, speed, cap, params, interpolate)
+        # np.clip's edge cases: signed zeros, the cap itself, NaN, infinities.
+        cap = [float(rng.uniform(0.0, 25.0)), 0.0, -1.0, math.inf][trial % 4]
+        speed[2:7] = [-0.0, 0.0, max(cap, 0.0), math.nan, math.inf][: 5]
+        t0 = [1.5, 0.1 * trial, 3.3][trial % 3]
+        got = trajectory_on_path(path, t0, 0.1 if trial % 2 else 0.5, progress, speed, cap,
+                                 params, interpolate)
+        want = idm_v1.trajectory_on_path(path, t0, 0.1 if trial % 2 else 0.5, progress, speed,
+                                         cap, params, interpolate)
         for f in ("t", "x", "y", "heading", "v"):
-            assert np.array_equal(getattr(got, f), getattr(want, f)), (trial, f)
+            g, w = getattr(got, f), getattr(want, f)
+            assert np.array_equal(g, w, equal_nan=True), (trial, f)
+            assert np.array_equal(np.signbit(g), np.signbit(w)), (trial, f)
 
 
 PROFILE_CASES = [("idm", "polygon"), ("idm", "corridor"), ("lattice-idm", None)]
@@ -135,7 +142,8 @@ def test_idm_profile_is_the_python_loop_bit_for_bit(planner, gap, monkeypatch):
     def checked(*args, **kwargs):
         got = new(*args, **kwargs)
         want = idm_v1.idm_profile(args[0], args[1], as_reference(args[2]), *args[3:], **kwargs)
-        assert got.progress == want.progress and got.speed == want.speed, len(calls)
+        assert got.progress.tolist() == want.progress, len(calls)
+        assert got.speed.tolist() == want.speed, len(calls)
         assert same(got.lead_gap, want.lead_gap) and got.lead_speed == want.lead_speed, len(calls)
         calls.append(len(args[2].s_lo))
         return got
@@ -149,3 +157,18 @@ def test_idm_profile_is_the_python_loop_bit_for_bit(planner, gap, monkeypatch):
                 map_index=mi)
     assert calls and max(calls) > 0  # calls with obstacles were compared
 
+
+
+def test_stable_order_is_numpys_stable_argsort():
+    """The Euler loop's obstacle order (``idm_kernel.stable_order``) against numpy's on ties,
+    signed zeros, NaN and infinities."""
+    from dualad_cli.planners.parts.idm_kernel import stable_order
+
+    rng = np.random.default_rng(3)
+    special = np.array([0.0, -0.0, math.nan, math.inf, -math.inf, 1.0, 1.0])
+    for trial in range(500):
+        n = int(rng.integers(0, 30))
+        key = np.round(rng.normal(0.0, 3.0, n), int(rng.integers(0, 3)))  # many ties
+        if n and trial % 2:
+            key[rng.integers(0, n, max(1, n // 3))] = rng.choice(special, max(1, n // 3))
+        assert np.array_equal(stable_order(key), np.argsort(key, kind="stable")), key

@@ -307,7 +307,43 @@ def box_gap(front, back, half_width, fs, fd):
 
 
 @njit(cache=True, nogil=True)
-def idm_steps(p0, v0, s_lo, s_hi, spd, hdg, corners, world, frenet_s, frenet_d, world_xy,
+def stable_order(key):
+    """The permutation (n,) int64 that sorts ``key`` (n,): numpy's ``argsort(kind="stable")``
+    (equal keys keep their order, NaN last), by insertion (n is a handful of obstacles)."""
+    n = key.size
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        k = key[i]
+        j = i
+        # Move up while the key before is greater (k < it, or it is NaN and k is not).
+        while j > 0 and (k < key[order[j - 1]] or (key[order[j - 1]] != key[order[j - 1]]
+                                                   and k == k)):
+            order[j] = order[j - 1]
+            j -= 1
+        order[j] = i
+    return order
+
+
+@njit(cache=True, nogil=True)
+def trajectory_samples(path_s, path_x, path_y, path_heading, progress, interpolate_heading,
+                       offset, t0, dt, speed, v_max, t, x, y, heading, v):
+    """``idm.trajectory_on_path``'s arrays, in place: the rear-axle poses of ``poses_on_path``,
+    the times t0 + dt i (numpy's ``t0 + dt * arange``) and the speeds clipped to [0, ``v_max``]
+    as ``np.clip`` does it (NaN kept, -0.0 kept: only x < 0 and x > v_max move)."""
+    poses_on_path(path_s, path_x, path_y, path_heading, progress, interpolate_heading, offset,
+                  x, y, heading)
+    for i in range(progress.size):
+        t[i] = t0 + dt * float(i)
+        sv = speed[i]
+        if sv < 0.0:
+            sv = 0.0
+        if sv > v_max:
+            sv = v_max
+        v[i] = sv
+
+
+@njit(cache=True, nogil=True)
+def idm_steps(p0, v0, s_lo_in, s_hi_in, spd_in, hdg_in, corners_in, world_in, frenet_s, frenet_d, world_xy,
               reach, path_s, path_heading, path_x, path_y, path_turn, path_length, v_target,
               speed_cap, half_length, half_width, dt, s0, headway, accel_max, decel_max, delta,
               num_samples, horizon, max_speed, two, curved_gap_rad, polygon_gap, use_world,
@@ -315,7 +351,8 @@ def idm_steps(p0, v0, s_lo, s_hi, spd, hdg, corners, world, frenet_s, frenet_d, 
               use_heading0, ego_x0, ego_y0, ego_h0, use_pose0, progress, speed):
     """``idm.idm_profile``'s forward-Euler loop, same arithmetic in the same order.
 
-    Obstacles (n,) in ``s_lo`` order (stable): extent ``s_lo``/``s_hi`` (m), ``spd`` (m/s),
+    Obstacles (n,) in any order (taken in ``s_lo`` order here, ``stable_order``): extent
+    ``s_lo``/``s_hi`` (m), ``spd`` (m/s),
     ``hdg`` (rad), ``corners``/``world`` the row of their Frenet (``frenet_s``/``frenet_d``,
     (K, 4)) and world corners (``world_xy`` (K, 8)), -1 for none. Path vertices (P,):
     ``path_s``, ``path_heading``, ``path_x``, ``path_y``, ``path_turn`` (unwrapped headings).
@@ -332,7 +369,14 @@ def idm_steps(p0, v0, s_lo, s_hi, spd, hdg, corners, world, frenet_s, frenet_d, 
     cap = min(speed_cap, max_speed)
     lookahead = v_target * horizon
     end_margin = half_width if polygon_gap else 0.0
-    n_obs = s_lo.size
+    n_obs = s_lo_in.size
+    order = stable_order(s_lo_in)
+    s_lo, s_hi, spd, hdg = np.empty(n_obs), np.empty(n_obs), np.empty(n_obs), np.empty(n_obs)
+    corners, world = np.empty(n_obs, np.int64), np.empty(n_obs, np.int64)
+    for i in range(n_obs):
+        j = order[i]
+        s_lo[i], s_hi[i], spd[i], hdg[i] = s_lo_in[j], s_hi_in[j], spd_in[j], hdg_in[j]
+        corners[i], world[i] = corners_in[j], world_in[j]
     p, v = p0, v0
     progress[0], speed[0] = p, v
     first_gap, first_speed = math.inf, 0.0
