@@ -9,6 +9,7 @@ is a cheap loop over poses because it is stateful (nuPlan).
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -98,16 +99,40 @@ def walk_progress(chain: RouteChain, xy: np.ndarray) -> np.ndarray:
     return prog
 
 
+#: The expert's chain and progress by map: a memo of a pure function of the (immutable) map, the
+#: expert's positions and the connector proximity, held weakly by the map (it lives exactly as
+#: long as the map: a worker keeps a scenario's MapIndex for its jobs, which share the expert),
+#: at most ``EXPERT_MEMO_SIZE`` routes per map.
+_EXPERT: "weakref.WeakKeyDictionary[MapIndex, dict[tuple, tuple[RouteChain, float]]]" = (
+    weakref.WeakKeyDictionary())
+EXPERT_MEMO_SIZE = 4
+
+
+def expert_progress(mi: MapIndex, expert_xy: np.ndarray, cfg: ScoreConfig) -> tuple[RouteChain, float]:
+    """The expert's roadblock chain and its total progress (m) along it (``walk_progress``),
+    remembered per map for the next rollouts of the scenario."""
+    xy = np.ascontiguousarray(expert_xy, dtype=float)
+    key = (xy.shape, xy.tobytes(), float(cfg.connector_proximity_m))
+    memo = _EXPERT.setdefault(mi, {})
+    hit = memo.get(key)
+    if hit is None:
+        chain = expert_chain(mi, expert_xy, cfg)
+        expert = float(walk_progress(chain, expert_xy).sum()) if chain.polygons else 0.0
+        if len(memo) >= EXPERT_MEMO_SIZE:
+            del memo[next(iter(memo))]
+        hit = memo[key] = (chain, expert)
+    return hit
+
+
 def compute_progress(mi: MapIndex, ego_xy: np.ndarray, expert_xy: np.ndarray,
                      cfg: ScoreConfig) -> ProgressOutcome:
     """Ego centres (S, 2) against expert centres (N, 2). An empty expert route: ratio 1."""
     tau = cfg.progress_floor_m
-    chain = expert_chain(mi, expert_xy, cfg)
+    chain, expert = expert_progress(mi, expert_xy, cfg)
     if not chain.polygons:
         return ProgressOutcome(1.0, {"progress_ratio": 1.0, "ego_progress_m": 0.0,
                                      "expert_progress_m": 0.0})
     ego = float(walk_progress(chain, ego_xy).sum())
-    expert = float(walk_progress(chain, expert_xy).sum())
     ratio = 0.0 if ego < -tau else min(1.0, max(ego, tau) / max(expert, tau))
     return ProgressOutcome(ratio, {"progress_ratio": ratio, "ego_progress_m": ego,
                                    "expert_progress_m": expert})
