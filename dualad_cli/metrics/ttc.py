@@ -15,6 +15,7 @@ from dualad_cli.geometry import box_corners
 from dualad_cli.metrics.boxes import circles_may_touch, overlap, overlap_offsets
 from dualad_cli.metrics.collisions import relative_angle
 from dualad_cli.metrics.context import MetricContext, MetricResult
+from dualad_cli.metrics.ttc_kernel import pair_ttc
 from dualad_cli.scenario.model import AGENT_KINDS
 
 NAME = "time_to_collision_within_bound"
@@ -53,7 +54,23 @@ def ttc_series(ctx: MetricContext) -> np.ndarray:
 
 
 def _pair_ttc(ctx: MetricContext, ks: np.ndarray, ns: np.ndarray, steps: int) -> np.ndarray:
-    """Min TTC per sample over the kept (sample, track) pairs; inf where none is hit."""
+    """Min TTC per sample over the kept (sample, track) pairs; inf where none is hit. One
+    compiled loop over the pairs (``ttc_kernel.pair_ttc``), bit for bit ``_pair_ttc_numpy``."""
+    cfg, ego = ctx.cfg, ctx.ego
+    a = ctx.rollout.agents
+    dt, horizon = cfg.ttc_step_s, cfg.ttc_horizon_s
+    times = np.arange(dt, horizon, dt)  # nuPlan: np.arange(0.1, 3.0, 0.1), 29 steps
+    is_agent = np.isin(a.kind, [int(k) for k in AGENT_KINDS])
+    out = np.full(steps, np.inf)
+    pair_ttc(ks.astype(np.int64), ns.astype(np.int64), ego.heading, ego.speed,
+             ego.center_xy[:, 0], ego.center_xy[:, 1], float(ego.length), float(ego.width),
+             a.x, a.y, a.heading, a.vx, a.vy, a.length, a.width, is_agent,
+             bool(cfg.corrected_ttc_heading), float(dt), float(horizon / dt), times, out)
+    return out
+
+
+def _pair_ttc_numpy(ctx: MetricContext, ks: np.ndarray, ns: np.ndarray, steps: int) -> np.ndarray:
+    """``_pair_ttc`` in numpy, batched over the pairs (the reference of the compiled loop)."""
     cfg, ego = ctx.cfg, ctx.ego
     a = ctx.rollout.agents
     dt, horizon = cfg.ttc_step_s, cfg.ttc_horizon_s
