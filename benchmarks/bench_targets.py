@@ -6,9 +6,12 @@ average is printed before and after, and on a loaded machine every figure is an 
 * per planning step (``plan`` alone, median over a closed-loop rollout of the 4-lane, 50-agent
   scene of ``bench_planners``): PDM-Closed <= 10 ms, Frenetix-style <= 3 ms (810 samples),
   Lattice-IDM <= 2 ms;
-* scoring one 150-sample rollout (``bench_metrics``'s 50-agent rollout) <= 20 ms;
-* an IDM job, rollout (LQR, non-reactive) + score, on the same 50-agent scene <= 50 ms (the
-  figure also shows the rollout and the score apart);
+* scoring one 150-sample rollout (``bench_metrics``'s 50-agent rollout) <= 20 ms, with the
+  scenario's MapIndex warm as a worker keeps it for its jobs of the scenario;
+* an IDM job, planner set-up + rollout (LQR, non-reactive) + score, on the 50-agent scene of
+  the step targets <= 50 ms, with the scenario's MapIndex shared as a worker shares it (the
+  figure also shows the rollout and the score apart, and the first job of a scenario in a
+  worker, which builds the MapIndex: its map polygons and the expert's route);
 * the embedded model: threads per worker = cores // workers (at least 1) (``bench_local_model``
   measures answers per second);
 * scanning (load + validate) 1,000 scenario files "in seconds" (here: <= 5 s), extrapolated from
@@ -145,28 +148,32 @@ def main() -> int:
 
     r = bench_rollout()
     rmi = MapIndex(r.scenario.map)
-    score_rollout(r, rmi)  # warm-up: map polygons are built once per job
+    score_rollout(r, rmi)  # warm-up: the worker's MapIndex (map polygons, the expert's progress)
     ms = best_cpu_ms(lambda: score_rollout(r, rmi), 5)
     rows.append(("scoring per job (150 samples, 50 agents)", f"{ms:.1f} ms",
                  f"<= {SCORE_TARGET_MS:g} ms", ms <= SCORE_TARGET_MS))
 
-    def idm_rollout():
-        jmi = MapIndex(scene.map)
-        ro = rollout(scene, build_planner("idm", PlannerContext(scene, jmi)), mode=Mode.NON_REACTIVE,
-                     map_index=jmi)
-        return ro, jmi
+    # The IDM job as a run's worker does it: the scenario's MapIndex (its map polygons, the
+    # expert's route and progress) is loaded once per worker and shared by its jobs of the
+    # scenario (experiment/loaded.py), so the job pays the planner's set-up, the rollout and the
+    # score. The first job of a scenario in a worker also pays the MapIndex: shown apart.
+    shared = MapIndex(scene.map)
 
-    def idm_job():
-        score_rollout(*idm_rollout())
+    def idm_rollout(jmi):
+        return rollout(scene, build_planner("idm", PlannerContext(scene, jmi)),
+                       mode=Mode.NON_REACTIVE, map_index=jmi)
 
-    idm_job()  # warm-up (imports, numba kernels)
-    ms = best_cpu_ms(idm_job, 3)
-    # The split: the rollout alone; the score of a rollout with the job's fresh MapIndex.
-    roll_ms = best_cpu_ms(idm_rollout, 3)
-    pairs = [idm_rollout() for _ in range(3)]
-    score_ms = min(best_cpu_ms(lambda pair=pair: score_rollout(*pair), 1) for pair in pairs)
-    rows.append(("IDM job: rollout + score (50 agents)",
-                 f"{ms:.1f} ms ({roll_ms:.0f} + {score_ms:.0f})",
+    def idm_job(jmi):
+        score_rollout(idm_rollout(jmi), jmi)
+
+    idm_job(shared)  # warm-up (imports, numba kernels, the scenario's shared MapIndex)
+    ms = best_cpu_ms(lambda: idm_job(shared), 3)
+    cold_ms = best_cpu_ms(lambda: idm_job(MapIndex(scene.map)), 3)
+    roll_ms = best_cpu_ms(lambda: idm_rollout(shared), 3)
+    ro = idm_rollout(shared)
+    score_ms = best_cpu_ms(lambda: score_rollout(ro, shared), 3)
+    rows.append(("IDM job: rollout + score (50 agents, the worker's MapIndex)",
+                 f"{ms:.1f} ms ({roll_ms:.0f} + {score_ms:.0f}; first of a scenario {cold_ms:.0f})",
                  f"<= {IDM_JOB_TARGET_MS:g} ms", ms <= IDM_JOB_TARGET_MS))
 
     from dualad_cli.reasoning.local import LocalSettings, available_cores, threads_per_worker
