@@ -22,13 +22,7 @@ POSITION_TOL_M = 0.1
 CLS_TOL = 0.01
 
 #: (planner, scenario id, check) -> why it still differs (docs/planners.md, "Remaining differences").
-KNOWN: dict[tuple[str, str, str], str] = {
-    ("pdm-closed", "nuscenes-scene-1094", "cls"):
-        "CLS 0.948 vs 0.965: at call 12 a TTC hit at the edge of the -1 m proposals' horizon "
-        "(1e-4 m^2 of overlap with a pedestrian's 4.8 s forecast) that tuplan does not see; "
-        "the observation, proposals and simulation derived from tuplan's code reproduce ours "
-        "(docs/planners.md)",
-}
+KNOWN: dict[tuple[str, str, str], str] = {}
 
 
 @pytest.fixture(scope="module")

@@ -64,11 +64,14 @@ def _pairwise_sum(t, n):
 
 @njit(cache=True, nogil=True)
 def lqr_step(i, n, dt, wheelbase, q_lon, r_lon, q0, q1, q2, r_lat, stop_v, stop_gain, tau_a, tau_s,
-             max_steer, poses, sin_h, cos_h, velocity, curvature, tan_delta, x, y, h, v, a, delta, out):
+             max_steer, poses, sin_h, cos_h, velocity, curvature, tan_delta, x, y, h, v, a, delta, out,
+             tracker_wheelbase):
     """Step ``i`` of every proposal: the LQR commands over a horizon of ``n`` steps of ``dt``
     (speed reference profile[min(i + n, last)], curvatures profile[i .. i + n - 1] clamped),
     then the bicycle (lags, Euler). ``tan_delta`` (P,) is numpy's tan of ``delta``. The new
-    x, y, h, v, a are also written to ``out[:, :, i + 1]`` (5, P, T+1)."""
+    x, y, h, v, a are also written to ``out[:, :, i + 1]`` (5, P, T+1). The LQR's lateral model
+    uses ``tracker_wheelbase`` (m), the bicycle ``wheelbase`` (m): tuplan's tracker keeps its
+    default vehicle while its bicycle takes the ego's."""
     num_p = x.size
     m = velocity.shape[1]
     big_b = n * dt
@@ -92,7 +95,7 @@ def lqr_step(i, n, dt, wheelbase, q_lon, r_lon, q0, q1, q2, r_lat, stop_v, stop_
             kdt = k * dt
             vk = v[p] + kdt * accel
             pk[k] = vk * dt
-            qk[k] = vk * dt / wheelbase
+            qk[k] = vk * dt / tracker_wheelbase
             qkdt = qk[k] * kdt
             gk = -vk * curvature[p, min(i + k, m - 1)] * dt
             c_q += qk[k]

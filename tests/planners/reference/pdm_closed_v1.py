@@ -102,6 +102,10 @@ class PDMConfig:
     brake_gain_stopped: float = 4.0
     brake_stopped_speed: float = 0.2
     brake_speed_factor: float = 1.1
+    #: Wheelbase (m) of the proposal tracker's lateral model: tuplan's BatchLQRTracker is built
+    #: with nuPlan's default vehicle (get_pacifica_parameters, wheel_base 3.089 m) and PDMSimulator
+    #: hands the ego's vehicle to its bicycle only (option ``tracker_vehicle``).
+    tracker_wheelbase: float = 3.089
     #: Ours: path resampling spacing (m) and the projector band margin (m).
     path_spacing: float = 1.0
     band_margin: float = 1.0
@@ -155,6 +159,11 @@ class PDMOptions:
         "help": "the proposal simulation's velocity fit. tuplan: its BatchLQRTracker's, whose "
                 "regulariser penalises the accelerations (batch_lqr_utils); nuplan: the jerk, "
                 "as nuPlan's tracker (the simulation's controller)"})
+    tracker_vehicle: str = field(default="pacifica", metadata={
+        "choices": ("pacifica", "ego"),
+        "help": "the wheelbase of the proposal simulation's LQR model. pacifica: nuPlan's default "
+                "vehicle (3.089 m), as tuplan's BatchLQRTracker, whose vehicle PDMSimulator never "
+                "sets (its bicycle takes the ego's); ego: the ego's, as the bicycle's"})
 
 
 # ------------------------------------------------------------------------------ centreline
@@ -226,7 +235,8 @@ def offset_path(path: Polyline, offset: float) -> Polyline:
 
 # ------------------------------------------------------------------------------ batch LQR
 def simulate_proposals(ego: EgoState, poses: np.ndarray, dt: float, params: VehicleParams,
-                       cfg: ControllerConfig, fit: str = "tuplan") -> ProposalStates:
+                       cfg: ControllerConfig, fit: str = "tuplan",
+                       tracker_wheelbase: float | None = None) -> ProposalStates:
     """nuPlan's LQR tracker + kinematic bicycle, batched over P proposals (tuplan batch_lqr.py).
 
     ``poses`` (P, T+1, 3) rear-axle references at t0 + k dt. Velocity and curvature profiles are
@@ -234,11 +244,14 @@ def simulate_proposals(ego: EgoState, poses: np.ndarray, dt: float, params: Vehi
     curvatures are profile[i .. i + 9] (clamped). Returns T+1 states per proposal. ``fit``:
     ``tuplan`` fits the speeds as tuplan's BatchLQRTracker does (``pdm_tracker_fit``: its
     regulariser penalises the accelerations), ``nuplan`` as nuPlan's tracker (the jerk).
+    ``tracker_wheelbase`` (m): the wheelbase of the LQR's lateral model (None: the vehicle's, as
+    the bicycle's; tuplan's BatchLQRTracker keeps nuPlan's Pacifica default).
     """
     num_p, num_k, _ = poses.shape
     m = num_k - 1
     n = cfg.tracking_horizon
     wb = params.wheelbase
+    wb_lqr = wb if tracker_wheelbase is None else tracker_wheelbase
     if fit == "tuplan":
         # tuplan's BatchLQRTracker fits: its velocity fit's regulariser penalises the
         # accelerations, not the jerk (pdm_tracker_fit); the curvature fit is nuPlan's.
@@ -273,7 +286,7 @@ def simulate_proposals(ego: EgoState, poses: np.ndarray, dt: float, params: Vehi
             big_b * cfg.q_longitudinal * big_b + cfg.r_longitudinal)
         kappa = curvature[:, np.minimum(i + k_idx, m - 1)]  # (P, n)
         vk = v[:, None] + kdt[None] * accel[:, None]
-        p, q = vk * dt, vk * dt / wb
+        p, q = vk * dt, vk * dt / wb_lqr
         q_excl = np.cumsum(q, 1) - q
         a01, a12 = p.sum(1), q.sum(1)
         a02 = (p * q_excl).sum(1)
@@ -558,8 +571,9 @@ class PDMClosedPlanner:
         progress, speed = self._unroll(ego, fc, obs.red_connectors, targets, cap)
         poses = self._poses_along(progress)  # (P, 81, 3) rear axle
         k = c.proposal_steps
+        tracker_wb = c.tracker_wheelbase if self.options.tracker_vehicle == "pacifica" else None
         states = replace(simulate_proposals(ego, poses[:, :k + 1], c.dt, p, self._ctrl_cfg,
-                                            self.options.proposal_fit), ay0=ego.ay)
+                                            self.options.proposal_fit, tracker_wb), ay0=ego.ay)
         self._scorer.local_area((cx, cy))
         # The scorer reads forecast maps per simulation step: map index = step // resolution.
         steps = np.arange(k + 10)
