@@ -49,12 +49,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
-from scipy.interpolate import CubicSpline
 
 from dualad_cli.geometry import Polyline, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
 from dualad_cli.planners.parts.bezier import cubic_beziers_from, discrete_curvature
-from dualad_cli.planners.parts.lattice_kernel import project_point
+from dualad_cli.planners.parts.cubic_spline import spline_with_derivative
+from dualad_cli.planners.parts.lattice_kernel import project_point, spline_knots
 from dualad_cli.planners.idm import (
     CorridorObstacles,
     IDMPlannerConfig,
@@ -361,20 +361,14 @@ class LatticeIDMPlanner:
 
     def _spline_poses(self, xy: np.ndarray) -> np.ndarray:
         cfg = self.cfg
-        pts = xy[:: cfg.spline_every]
-        if len(pts) < 2 or not _allclose(pts[-1], xy[-1]):
-            pts = np.vstack([pts, xy[-1:]])
-        seg = np.hypot(*np.diff(pts, axis=0).T)
-        keep = np.concatenate([[True], seg > 1e-6])
-        pts = pts[keep]
-        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        # Every 10th point (and the last), repeated points dropped: compiled, as numpy did it.
+        pts, s = spline_knots(xy, cfg.spline_every)
         if len(pts) < 3:
             line = Polyline.from_xy(pts)
             q = np.arange(0.0, line.length, cfg.spline_spacing)[: cfg.max_points]
             return line.interpolate(q)
-        spline = CubicSpline(s, pts, axis=0)
         q = np.arange(0.0, s[-1], cfg.spline_spacing)[: cfg.max_points]
-        p, dp = spline(q), spline(q, 1)
+        p, dp = spline_with_derivative(s, pts, q)  # scipy's CubicSpline(s, pts, axis=0), bitwise
         return np.column_stack([p, np.arctan2(dp[:, 1], dp[:, 0])])
 
     # ------------------------------------------------------------------------ planning

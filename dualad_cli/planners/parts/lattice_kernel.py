@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 
@@ -60,3 +61,43 @@ def bezier_points(sx, sy, s_cos, s_sin, ex, ey, e_cos, e_sin, b0, b1, b2, b3, ou
         for i in range(b0.size):
             out[r, i, 0] = b0[i] * sx + b1[i] * p1x + b2[i] * p2x + b3[i] * ex[r]
             out[r, i, 1] = b0[i] * sy + b1[i] * p1y + b2[i] * p2y + b3[i] * ey[r]
+
+
+@njit(cache=True, nogil=True)
+def spline_knots(xy, every):
+    """The knots of the path smoothing (``LatticeIDMPlanner._spline_poses``): every
+    ``every``-th point of ``xy`` (P, 2), the last point added unless the last kept one is close
+    to it (``np.allclose``'s tolerances), points within 1e-6 m of their predecessor dropped.
+    Returns the knots (n, 2) and their arc lengths (n,) from 0 (the same operations in the same
+    order as the numpy code: ``np.hypot`` is libm's ``hypot``, ``np.cumsum`` sums in order)."""
+    m = (xy.shape[0] + every - 1) // every
+    last_x, last_y = xy[xy.shape[0] - 1, 0], xy[xy.shape[0] - 1, 1]
+    kx, ky = xy[(m - 1) * every, 0], xy[(m - 1) * every, 1]
+    close = (abs(kx - last_x) <= 1e-8 + 1e-5 * abs(last_x)
+             and abs(ky - last_y) <= 1e-8 + 1e-5 * abs(last_y))
+    n_all = m if (m >= 2 and close) else m + 1
+    pts = np.empty((n_all, 2))
+    for i in range(m):
+        pts[i, 0], pts[i, 1] = xy[i * every, 0], xy[i * every, 1]
+    if n_all > m:
+        pts[m, 0], pts[m, 1] = last_x, last_y
+    keep = np.empty(n_all, np.bool_)
+    keep[0] = True
+    n = 1
+    for i in range(1, n_all):
+        keep[i] = math.hypot(pts[i, 0] - pts[i - 1, 0], pts[i, 1] - pts[i - 1, 1]) > 1e-6
+        n += keep[i]
+    out = np.empty((n, 2))
+    k = 0
+    for i in range(n_all):
+        if keep[i]:
+            out[k, 0], out[k, 1] = pts[i, 0], pts[i, 1]
+            k += 1
+    s = np.empty(n)
+    s[0] = 0.0
+    acc = 0.0
+    for i in range(1, n):
+        d = math.hypot(out[i, 0] - out[i - 1, 0], out[i, 1] - out[i - 1, 1])
+        acc = d if i == 1 else acc + d
+        s[i] = acc
+    return out, s
