@@ -54,7 +54,14 @@ from dualad_cli.geometry import Polyline, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
 from dualad_cli.planners.parts.bezier import cubic_beziers_from, discrete_curvature
 from dualad_cli.planners.parts.cubic_spline import spline_with_derivative
-from dualad_cli.planners.parts.lattice_kernel import project_point, spline_knots
+from dualad_cli.planners.parts.lattice_kernel import (
+    head_curvature,
+    head_steps,
+    min_gap,
+    obstacle_hits,
+    project_point,
+    spline_knots,
+)
 from dualad_cli.planners.idm import (
     CorridorObstacles,
     IDMPlannerConfig,
@@ -304,29 +311,34 @@ class LatticeIDMPlanner:
         vehicle = kind == int(AgentKind.VEHICLE)
         in_range = dist < cfg.obstacle_range
         obst = np.flatnonzero(in_range & (static | (vehicle & (speed < cfg.stopped_speed))))
-        hit = np.zeros(n, bool)
+        starts = starts.astype(np.int64)
         if obst.size:
-            rel_x = pts[:, None, 0] - agents.x[obst]
-            rel_y = pts[:, None, 1] - agents.y[obst]
-            c, s = np.cos(agents.heading[obst]), np.sin(agents.heading[obst])
-            lon, lat = rel_x * c + rel_y * s, -rel_x * s + rel_y * c
-            inside = ((np.abs(lon) <= agents.length[obst] / 2 + half_w)
-                      & (np.abs(lat) <= agents.width[obst] / 2 + half_w)).any(1)
-            hit = np.logical_or.reduceat(inside, starts)
+            hit = obstacle_hits(pts, starts, agents.x[obst], agents.y[obst], np.cos(agents.heading[obst]),
+                                np.sin(agents.heading[obst]), agents.length[obst] / 2 + half_w,
+                                agents.width[obst] / 2 + half_w)
+        else:
+            hit = np.zeros(n, bool)
 
         # Each candidate's points are one contiguous run of ``pts`` (every run is non-empty).
         off_road = np.logical_or.reduceat(~self._map.in_drivable_area(pts), starts)
 
-        # Max curvature over each candidate's first points; candidates of equal length in one call.
-        heads = [xy[::step][: max(3, cfg.curvature_points // step)] for xy in cand_xy]
-        curvature = np.zeros(n)
-        for size in {len(h) for h in heads}:
-            same = [i for i, h in enumerate(heads) if len(h) == size]
-            curvature[same] = discrete_curvature(np.stack([heads[i] for i in same])).max(-1, initial=0.0)
+        # Max curvature over each candidate's first points (a prefix of its check points).
+        n_head = max(3, cfg.curvature_points // step)
+        if n_head <= n_check:
+            dx, dy, offsets = head_steps(pts, starts, n_head)
+            curvature = head_curvature(dx, dy, np.arctan2(dy, dx), offsets)
+        else:  # heads longer than the checks: candidates of equal head length in one call
+            heads = [xy[::step][:n_head] for xy in cand_xy]
+            curvature = np.zeros(n)
+            for size in {len(h) for h in heads}:
+                same = [i for i, h in enumerate(heads) if len(h) == size]
+                curvature[same] = discrete_curvature(np.stack([heads[i] for i in same])).max(-1, initial=0.0)
 
         # Target-lane bonus per kept chain: long enough, and no moving vehicle within 5 m.
         longest = max(k[0] for k in kept)
         moving = np.flatnonzero(in_range & vehicle & (speed >= cfg.stopped_speed))
+        if moving.size:
+            mx, my, m_half = agents.x[moving], agents.y[moving], agents.width[moving] / 2
         bonus = np.zeros(len(kept))
         for c, (remaining, _, _) in enumerate(kept):
             if abs(remaining - longest) > cfg.target_lane_length_tolerance:
@@ -334,10 +346,7 @@ class LatticeIDMPlanner:
             if moving.size:
                 # The chain's own line: the candidate that follows it from the furthest target.
                 lane_pts = checks[max(i for i, cc in enumerate(cand_chain) if cc == c)]
-                gap = (np.hypot(lane_pts[:, None, 0] - agents.x[moving],
-                                lane_pts[:, None, 1] - agents.y[moving]).min(0)
-                       - agents.width[moving] / 2 - half_w)
-                if gap.min() < cfg.target_lane_clearance:
+                if min_gap(lane_pts, mx, my, m_half, half_w) < cfg.target_lane_clearance:
                     continue
             bonus[c] = 1.0
 

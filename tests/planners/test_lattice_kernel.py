@@ -4,15 +4,18 @@ compiled connectors (``bezier.cubic_beziers_from``) are bitwise ``cubic_bezier``
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from dualad_cli.geometry import Polyline, resample_polyline
 from dualad_cli.planners import lattice_idm
-from dualad_cli.planners.lattice_idm import LatticeIDMPlanner
-from dualad_cli.planners.parts.bezier import cubic_bezier, cubic_beziers_from
+from dualad_cli.planners.lattice_idm import _IS_STATIC, LatticeIDMPlanner
+from dualad_cli.planners.parts.bezier import cubic_bezier, cubic_beziers_from, discrete_curvature
 from dualad_cli.planners.parts.lattice_kernel import project_point
 from dualad_cli.scenario.map_index import MapIndex
+from dualad_cli.scenario.model import AgentKind
 from dualad_cli.scenario.synth import generate_scenario
 from dualad_cli.sim.engine import rollout
 from dualad_cli.sim.state import Mode
@@ -106,3 +109,95 @@ def test_reused_smoothed_path_equals_a_fresh_spline(scenario_type):
     planner._smooth = checked
     rollout(sc, planner, mode=Mode.NON_REACTIVE, map_index=mi)
     assert len(hits) == sc.num_steps - 1 and any(hits) and not all(hits)
+
+
+def numpy_costs(self, kept, cand_chain, cand_xy, agents, center, stay_in_lane):
+    """``LatticeIDMPlanner._costs`` as numpy computed it (kept verbatim)."""
+    cfg, p = self.cfg, self._params
+    half_w = p.width / 2.0
+    step = max(1, int(round(cfg.check_spacing / cfg.sample_spacing)))
+    n_check = int(math.ceil((cfg.obstacle_range + p.length) / cfg.check_spacing)) + 1
+    checks = [xy[::step][:n_check] for xy in cand_xy]
+    sizes = [len(c) for c in checks]
+    pts = np.vstack(checks)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    n = len(checks)
+
+    # Obstacles in range: stopped vehicles and static objects (not pedestrians, cyclists).
+    dist = np.hypot(agents.x - center[0], agents.y - center[1])
+    kind = agents.kind
+    speed = np.hypot(agents.vx, agents.vy)
+    static = _IS_STATIC[kind]
+    vehicle = kind == int(AgentKind.VEHICLE)
+    in_range = dist < cfg.obstacle_range
+    obst = np.flatnonzero(in_range & (static | (vehicle & (speed < cfg.stopped_speed))))
+    hit = np.zeros(n, bool)
+    if obst.size:
+        rel_x = pts[:, None, 0] - agents.x[obst]
+        rel_y = pts[:, None, 1] - agents.y[obst]
+        c, s = np.cos(agents.heading[obst]), np.sin(agents.heading[obst])
+        lon, lat = rel_x * c + rel_y * s, -rel_x * s + rel_y * c
+        inside = ((np.abs(lon) <= agents.length[obst] / 2 + half_w)
+                  & (np.abs(lat) <= agents.width[obst] / 2 + half_w)).any(1)
+        hit = np.logical_or.reduceat(inside, starts)
+
+    # Each candidate's points are one contiguous run of ``pts`` (every run is non-empty).
+    off_road = np.logical_or.reduceat(~self._map.in_drivable_area(pts), starts)
+
+    # Max curvature over each candidate's first points; candidates of equal length in one call.
+    heads = [xy[::step][: max(3, cfg.curvature_points // step)] for xy in cand_xy]
+    curvature = np.zeros(n)
+    for size in {len(h) for h in heads}:
+        same = [i for i, h in enumerate(heads) if len(h) == size]
+        curvature[same] = discrete_curvature(np.stack([heads[i] for i in same])).max(-1, initial=0.0)
+
+    # Target-lane bonus per kept chain: long enough, and no moving vehicle within 5 m.
+    longest = max(k[0] for k in kept)
+    moving = np.flatnonzero(in_range & vehicle & (speed >= cfg.stopped_speed))
+    bonus = np.zeros(len(kept))
+    for c, (remaining, _, _) in enumerate(kept):
+        if abs(remaining - longest) > cfg.target_lane_length_tolerance:
+            continue
+        if moving.size:
+            # The chain's own line: the candidate that follows it from the furthest target.
+            lane_pts = checks[max(i for i, cc in enumerate(cand_chain) if cc == c)]
+            gap = (np.hypot(lane_pts[:, None, 0] - agents.x[moving],
+                            lane_pts[:, None, 1] - agents.y[moving]).min(0)
+                   - agents.width[moving] / 2 - half_w)
+            if gap.min() < cfg.target_lane_clearance:
+                continue
+        bonus[c] = 1.0
+
+    offset = np.array([kept[c][1] for c in cand_chain])
+    offset_w = cfg.w_lane_offset * (cfg.stay_in_lane_factor if stay_in_lane else 1.0)
+    return (cfg.w_obstacle * hit + cfg.w_off_road * off_road + offset_w * offset
+            + cfg.w_curvature * curvature - cfg.w_target_lane * bonus[np.array(cand_chain)])
+
+
+
+@pytest.mark.parametrize("scenario_type", ["near_multiple_vehicles", "changing_lane", "blocked_lane",
+                                           "pedestrian_behind_parked_vehicle", "starting_left_turn",
+                                           "traversing_pickup_dropoff"])
+def test_compiled_costs_equal_the_numpy_costs_in_rollouts(scenario_type, monkeypatch):
+    """Every candidate cost of every planning step (obstacle hits, curvature, target-lane gaps)
+    against the numpy code; the rollouts meet static obstacles and moving vehicles in range."""
+    sc = generate_scenario(scenario_type, seed=0, index=0)
+    mi = MapIndex(sc.map)
+    planner = LatticeIDMPlanner(sc, mi)
+    costs, seen, kernels = planner._costs, [], []
+    for name in ("obstacle_hits", "min_gap"):
+        def counted(*args, _fn=getattr(lattice_idm, name), _name=name):
+            kernels.append(_name)
+            return _fn(*args)
+        monkeypatch.setattr(lattice_idm, name, counted)
+
+    def checked(kept, cand_chain, cand_xy, agents, center, stay):
+        got = costs(kept, cand_chain, cand_xy, agents, center, stay)
+        assert np.array_equal(got, numpy_costs(planner, kept, cand_chain, cand_xy, agents, center, stay))
+        seen.append(got)
+        return got
+
+    planner._costs = checked
+    rollout(sc, planner, mode=Mode.NON_REACTIVE, map_index=mi)
+    assert len(seen) == sc.num_steps - 1
+    assert kernels, "neither an obstacle nor a moving vehicle in range"

@@ -101,3 +101,98 @@ def spline_knots(xy, every):
         acc = d if i == 1 else acc + d
         s[i] = acc
     return out, s
+
+
+@njit(cache=True, nogil=True)
+def obstacle_hits(pts, starts, ox, oy, o_cos, o_sin, reach_lon, reach_lat):
+    """Whether each candidate's check points hit an obstacle box (``LatticeIDMPlanner._costs``).
+
+    ``pts`` (P, 2) the check points of all candidates, candidate i owning the run from
+    ``starts[i]`` to the next start (every run non-empty); the obstacles' centres ``ox``, ``oy``
+    (K,), numpy's cosine and sine of their headings, and their reaches ``reach_lon`` =
+    length / 2 + ego half width, ``reach_lat`` = width / 2 + ego half width (K,). A point hits
+    when |lon| <= reach_lon and |lat| <= reach_lat in the obstacle's frame, lon = rx c + ry s,
+    lat = -rx s + ry c (the numpy expression, operation by operation). Returns (C,) bool."""
+    n = starts.size
+    hit = np.zeros(n, np.bool_)
+    for i in range(n):
+        end = starts[i + 1] if i + 1 < n else pts.shape[0]
+        for p in range(starts[i], end):
+            for k in range(ox.size):
+                rx = pts[p, 0] - ox[k]
+                ry = pts[p, 1] - oy[k]
+                lon = rx * o_cos[k] + ry * o_sin[k]
+                lat = -rx * o_sin[k] + ry * o_cos[k]
+                if abs(lon) <= reach_lon[k] and abs(lat) <= reach_lat[k]:
+                    hit[i] = True
+                    break
+            if hit[i]:
+                break
+    return hit
+
+
+@njit(cache=True, nogil=True)
+def head_steps(pts, starts, n_head):
+    """The steps between the first ``n_head`` check points of each candidate (``pts``,
+    ``starts`` as in ``obstacle_hits``; a shorter run gives all its points): dx, dy, flat, with
+    candidate i's ``h_i - 1`` steps from ``offsets[i]`` (``np.diff`` of each head), for numpy's
+    ``arctan2`` and ``head_curvature``. Returns dx, dy (S,), offsets (C + 1,)."""
+    n = starts.size
+    offsets = np.empty(n + 1, np.int64)
+    offsets[0] = 0
+    for i in range(n):
+        end = starts[i + 1] if i + 1 < n else pts.shape[0]
+        offsets[i + 1] = offsets[i] + max(min(n_head, end - starts[i]) - 1, 0)
+    dx = np.empty(offsets[n])
+    dy = np.empty(offsets[n])
+    for i in range(n):
+        a = starts[i]
+        for k in range(offsets[i + 1] - offsets[i]):
+            dx[offsets[i] + k] = pts[a + k + 1, 0] - pts[a + k, 0]
+            dy[offsets[i] + k] = pts[a + k + 1, 1] - pts[a + k, 1]
+    return dx, dy, offsets
+
+
+@njit(cache=True, nogil=True)
+def head_curvature(dx, dy, heading, offsets):
+    """Max |curvature| (1/m) of each candidate's head (``bezier.discrete_curvature`` then
+    ``.max(-1, initial=0.0)``): heading change (wrapped to [-pi, pi), absolute) over the mean of
+    the two step lengths, 0 where that mean is <= 1e-9 m. ``dx``, ``dy``, ``offsets`` from
+    ``head_steps``, ``heading`` numpy's ``arctan2(dy, dx)``. NaN propagates as in ``np.max``.
+    Returns (C,)."""
+    n = offsets.size - 1
+    out = np.empty(n)
+    pi = np.pi
+    for i in range(n):
+        acc = 0.0
+        for k in range(offsets[i], offsets[i + 1] - 1):
+            dh = abs((heading[k + 1] - heading[k] + pi) % (2 * pi) - pi)
+            ds = 0.5 * (math.hypot(dx[k + 1], dy[k + 1]) + math.hypot(dx[k], dy[k]))
+            v = dh / ds if ds > 1e-9 else 0.0
+            if v != v or (acc == acc and v > acc):
+                acc = v
+        out[i] = acc
+    return out
+
+
+@njit(cache=True, nogil=True)
+def min_gap(pts, ax, ay, half_width, ego_half_width):
+    """The smallest clearance (m) between the points ``pts`` (P, 2) and the agents at ``ax``,
+    ``ay`` (K, K >= 1) of half widths ``half_width``: per agent the nearest point's distance
+    (``np.hypot``, i.e. libm) minus its half width minus ``ego_half_width``, then the minimum
+    over agents (``LatticeIDMPlanner._costs``' target-lane gap)."""
+    best = math.inf
+    for k in range(ax.size):
+        d = math.inf
+        for p in range(pts.shape[0]):
+            h = math.hypot(pts[p, 0] - ax[k], pts[p, 1] - ay[k])
+            if h < d or h != h:
+                d = h
+                if h != h:
+                    break
+        g = d - half_width[k] - ego_half_width
+        if g < best or g != g:
+            best = g
+            if g != g:
+                break
+    return best
