@@ -142,10 +142,13 @@ def _allclose(a: np.ndarray, b: np.ndarray) -> bool:
 
 @dataclass(frozen=True, slots=True)
 class LaneChain:
-    """A lane chain from a start lane, as a polyline resampled at ``sample_spacing``."""
+    """A lane chain from a start lane, as a polyline resampled at ``sample_spacing``, and
+    whether each of its points lies strictly inside the drivable area (``line.xy``'s (P,),
+    read-only: the lattice's check points on the lane are the chain's own points)."""
 
     lanes: tuple[int, ...]
     line: Polyline
+    drivable: np.ndarray
 
 
 class LatticeIDMPlanner:
@@ -220,7 +223,9 @@ class LatticeIDMPlanner:
                 # chain reaches 120 m beyond the start lane wherever the ego is on it.
                 xy = np.vstack([self._map.lanes[l].centerline for l in lanes])
                 line = Polyline.from_xy(resample_polyline(xy, self.cfg.sample_spacing))
-                out.append(LaneChain(lanes, line))
+                drivable = self._map.in_drivable_area(line.xy)
+                drivable.flags.writeable = False
+                out.append(LaneChain(lanes, line, drivable))
             self._chains[start] = out
         return self._chains[start]
 
@@ -238,7 +243,9 @@ class LatticeIDMPlanner:
         """Cut chains at the ego, drop short ones, and build the lattice candidates.
 
         Returns the kept chains' (remaining length, lateral offset, speed limit) and, per
-        candidate, its chain index and polyline (Q, 2) at ``sample_spacing``.
+        candidate, its chain index, polyline (Q, 2) at ``sample_spacing`` and source: (chain,
+        offset, head) when the polyline is ``head`` own points followed by ``chain.line.xy[offset:]``,
+        else None.
         """
         cfg = self.cfg
         cuts = []
@@ -250,7 +257,7 @@ class LatticeIDMPlanner:
         keep_len = min(cfg.min_path_length, float(remaining.max()))
         order = sorted((i for i in range(len(chains)) if remaining[i] >= keep_len - 1e-9),
                        key=lambda i: cuts[i][1])
-        kept, cand_chain, cand_xy = [], [], []
+        kept, cand_chain, cand_xy, cand_src = [], [], [], []
         i_cuts = [int(np.searchsorted(chains[i].line.s, cuts[i][0])) for i in order]
         # The connectors to the j-th target of every kept chain, one batched call per j (the same
         # arithmetic per connector as one call each).
@@ -270,16 +277,18 @@ class LatticeIDMPlanner:
                 if it >= len(ch.line.s) - 1:
                     break
                 cand_chain.append(c)
-                cand_xy.append(np.vstack([beziers[c, j], ch.line.xy[it + 1:]]))
+                cand_xy.append(np.concatenate((beziers[c, j], ch.line.xy[it + 1:])))
+                cand_src.append((ch, it + 1, j + 1))
             if not cand_xy or cand_chain[-1] != c:  # too short for any target: follow the lane
-                ahead = ch.line.xy[i_cut:]
+                ahead, src = ch.line.xy[i_cut:], (ch, i_cut, 1)
                 if len(ahead) == 0 or s_cut >= ch.line.length - 1e-6:
                     # At a dead end: a 1 m stub along the ego heading, so IDM stops at once
                     # (its free-road lead is the path end) with sane headings.
-                    ahead = ego_pose[None, :2] + [[math.cos(ego_pose[2]), math.sin(ego_pose[2])]]
+                    ahead, src = ego_pose[None, :2] + [[math.cos(ego_pose[2]), math.sin(ego_pose[2])]], None
                 cand_chain.append(c)
-                cand_xy.append(np.vstack([ego_pose[None, :2], ahead]))
-        return kept, cand_chain, cand_xy
+                cand_xy.append(np.concatenate((ego_pose[None, :2], ahead)))
+                cand_src.append(src)
+        return kept, cand_chain, cand_xy, cand_src
 
     def _chain_limit(self, ch: LaneChain, s_cut: float) -> float | None:
         """Speed limit (m/s) of the chain's lane at the cut, or None."""
@@ -291,15 +300,17 @@ class LatticeIDMPlanner:
         return self._map.lanes[ch.lanes[-1]].speed_limit
 
     def _costs(self, kept, cand_chain, cand_xy, agents: AgentsView, center: np.ndarray,
-               stay_in_lane: bool) -> np.ndarray:
-        """The GameFormer cost (module docstring, step 3) of every candidate, shape (C,)."""
+               stay_in_lane: bool, sources=None) -> np.ndarray:
+        """The GameFormer cost (module docstring, step 3) of every candidate, shape (C,).
+        ``sources``: ``_candidates``' per candidate (chain, offset, head) or None; the drivable
+        flags of check points on a chain are then the chain's own (the predicate is pointwise)."""
         cfg, p = self.cfg, self._params
         half_w = p.width / 2.0
         step = max(1, int(round(cfg.check_spacing / cfg.sample_spacing)))
         n_check = int(math.ceil((cfg.obstacle_range + p.length) / cfg.check_spacing)) + 1
         checks = [xy[::step][:n_check] for xy in cand_xy]
         sizes = [len(c) for c in checks]
-        pts = np.vstack(checks)
+        pts = np.concatenate(checks)
         starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
         n = len(checks)
 
@@ -320,7 +331,7 @@ class LatticeIDMPlanner:
             hit = np.zeros(n, bool)
 
         # Each candidate's points are one contiguous run of ``pts`` (every run is non-empty).
-        off_road = np.logical_or.reduceat(~self._map.in_drivable_area(pts), starts)
+        off_road = np.logical_or.reduceat(~self._drivable(pts, starts, sizes, step, sources), starts)
 
         # Max curvature over each candidate's first points (a prefix of its check points).
         n_head = max(3, cfg.curvature_points // step)
@@ -355,6 +366,35 @@ class LatticeIDMPlanner:
         return (cfg.w_obstacle * hit + cfg.w_off_road * off_road + offset_w * offset
                 + cfg.w_curvature * curvature - cfg.w_target_lane * bonus[np.array(cand_chain)])
 
+    def _drivable(self, pts, starts, sizes, step, sources) -> np.ndarray:
+        """``in_drivable_area(pts)`` (P,) for the check points ``pts`` (candidate i's run of
+        ``sizes[i]`` points from ``starts[i]``, every ``step``-th point of its polyline). A check
+        point past a candidate's ``head`` points is its chain's point ``offset + k step - head``
+        and takes the chain's cached flag; the rest are tested here."""
+        if sources is None:
+            return self._map.in_drivable_area(pts)
+        ok = np.empty(len(pts), bool)
+        heads = []
+        for a, n_i, src in zip(starts.tolist(), sizes, sources):
+            if src is None:
+                heads.append((a, a + n_i))
+                continue
+            ch, offset, head = src
+            k0 = min(n_i, -(-head // step))  # the first check point on the chain
+            if k0:
+                heads.append((a, a + k0))
+            if k0 < n_i:
+                first = offset + k0 * step - head
+                ok[a + k0:a + n_i] = ch.drivable[first:first + (n_i - k0) * step:step]
+        if heads:
+            runs = [pts[a:b] for a, b in heads]
+            flags = self._map.in_drivable_area(np.concatenate(runs) if len(runs) > 1 else runs[0])
+            i = 0
+            for a, b in heads:
+                ok[a:b] = flags[i:i + b - a]
+                i += b - a
+        return ok
+
     def _smooth(self, xy: np.ndarray) -> np.ndarray:
         """Every 10th point, cubic spline in arc length sampled every 0.1 m, <= 1200 poses.
 
@@ -388,10 +428,10 @@ class LatticeIDMPlanner:
         ego_pose = np.array([cx, cy, ego.heading])
         starts, num_lanes = self._start_lanes(np.array([ego.x, ego.y]))
         chains = [ch for st in starts for ch in self._chains_from(st)]
-        kept, cand_chain, cand_xy = self._candidates(ego_pose, chains)
+        kept, cand_chain, cand_xy, cand_src = self._candidates(ego_pose, chains)
         stay = bool(obs.traffic_lights) or (num_lanes >= cfg.stay_in_lane_min_lanes
                                             and ego.speed <= cfg.stay_in_lane_max_speed)
-        costs = self._costs(kept, cand_chain, cand_xy, obs.agents, center, stay)
+        costs = self._costs(kept, cand_chain, cand_xy, obs.agents, center, stay, cand_src)
         best = int(np.argmin(costs))
         poses = self._smooth(cand_xy[best])
         self._path_poses = poses

@@ -191,8 +191,13 @@ def test_compiled_costs_equal_the_numpy_costs_in_rollouts(scenario_type, monkeyp
             return _fn(*args)
         monkeypatch.setattr(lattice_idm, name, counted)
 
-    def checked(kept, cand_chain, cand_xy, agents, center, stay):
-        got = costs(kept, cand_chain, cand_xy, agents, center, stay)
+    def checked(kept, cand_chain, cand_xy, agents, center, stay, sources):
+        got = costs(kept, cand_chain, cand_xy, agents, center, stay, sources)
+        # The drivable flags, point by point: the chains' cached ones and the tested heads.
+        checks = [xy[::4][:40] for xy in cand_xy]
+        pts, sizes = np.concatenate(checks), [len(c) for c in checks]
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        assert np.array_equal(planner._drivable(pts, starts, sizes, 4, sources), mi.in_drivable_area(pts))
         assert np.array_equal(got, numpy_costs(planner, kept, cand_chain, cand_xy, agents, center, stay))
         seen.append(got)
         return got
@@ -201,3 +206,32 @@ def test_compiled_costs_equal_the_numpy_costs_in_rollouts(scenario_type, monkeyp
     rollout(sc, planner, mode=Mode.NON_REACTIVE, map_index=mi)
     assert len(seen) == sc.num_steps - 1
     assert kernels, "neither an obstacle nor a moving vehicle in range"
+
+
+def test_drivable_flags_from_the_chain_cache_equal_testing_every_point():
+    """Candidates whose heads and chain points leave the road: the check points' flags taken
+    from the chain's cache (past the head) and tested (the head) equal testing every point."""
+    sc = generate_scenario("changing_lane", seed=0, index=0)
+    mi = MapIndex(sc.map)
+    planner = LatticeIDMPlanner(sc, mi)
+    lane = sc.map.lanes[0].centerline
+    mid, tangent = lane[len(lane) // 2], lane[len(lane) // 2 + 1] - lane[len(lane) // 2]
+    normal = np.array([-tangent[1], tangent[0]]) / np.hypot(*tangent)
+    across = mid + np.linspace(-60.0, 60.0, 481)[:, None] * normal  # across the road, 0.25 m
+    line = Polyline.from_xy(across)
+    chain = lattice_idm.LaneChain((), line, mi.in_drivable_area(line.xy))
+    rng = np.random.default_rng(7)
+    cand_xy, sources = [], []
+    for head_len in (1, 2, 3, 4, 5, 21, 41, 81):
+        for offset in (0, 1, 7, 200, 470):
+            head = mid + rng.normal(0.0, 30.0, (head_len, 2))
+            cand_xy.append(np.concatenate((head, line.xy[offset:])))
+            sources.append((chain, offset, head_len))
+    cand_xy.append(mid + rng.normal(0.0, 30.0, (9, 2)))  # a stub not on any chain
+    sources.append(None)
+    checks = [xy[::4][:36] for xy in cand_xy]
+    pts, sizes = np.concatenate(checks), [len(c) for c in checks]
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    want = mi.in_drivable_area(pts)
+    assert want.any() and not want.all()
+    assert np.array_equal(planner._drivable(pts, starts, sizes, 4, sources), want)
