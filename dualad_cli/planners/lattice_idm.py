@@ -55,6 +55,7 @@ from dualad_cli.planners.base import PlannerContext, register
 from dualad_cli.planners.parts.bezier import cubic_beziers_from, discrete_curvature
 from dualad_cli.planners.parts.cubic_spline import spline_with_derivative
 from dualad_cli.planners.parts.lattice_kernel import (
+    agents_in_range,
     head_curvature,
     head_steps,
     min_gap,
@@ -140,15 +141,23 @@ def _allclose(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(np.all(np.abs(a - b) <= 1e-8 + 1e-5 * np.abs(b)))
 
 
+def _close_2d(a: np.ndarray, b: np.ndarray) -> bool:
+    """``_allclose`` of two points (2,) in Python floats (the same IEEE operations)."""
+    ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
+    return abs(ax - bx) <= 1e-8 + 1e-5 * abs(bx) and abs(ay - by) <= 1e-8 + 1e-5 * abs(by)
+
+
 @dataclass(frozen=True, slots=True)
 class LaneChain:
     """A lane chain from a start lane, as a polyline resampled at ``sample_spacing``, and
     whether each of its points lies strictly inside the drivable area (``line.xy``'s (P,),
-    read-only: the lattice's check points on the lane are the chain's own points)."""
+    read-only: the lattice's check points on the lane are the chain's own points) and its poses
+    (P, 3) x, y, heading (the lattice targets)."""
 
     lanes: tuple[int, ...]
     line: Polyline
     drivable: np.ndarray
+    poses: np.ndarray
 
 
 class LatticeIDMPlanner:
@@ -224,8 +233,9 @@ class LatticeIDMPlanner:
                 xy = np.vstack([self._map.lanes[l].centerline for l in lanes])
                 line = Polyline.from_xy(resample_polyline(xy, self.cfg.sample_spacing))
                 drivable = self._map.in_drivable_area(line.xy)
-                drivable.flags.writeable = False
-                out.append(LaneChain(lanes, line, drivable))
+                poses = np.column_stack([line.xy, line.heading])
+                drivable.flags.writeable = poses.flags.writeable = False
+                out.append(LaneChain(lanes, line, drivable, poses))
             self._chains[start] = out
         return self._chains[start]
 
@@ -265,8 +275,7 @@ class LatticeIDMPlanner:
         for j in cfg.target_samples:
             reach = [c for c, i in enumerate(order) if i_cuts[c] + j < len(chains[i].line.s) - 1]
             if reach:
-                targets = np.array([[*chains[order[c]].line.xy[i_cuts[c] + j],
-                                     chains[order[c]].line.heading[i_cuts[c] + j]] for c in reach])
+                targets = np.array([chains[order[c]].poses[i_cuts[c] + j] for c in reach])
                 beziers.update(((c, j), b) for c, b in zip(reach, cubic_beziers_from(ego_pose, targets, j + 1)))
         for i, i_cut in zip(order, i_cuts):
             ch, (s_cut, offset) = chains[i], cuts[i]
@@ -315,14 +324,10 @@ class LatticeIDMPlanner:
         n = len(checks)
 
         # Obstacles in range: stopped vehicles and static objects (not pedestrians, cyclists).
-        dist = np.hypot(agents.x - center[0], agents.y - center[1])
-        kind = agents.kind
-        speed = np.hypot(agents.vx, agents.vy)
-        static = _IS_STATIC[kind]
-        vehicle = kind == int(AgentKind.VEHICLE)
-        in_range = dist < cfg.obstacle_range
-        obst = np.flatnonzero(in_range & (static | (vehicle & (speed < cfg.stopped_speed))))
-        starts = starts.astype(np.int64)
+        # And the moving vehicles in range, for the target-lane bonus.
+        obst, moving = agents_in_range(agents.x, agents.y, agents.vx, agents.vy, agents.kind, _IS_STATIC,
+                                       int(AgentKind.VEHICLE), float(center[0]), float(center[1]),
+                                       cfg.obstacle_range, cfg.stopped_speed)
         if obst.size:
             hit = obstacle_hits(pts, starts, agents.x[obst], agents.y[obst], np.cos(agents.heading[obst]),
                                 np.sin(agents.heading[obst]), agents.length[obst] / 2 + half_w,
@@ -347,7 +352,6 @@ class LatticeIDMPlanner:
 
         # Target-lane bonus per kept chain: long enough, and no moving vehicle within 5 m.
         longest = max(k[0] for k in kept)
-        moving = np.flatnonzero(in_range & vehicle & (speed >= cfg.stopped_speed))
         if moving.size:
             mx, my, m_half = agents.x[moving], agents.y[moving], agents.width[moving] / 2
         bonus = np.zeros(len(kept))
@@ -439,7 +443,7 @@ class LatticeIDMPlanner:
         # IDM along the chosen path (a 1 m copy keeps the projections cheap).
         step = max(1, int(round(cfg.idm_path_spacing / cfg.spline_spacing)))
         idm_xy = poses[::step, :2]
-        if not _allclose(idm_xy[-1], poses[-1, :2]):
+        if not _close_2d(idm_xy[-1], poses[-1, :2]):
             idm_xy = np.vstack([idm_xy, poses[-1:, :2]])
         path = Polyline.from_xy(idm_xy)
         projector = ExactProjector(path)

@@ -13,6 +13,7 @@ from dualad_cli.geometry import Polyline, resample_polyline
 from dualad_cli.planners import lattice_idm
 from dualad_cli.planners.lattice_idm import _IS_STATIC, LatticeIDMPlanner
 from dualad_cli.planners.parts.bezier import cubic_bezier, cubic_beziers_from, discrete_curvature
+from dualad_cli.planners.parts import lattice_kernel
 from dualad_cli.planners.parts.lattice_kernel import project_point
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import AgentKind
@@ -219,7 +220,7 @@ def test_drivable_flags_from_the_chain_cache_equal_testing_every_point():
     normal = np.array([-tangent[1], tangent[0]]) / np.hypot(*tangent)
     across = mid + np.linspace(-60.0, 60.0, 481)[:, None] * normal  # across the road, 0.25 m
     line = Polyline.from_xy(across)
-    chain = lattice_idm.LaneChain((), line, mi.in_drivable_area(line.xy))
+    chain = lattice_idm.LaneChain((), line, mi.in_drivable_area(line.xy), None)
     rng = np.random.default_rng(7)
     cand_xy, sources = [], []
     for head_len in (1, 2, 3, 4, 5, 21, 41, 81):
@@ -235,3 +236,38 @@ def test_drivable_flags_from_the_chain_cache_equal_testing_every_point():
     want = mi.in_drivable_area(pts)
     assert want.any() and not want.all()
     assert np.array_equal(planner._drivable(pts, starts, sizes, 4, sources), want)
+
+
+def test_agents_in_range_equal_the_numpy_masks():
+    """Obstacles and moving vehicles in range, on random agents at the thresholds' edges."""
+    rng = np.random.default_rng(11)
+    kinds = np.array([int(k) for k in AgentKind])
+    for _ in range(200):
+        m = int(rng.integers(0, 60))
+        x, y = rng.uniform(-40, 40, m), rng.uniform(-40, 40, m)
+        ang = rng.uniform(-np.pi, np.pi, m)
+        v = rng.choice([0.0, 0.005, 0.01, np.nextafter(0.01, 0.0), 0.02, 5.0], m)
+        vx, vy = v * np.cos(ang), v * np.sin(ang)
+        if m:
+            x[0] = 30.0  # exactly at the range
+            vx[-1] = np.nan
+        kind = rng.choice(kinds, m)
+        cx, cy = 0.0, 0.0
+        dist = np.hypot(x - cx, y - cy)
+        speed = np.hypot(vx, vy)
+        static, vehicle = _IS_STATIC[kind], kind == int(AgentKind.VEHICLE)
+        in_range = dist < 30.0
+        obst = np.flatnonzero(in_range & (static | (vehicle & (speed < 0.01))))
+        moving = np.flatnonzero(in_range & vehicle & (speed >= 0.01))
+        got = lattice_kernel.agents_in_range(x, y, vx, vy, kind, _IS_STATIC, int(AgentKind.VEHICLE),
+                                             cx, cy, 30.0, 0.01)
+        assert np.array_equal(got[0], obst) and np.array_equal(got[1], moving)
+
+
+def test_close_2d_is_allclose():
+    rng = np.random.default_rng(12)
+    a = rng.normal(0.0, 100.0, (5000, 2))
+    b = a + rng.choice([0.0, 1e-9, 1e-8, 1e-6, 1e-3, 1.0], (5000, 2)) * rng.choice([-1, 1], (5000, 2))
+    b[:50] = np.nan
+    for p, q in zip(a, b):
+        assert lattice_idm._close_2d(p, q) == lattice_idm._allclose(p, q)

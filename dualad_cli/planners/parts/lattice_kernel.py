@@ -196,3 +196,28 @@ def min_gap(pts, ax, ay, half_width, ego_half_width):
             if g != g:
                 break
     return best
+
+
+@njit(cache=True, nogil=True)
+def agents_in_range(x, y, vx, vy, kind, is_static, vehicle_kind, cx, cy, obstacle_range, stopped_speed):
+    """The agents that steer the lattice (``LatticeIDMPlanner._costs``): within
+    ``obstacle_range`` (m) of (``cx``, ``cy``) (``np.hypot`` of the offsets, i.e. libm), the
+    obstacles (static kinds, ``is_static[kind]``, and vehicles slower than ``stopped_speed``)
+    and the moving vehicles, as ascending indices into the (M,) agent arrays (``np.flatnonzero``
+    of the numpy masks)."""
+    n = x.size
+    obst = np.empty(n, np.int64)
+    moving = np.empty(n, np.int64)
+    n_obst = n_moving = 0
+    for i in range(n):
+        if not math.hypot(x[i] - cx, y[i] - cy) < obstacle_range:
+            continue
+        vehicle = kind[i] == vehicle_kind
+        speed = math.hypot(vx[i], vy[i])
+        if is_static[kind[i]] or (vehicle and speed < stopped_speed):
+            obst[n_obst] = i
+            n_obst += 1
+        if vehicle and speed >= stopped_speed:
+            moving[n_moving] = i
+            n_moving += 1
+    return obst[:n_obst], moving[:n_moving]
