@@ -187,6 +187,8 @@ class LatticeIDMPlanner:
         self._rb_polys = np.array([map_index.roadblock_polygons[rb] for rb in self._route_rbs],
                                   dtype=object)
         self._chains: dict[int, list[LaneChain]] = {}
+        #: Bounding boxes (minx, miny, maxx, maxy) of the lane polygons, by lane index.
+        self._lane_bounds = shapely.bounds(map_index.lane_polygons).tolist()
         self._path_poses: np.ndarray | None = None
         #: The last ``_smooth`` call: its candidate polyline and the poses (see there).
         self._smoothed: tuple[np.ndarray, np.ndarray] | None = None
@@ -240,13 +242,32 @@ class LatticeIDMPlanner:
         return self._chains[start]
 
     def _start_lanes(self, rear: np.ndarray) -> tuple[list[int], int]:
-        """The start lanes and the number of lanes of the starting roadblock."""
-        pt = shapely.Point(rear)
-        rb = self._route_rbs[int(np.argmin(shapely.distance(self._rb_polys, pt)))]
+        """The start lanes and the number of lanes of the starting roadblock.
+
+        The nearest route roadblock (the first of equals); with one, no distance is needed. Its
+        lanes within ``start_lane_radius``, else the nearest: a lane whose bounding box is
+        farther than the radius (by 1 um, far above rounding) cannot be within it, so only the
+        others are measured unless none of them is near."""
+        pt = shapely.points(rear)
+        if len(self._rb_polys) == 1:
+            rb = self._route_rbs[0]
+        else:
+            rb = self._route_rbs[int(np.argmin(shapely.distance(self._rb_polys, pt)))]
         lanes = list(self._map.roadblock_lanes[rb])
+        radius = self.cfg.start_lane_radius
+        px, py = float(rear[0]), float(rear[1])
+        maybe = []
+        for l in lanes:
+            x0, y0, x1, y1 = self._lane_bounds[l]
+            if not math.hypot(max(x0 - px, px - x1, 0.0), max(y0 - py, py - y1, 0.0)) > radius + 1e-6:
+                maybe.append(l)
+        if maybe:
+            dist = shapely.distance(self._map.lane_polygons[maybe], pt)
+            near = [l for l, d in zip(maybe, dist.tolist()) if d <= radius]
+            if near:
+                return near, len(lanes)
         dist = shapely.distance(self._map.lane_polygons[lanes], pt)
-        near = [l for l, d in zip(lanes, dist) if d <= self.cfg.start_lane_radius]
-        return (near or [lanes[int(np.argmin(dist))]]), len(lanes)
+        return [lanes[int(np.argmin(dist))]], len(lanes)
 
     # ------------------------------------------------------------------------ lattice
     def _candidates(self, ego_pose: np.ndarray, chains: list[LaneChain]):

@@ -271,3 +271,35 @@ def test_close_2d_is_allclose():
     b[:50] = np.nan
     for p, q in zip(a, b):
         assert lattice_idm._close_2d(p, q) == lattice_idm._allclose(p, q)
+
+
+def numpy_start_lanes(planner, rear):
+    """``LatticeIDMPlanner._start_lanes`` as it measured every distance (kept verbatim)."""
+    import shapely
+
+    pt = shapely.Point(rear)
+    rb = planner._route_rbs[int(np.argmin(shapely.distance(planner._rb_polys, pt)))]
+    lanes = list(planner._map.roadblock_lanes[rb])
+    dist = shapely.distance(planner._map.lane_polygons[lanes], pt)
+    near = [l for l, d in zip(lanes, dist) if d <= planner.cfg.start_lane_radius]
+    return (near or [lanes[int(np.argmin(dist))]]), len(lanes)
+
+
+@pytest.mark.parametrize("scenario_type", ["changing_lane", "starting_left_turn", "near_multiple_vehicles",
+                                           "give_way_vehicle_at_junction", "traversing_pickup_dropoff"])
+def test_start_lanes_equal_measuring_every_lane(scenario_type):
+    """Random points over the whole map, points at the lanes' vertices and at 4 m from them."""
+    sc = generate_scenario(scenario_type, seed=0, index=0)
+    mi = MapIndex(sc.map)
+    planner = LatticeIDMPlanner(sc, mi)
+    rng = np.random.default_rng(13)
+    xy = np.vstack([lane.centerline for lane in sc.map.lanes])
+    lo, hi = xy.min(0) - 20.0, xy.max(0) + 20.0
+    import shapely
+
+    verts = shapely.get_coordinates(mi.lane_polygons)
+    ang = rng.uniform(-np.pi, np.pi, len(verts))
+    pts = np.vstack([rng.uniform(lo, hi, (1500, 2)), xy[rng.integers(0, len(xy), 300)], verts[::7],
+                     (verts + 4.0 * np.column_stack([np.cos(ang), np.sin(ang)]))[::3]])
+    for rear in pts:
+        assert planner._start_lanes(rear) == numpy_start_lanes(planner, rear)
