@@ -60,6 +60,7 @@ from dualad_cli.planners.parts.lattice_kernel import (
     head_steps,
     min_gap,
     obstacle_hits,
+    polyline_steps,
     project_point,
     spline_knots,
 )
@@ -145,6 +146,16 @@ def _close_2d(a: np.ndarray, b: np.ndarray) -> bool:
     """``_allclose`` of two points (2,) in Python floats (the same IEEE operations)."""
     ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
     return abs(ax - bx) <= 1e-8 + 1e-5 * abs(bx) and abs(ay - by) <= 1e-8 + 1e-5 * abs(by)
+
+
+def _polyline(xy: np.ndarray) -> Polyline:
+    """``Polyline.from_xy(xy)`` for points (P, 2), bitwise: the steps and arc lengths compiled
+    (``lattice_kernel.polyline_steps``), the headings numpy's ``arctan2``."""
+    kept, dx, dy, s = polyline_steps(xy)
+    if len(kept) < 2:
+        return Polyline.from_xy(xy)
+    hd = np.arctan2(dy, dx)
+    return Polyline(kept, s, np.concatenate((hd, hd[-1:])))
 
 
 @dataclass(frozen=True, slots=True)
@@ -443,7 +454,10 @@ class LatticeIDMPlanner:
             return line.interpolate(q)
         q = np.arange(0.0, s[-1], cfg.spline_spacing)[: cfg.max_points]
         p, dp = spline_with_derivative(s, pts, q)  # scipy's CubicSpline(s, pts, axis=0), bitwise
-        return np.column_stack([p, np.arctan2(dp[:, 1], dp[:, 0])])
+        poses = np.empty((len(q), 3))
+        poses[:, :2] = p
+        poses[:, 2] = np.arctan2(dp[:, 1], dp[:, 0])
+        return poses
 
     # ------------------------------------------------------------------------ planning
     def plan(self, obs: Observation, speed_cap: float = math.inf) -> Trajectory:
@@ -466,7 +480,7 @@ class LatticeIDMPlanner:
         idm_xy = poses[::step, :2]
         if not _close_2d(idm_xy[-1], poses[-1, :2]):
             idm_xy = np.vstack([idm_xy, poses[-1:, :2]])
-        path = Polyline.from_xy(idm_xy)
+        path = _polyline(idm_xy)
         projector = ExactProjector(path)
         half_w, half_l = p.width / 2.0, p.length / 2.0
         obstacles = CorridorObstacles()

@@ -151,3 +151,31 @@ def test_every_smoothing_of_a_rollout_equals_scipy(scenario_type, monkeypatch):
     mi = MapIndex(sc.map)
     rollout(sc, LatticeIDMPlanner(sc, mi), mode=Mode.NON_REACTIVE, map_index=mi)
     assert len(calls) >= sc.num_steps // 2 and min(calls) >= 3
+
+
+@pytest.mark.parametrize("scenario_type", ["changing_lane", "starting_right_turn"])
+def test_smoothed_poses_equal_the_scipy_code(scenario_type, monkeypatch):
+    """``_spline_poses`` against the scipy code it replaces (kept verbatim), at every step."""
+    sc = generate_scenario(scenario_type, seed=0, index=0)
+    mi = MapIndex(sc.map)
+    planner = LatticeIDMPlanner(sc, mi)
+    cfg, poses, calls = planner.cfg, planner._spline_poses, []
+
+    def scipy_poses(xy):
+        pts, s = numpy_knots(xy, cfg.spline_every)
+        if len(pts) < 3:
+            return None
+        spline = CubicSpline(s, pts, axis=0)
+        q = np.arange(0.0, s[-1], cfg.spline_spacing)[: cfg.max_points]
+        p, dp = spline(q), spline(q, 1)
+        return np.column_stack([p, np.arctan2(dp[:, 1], dp[:, 0])])
+
+    def checked(xy):
+        got, want = poses(xy), scipy_poses(xy)
+        assert want is None or np.array_equal(got, want)
+        calls.append(want is not None)
+        return got
+
+    planner._spline_poses = checked
+    rollout(sc, planner, mode=Mode.NON_REACTIVE, map_index=mi)
+    assert sum(calls) >= sc.num_steps // 2

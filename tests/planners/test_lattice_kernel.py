@@ -303,3 +303,33 @@ def test_start_lanes_equal_measuring_every_lane(scenario_type):
                      (verts + 4.0 * np.column_stack([np.cos(ang), np.sin(ang)]))[::3]])
     for rear in pts:
         assert planner._start_lanes(rear) == numpy_start_lanes(planner, rear)
+
+
+def test_compiled_polyline_equals_polyline_from_xy():
+    rng = np.random.default_rng(14)
+    paths = [np.cumsum(rng.normal(0.0, 1.0, (n, 2)), 0) for n in (1, 2, 3, 10, 121)]
+    xy = np.repeat(np.cumsum(rng.normal(0.0, 1.0, (40, 2)), 0), 3, axis=0)  # repeated points
+    xy[5] += 1e-10  # a step under the threshold
+    paths += [xy, np.zeros((4, 2)), np.cumsum(rng.normal(0.0, 1.0, (300, 2)), 0)[::10]]
+    for xy in paths:
+        got, want = lattice_idm._polyline(xy), Polyline.from_xy(xy)
+        for a, b in zip((got.xy, got.s, got.heading), (want.xy, want.s, want.heading)):
+            assert a.shape == b.shape and np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("scenario_type", ["changing_lane", "stopping_with_lead"])
+def test_idm_path_of_every_step_equals_polyline_from_xy(scenario_type, monkeypatch):
+    calls, compiled = [], lattice_idm._polyline
+
+    def checked(xy):
+        got, want = compiled(xy), Polyline.from_xy(xy)
+        assert all(np.array_equal(a, b) for a, b in zip((got.xy, got.s, got.heading),
+                                                         (want.xy, want.s, want.heading)))
+        calls.append(len(xy))
+        return got
+
+    monkeypatch.setattr(lattice_idm, "_polyline", checked)
+    sc = generate_scenario(scenario_type, seed=0, index=0)
+    mi = MapIndex(sc.map)
+    rollout(sc, LatticeIDMPlanner(sc, mi), mode=Mode.NON_REACTIVE, map_index=mi)
+    assert len(calls) == sc.num_steps - 1

@@ -221,3 +221,35 @@ def agents_in_range(x, y, vx, vy, kind, is_static, vehicle_kind, cx, cy, obstacl
             moving[n_moving] = i
             n_moving += 1
     return obst[:n_obst], moving[:n_moving]
+
+
+@njit(cache=True, nogil=True)
+def polyline_steps(xy):
+    """``Polyline.from_xy``'s arithmetic but the headings: the points of ``xy`` (P, 2) kept
+    (a step of <= 1e-9 m, ``np.hypot``, i.e. libm, drops the later point), their steps dx, dy
+    (K-1,) and arc lengths (K,) from 0 (``np.cumsum`` sums in order). Returns (kept (K, 2), dx,
+    dy, s); the caller takes the headings from numpy's ``arctan2(dy, dx)`` and handles K < 2."""
+    n = xy.shape[0]
+    keep = np.empty(n, np.bool_)
+    k = 0
+    for i in range(n):
+        keep[i] = i == 0 or math.hypot(xy[i, 0] - xy[i - 1, 0], xy[i, 1] - xy[i - 1, 1]) > 1e-9
+        k += keep[i]
+    out = np.empty((k, 2))
+    j = 0
+    for i in range(n):
+        if keep[i]:
+            out[j, 0], out[j, 1] = xy[i, 0], xy[i, 1]
+            j += 1
+    m = max(k - 1, 0)
+    dx, dy, s = np.empty(m), np.empty(m), np.empty(k)
+    if k:
+        s[0] = 0.0
+    acc = 0.0
+    for i in range(m):
+        dx[i] = out[i + 1, 0] - out[i, 0]
+        dy[i] = out[i + 1, 1] - out[i, 1]
+        seg = math.hypot(dx[i], dy[i])
+        acc = seg if i == 0 else acc + seg
+        s[i + 1] = acc
+    return out, dx, dy, s
