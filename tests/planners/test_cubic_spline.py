@@ -89,11 +89,13 @@ def test_rejects_what_scipy_rejects_with_its_message():
     s, y = random_path(np.random.default_rng(4), 12)
     q = np.linspace(0.0, s[-1], 5)
     cases = []
-    bad_x = s.copy(); bad_x[3] = np.nan; cases.append((bad_x, y))
-    bad_x = s.copy(); bad_x[-1] = np.inf; cases.append((bad_x, y))
-    bad_y = y.copy(); bad_y[5, 1] = np.inf; cases.append((s, bad_y))
-    bad_x = s.copy(); bad_x[4] = bad_x[3]; cases.append((bad_x, y))
-    bad_x = s.copy(); bad_x[4] = bad_x[3] - 1.0; cases.append((bad_x, y))
+    for i, value in ((3, np.nan), (-1, np.inf), (4, s[3]), (4, s[3] - 1.0)):  # NaN, inf, repeated, back
+        bad_x = s.copy()
+        bad_x[i] = value
+        cases.append((bad_x, y))
+    bad_y = y.copy()
+    bad_y[5, 1] = np.inf
+    cases.append((s, bad_y))
     for x, yy in cases:
         with pytest.raises(ValueError) as want:
             scipy_pair(x, yy, q)
