@@ -49,12 +49,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
-from scipy.interpolate import CubicSpline
 
 from dualad_cli.geometry import Polyline, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
 from dualad_cli.planners.parts.bezier import cubic_beziers_from, discrete_curvature
-from dualad_cli.planners.parts.lattice_kernel import project_point
+from dualad_cli.planners.parts.cubic_spline import spline_with_derivative
+from dualad_cli.planners.parts.lattice_kernel import (
+    agents_in_range,
+    head_curvature,
+    head_steps,
+    min_gap,
+    obstacle_hits,
+    polyline_steps,
+    project_point,
+    spline_knots,
+)
 from dualad_cli.planners.idm import (
     CorridorObstacles,
     IDMPlannerConfig,
@@ -133,12 +142,33 @@ def _allclose(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(np.all(np.abs(a - b) <= 1e-8 + 1e-5 * np.abs(b)))
 
 
+def _close_2d(a: np.ndarray, b: np.ndarray) -> bool:
+    """``_allclose`` of two points (2,) in Python floats (the same IEEE operations)."""
+    ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
+    return abs(ax - bx) <= 1e-8 + 1e-5 * abs(bx) and abs(ay - by) <= 1e-8 + 1e-5 * abs(by)
+
+
+def _polyline(xy: np.ndarray) -> Polyline:
+    """``Polyline.from_xy(xy)`` for points (P, 2), bitwise: the steps and arc lengths compiled
+    (``lattice_kernel.polyline_steps``), the headings numpy's ``arctan2``."""
+    kept, dx, dy, s = polyline_steps(xy)
+    if len(kept) < 2:
+        return Polyline.from_xy(xy)
+    hd = np.arctan2(dy, dx)
+    return Polyline(kept, s, np.concatenate((hd, hd[-1:])))
+
+
 @dataclass(frozen=True, slots=True)
 class LaneChain:
-    """A lane chain from a start lane, as a polyline resampled at ``sample_spacing``."""
+    """A lane chain from a start lane, as a polyline resampled at ``sample_spacing``, and
+    whether each of its points lies strictly inside the drivable area (``line.xy``'s (P,),
+    read-only: the lattice's check points on the lane are the chain's own points) and its poses
+    (P, 3) x, y, heading (the lattice targets)."""
 
     lanes: tuple[int, ...]
     line: Polyline
+    drivable: np.ndarray
+    poses: np.ndarray
 
 
 class LatticeIDMPlanner:
@@ -168,6 +198,8 @@ class LatticeIDMPlanner:
         self._rb_polys = np.array([map_index.roadblock_polygons[rb] for rb in self._route_rbs],
                                   dtype=object)
         self._chains: dict[int, list[LaneChain]] = {}
+        #: Bounding boxes (minx, miny, maxx, maxy) of the lane polygons, by lane index.
+        self._lane_bounds = shapely.bounds(map_index.lane_polygons).tolist()
         self._path_poses: np.ndarray | None = None
         #: The last ``_smooth`` call: its candidate polyline and the poses (see there).
         self._smoothed: tuple[np.ndarray, np.ndarray] | None = None
@@ -213,25 +245,49 @@ class LatticeIDMPlanner:
                 # chain reaches 120 m beyond the start lane wherever the ego is on it.
                 xy = np.vstack([self._map.lanes[l].centerline for l in lanes])
                 line = Polyline.from_xy(resample_polyline(xy, self.cfg.sample_spacing))
-                out.append(LaneChain(lanes, line))
+                drivable = self._map.in_drivable_area(line.xy)
+                poses = np.column_stack([line.xy, line.heading])
+                drivable.flags.writeable = poses.flags.writeable = False
+                out.append(LaneChain(lanes, line, drivable, poses))
             self._chains[start] = out
         return self._chains[start]
 
     def _start_lanes(self, rear: np.ndarray) -> tuple[list[int], int]:
-        """The start lanes and the number of lanes of the starting roadblock."""
-        pt = shapely.Point(rear)
-        rb = self._route_rbs[int(np.argmin(shapely.distance(self._rb_polys, pt)))]
+        """The start lanes and the number of lanes of the starting roadblock.
+
+        The nearest route roadblock (the first of equals); with one, no distance is needed. Its
+        lanes within ``start_lane_radius``, else the nearest: a lane whose bounding box is
+        farther than the radius (by 1 um, far above rounding) cannot be within it, so only the
+        others are measured unless none of them is near."""
+        pt = shapely.points(rear)
+        if len(self._rb_polys) == 1:
+            rb = self._route_rbs[0]
+        else:
+            rb = self._route_rbs[int(np.argmin(shapely.distance(self._rb_polys, pt)))]
         lanes = list(self._map.roadblock_lanes[rb])
+        radius = self.cfg.start_lane_radius
+        px, py = float(rear[0]), float(rear[1])
+        maybe = []
+        for l in lanes:
+            x0, y0, x1, y1 = self._lane_bounds[l]
+            if not math.hypot(max(x0 - px, px - x1, 0.0), max(y0 - py, py - y1, 0.0)) > radius + 1e-6:
+                maybe.append(l)
+        if maybe:
+            dist = shapely.distance(self._map.lane_polygons[maybe], pt)
+            near = [l for l, d in zip(maybe, dist.tolist()) if d <= radius]
+            if near:
+                return near, len(lanes)
         dist = shapely.distance(self._map.lane_polygons[lanes], pt)
-        near = [l for l, d in zip(lanes, dist) if d <= self.cfg.start_lane_radius]
-        return (near or [lanes[int(np.argmin(dist))]]), len(lanes)
+        return [lanes[int(np.argmin(dist))]], len(lanes)
 
     # ------------------------------------------------------------------------ lattice
     def _candidates(self, ego_pose: np.ndarray, chains: list[LaneChain]):
         """Cut chains at the ego, drop short ones, and build the lattice candidates.
 
         Returns the kept chains' (remaining length, lateral offset, speed limit) and, per
-        candidate, its chain index and polyline (Q, 2) at ``sample_spacing``.
+        candidate, its chain index, polyline (Q, 2) at ``sample_spacing`` and source: (chain,
+        offset, head) when the polyline is ``head`` own points followed by ``chain.line.xy[offset:]``,
+        else None.
         """
         cfg = self.cfg
         cuts = []
@@ -243,7 +299,7 @@ class LatticeIDMPlanner:
         keep_len = min(cfg.min_path_length, float(remaining.max()))
         order = sorted((i for i in range(len(chains)) if remaining[i] >= keep_len - 1e-9),
                        key=lambda i: cuts[i][1])
-        kept, cand_chain, cand_xy = [], [], []
+        kept, cand_chain, cand_xy, cand_src = [], [], [], []
         i_cuts = [int(np.searchsorted(chains[i].line.s, cuts[i][0])) for i in order]
         # The connectors to the j-th target of every kept chain, one batched call per j (the same
         # arithmetic per connector as one call each).
@@ -251,8 +307,7 @@ class LatticeIDMPlanner:
         for j in cfg.target_samples:
             reach = [c for c, i in enumerate(order) if i_cuts[c] + j < len(chains[i].line.s) - 1]
             if reach:
-                targets = np.array([[*chains[order[c]].line.xy[i_cuts[c] + j],
-                                     chains[order[c]].line.heading[i_cuts[c] + j]] for c in reach])
+                targets = np.array([chains[order[c]].poses[i_cuts[c] + j] for c in reach])
                 beziers.update(((c, j), b) for c, b in zip(reach, cubic_beziers_from(ego_pose, targets, j + 1)))
         for i, i_cut in zip(order, i_cuts):
             ch, (s_cut, offset) = chains[i], cuts[i]
@@ -263,16 +318,18 @@ class LatticeIDMPlanner:
                 if it >= len(ch.line.s) - 1:
                     break
                 cand_chain.append(c)
-                cand_xy.append(np.vstack([beziers[c, j], ch.line.xy[it + 1:]]))
+                cand_xy.append(np.concatenate((beziers[c, j], ch.line.xy[it + 1:])))
+                cand_src.append((ch, it + 1, j + 1))
             if not cand_xy or cand_chain[-1] != c:  # too short for any target: follow the lane
-                ahead = ch.line.xy[i_cut:]
+                ahead, src = ch.line.xy[i_cut:], (ch, i_cut, 1)
                 if len(ahead) == 0 or s_cut >= ch.line.length - 1e-6:
                     # At a dead end: a 1 m stub along the ego heading, so IDM stops at once
                     # (its free-road lead is the path end) with sane headings.
-                    ahead = ego_pose[None, :2] + [[math.cos(ego_pose[2]), math.sin(ego_pose[2])]]
+                    ahead, src = ego_pose[None, :2] + [[math.cos(ego_pose[2]), math.sin(ego_pose[2])]], None
                 cand_chain.append(c)
-                cand_xy.append(np.vstack([ego_pose[None, :2], ahead]))
-        return kept, cand_chain, cand_xy
+                cand_xy.append(np.concatenate((ego_pose[None, :2], ahead)))
+                cand_src.append(src)
+        return kept, cand_chain, cand_xy, cand_src
 
     def _chain_limit(self, ch: LaneChain, s_cut: float) -> float | None:
         """Speed limit (m/s) of the chain's lane at the cut, or None."""
@@ -284,49 +341,51 @@ class LatticeIDMPlanner:
         return self._map.lanes[ch.lanes[-1]].speed_limit
 
     def _costs(self, kept, cand_chain, cand_xy, agents: AgentsView, center: np.ndarray,
-               stay_in_lane: bool) -> np.ndarray:
-        """The GameFormer cost (module docstring, step 3) of every candidate, shape (C,)."""
+               stay_in_lane: bool, sources=None) -> np.ndarray:
+        """The GameFormer cost (module docstring, step 3) of every candidate, shape (C,).
+        ``sources``: ``_candidates``' per candidate (chain, offset, head) or None; the drivable
+        flags of check points on a chain are then the chain's own (the predicate is pointwise)."""
         cfg, p = self.cfg, self._params
         half_w = p.width / 2.0
         step = max(1, int(round(cfg.check_spacing / cfg.sample_spacing)))
         n_check = int(math.ceil((cfg.obstacle_range + p.length) / cfg.check_spacing)) + 1
         checks = [xy[::step][:n_check] for xy in cand_xy]
         sizes = [len(c) for c in checks]
-        pts = np.vstack(checks)
+        pts = np.concatenate(checks)
         starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
         n = len(checks)
 
         # Obstacles in range: stopped vehicles and static objects (not pedestrians, cyclists).
-        dist = np.hypot(agents.x - center[0], agents.y - center[1])
-        kind = agents.kind
-        speed = np.hypot(agents.vx, agents.vy)
-        static = _IS_STATIC[kind]
-        vehicle = kind == int(AgentKind.VEHICLE)
-        in_range = dist < cfg.obstacle_range
-        obst = np.flatnonzero(in_range & (static | (vehicle & (speed < cfg.stopped_speed))))
-        hit = np.zeros(n, bool)
+        # And the moving vehicles in range, for the target-lane bonus.
+        obst, moving = agents_in_range(agents.x, agents.y, agents.vx, agents.vy, agents.kind, _IS_STATIC,
+                                       int(AgentKind.VEHICLE), float(center[0]), float(center[1]),
+                                       cfg.obstacle_range, cfg.stopped_speed)
         if obst.size:
-            rel_x = pts[:, None, 0] - agents.x[obst]
-            rel_y = pts[:, None, 1] - agents.y[obst]
-            c, s = np.cos(agents.heading[obst]), np.sin(agents.heading[obst])
-            lon, lat = rel_x * c + rel_y * s, -rel_x * s + rel_y * c
-            inside = ((np.abs(lon) <= agents.length[obst] / 2 + half_w)
-                      & (np.abs(lat) <= agents.width[obst] / 2 + half_w)).any(1)
-            hit = np.logical_or.reduceat(inside, starts)
+            hit = obstacle_hits(pts, starts, agents.x[obst], agents.y[obst], np.cos(agents.heading[obst]),
+                                np.sin(agents.heading[obst]), agents.length[obst] / 2 + half_w,
+                                agents.width[obst] / 2 + half_w)
+        else:
+            hit = np.zeros(n, bool)
 
         # Each candidate's points are one contiguous run of ``pts`` (every run is non-empty).
-        off_road = np.logical_or.reduceat(~self._map.in_drivable_area(pts), starts)
+        off_road = np.logical_or.reduceat(~self._drivable(pts, starts, sizes, step, sources), starts)
 
-        # Max curvature over each candidate's first points; candidates of equal length in one call.
-        heads = [xy[::step][: max(3, cfg.curvature_points // step)] for xy in cand_xy]
-        curvature = np.zeros(n)
-        for size in {len(h) for h in heads}:
-            same = [i for i, h in enumerate(heads) if len(h) == size]
-            curvature[same] = discrete_curvature(np.stack([heads[i] for i in same])).max(-1, initial=0.0)
+        # Max curvature over each candidate's first points (a prefix of its check points).
+        n_head = max(3, cfg.curvature_points // step)
+        if n_head <= n_check:
+            dx, dy, offsets = head_steps(pts, starts, n_head)
+            curvature = head_curvature(dx, dy, np.arctan2(dy, dx), offsets)
+        else:  # heads longer than the checks: candidates of equal head length in one call
+            heads = [xy[::step][:n_head] for xy in cand_xy]
+            curvature = np.zeros(n)
+            for size in {len(h) for h in heads}:
+                same = [i for i, h in enumerate(heads) if len(h) == size]
+                curvature[same] = discrete_curvature(np.stack([heads[i] for i in same])).max(-1, initial=0.0)
 
         # Target-lane bonus per kept chain: long enough, and no moving vehicle within 5 m.
         longest = max(k[0] for k in kept)
-        moving = np.flatnonzero(in_range & vehicle & (speed >= cfg.stopped_speed))
+        if moving.size:
+            mx, my, m_half = agents.x[moving], agents.y[moving], agents.width[moving] / 2
         bonus = np.zeros(len(kept))
         for c, (remaining, _, _) in enumerate(kept):
             if abs(remaining - longest) > cfg.target_lane_length_tolerance:
@@ -334,10 +393,7 @@ class LatticeIDMPlanner:
             if moving.size:
                 # The chain's own line: the candidate that follows it from the furthest target.
                 lane_pts = checks[max(i for i, cc in enumerate(cand_chain) if cc == c)]
-                gap = (np.hypot(lane_pts[:, None, 0] - agents.x[moving],
-                                lane_pts[:, None, 1] - agents.y[moving]).min(0)
-                       - agents.width[moving] / 2 - half_w)
-                if gap.min() < cfg.target_lane_clearance:
+                if min_gap(lane_pts, mx, my, m_half, half_w) < cfg.target_lane_clearance:
                     continue
             bonus[c] = 1.0
 
@@ -345,6 +401,35 @@ class LatticeIDMPlanner:
         offset_w = cfg.w_lane_offset * (cfg.stay_in_lane_factor if stay_in_lane else 1.0)
         return (cfg.w_obstacle * hit + cfg.w_off_road * off_road + offset_w * offset
                 + cfg.w_curvature * curvature - cfg.w_target_lane * bonus[np.array(cand_chain)])
+
+    def _drivable(self, pts, starts, sizes, step, sources) -> np.ndarray:
+        """``in_drivable_area(pts)`` (P,) for the check points ``pts`` (candidate i's run of
+        ``sizes[i]`` points from ``starts[i]``, every ``step``-th point of its polyline). A check
+        point past a candidate's ``head`` points is its chain's point ``offset + k step - head``
+        and takes the chain's cached flag; the rest are tested here."""
+        if sources is None:
+            return self._map.in_drivable_area(pts)
+        ok = np.empty(len(pts), bool)
+        heads = []
+        for a, n_i, src in zip(starts.tolist(), sizes, sources):
+            if src is None:
+                heads.append((a, a + n_i))
+                continue
+            ch, offset, head = src
+            k0 = min(n_i, -(-head // step))  # the first check point on the chain
+            if k0:
+                heads.append((a, a + k0))
+            if k0 < n_i:
+                first = offset + k0 * step - head
+                ok[a + k0:a + n_i] = ch.drivable[first:first + (n_i - k0) * step:step]
+        if heads:
+            runs = [pts[a:b] for a, b in heads]
+            flags = self._map.in_drivable_area(np.concatenate(runs) if len(runs) > 1 else runs[0])
+            i = 0
+            for a, b in heads:
+                ok[a:b] = flags[i:i + b - a]
+                i += b - a
+        return ok
 
     def _smooth(self, xy: np.ndarray) -> np.ndarray:
         """Every 10th point, cubic spline in arc length sampled every 0.1 m, <= 1200 poses.
@@ -361,21 +446,18 @@ class LatticeIDMPlanner:
 
     def _spline_poses(self, xy: np.ndarray) -> np.ndarray:
         cfg = self.cfg
-        pts = xy[:: cfg.spline_every]
-        if len(pts) < 2 or not _allclose(pts[-1], xy[-1]):
-            pts = np.vstack([pts, xy[-1:]])
-        seg = np.hypot(*np.diff(pts, axis=0).T)
-        keep = np.concatenate([[True], seg > 1e-6])
-        pts = pts[keep]
-        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        # Every 10th point (and the last), repeated points dropped: compiled, as numpy did it.
+        pts, s = spline_knots(xy, cfg.spline_every)
         if len(pts) < 3:
             line = Polyline.from_xy(pts)
             q = np.arange(0.0, line.length, cfg.spline_spacing)[: cfg.max_points]
             return line.interpolate(q)
-        spline = CubicSpline(s, pts, axis=0)
         q = np.arange(0.0, s[-1], cfg.spline_spacing)[: cfg.max_points]
-        p, dp = spline(q), spline(q, 1)
-        return np.column_stack([p, np.arctan2(dp[:, 1], dp[:, 0])])
+        p, dp = spline_with_derivative(s, pts, q)  # scipy's CubicSpline(s, pts, axis=0), bitwise
+        poses = np.empty((len(q), 3))
+        poses[:, :2] = p
+        poses[:, 2] = np.arctan2(dp[:, 1], dp[:, 0])
+        return poses
 
     # ------------------------------------------------------------------------ planning
     def plan(self, obs: Observation, speed_cap: float = math.inf) -> Trajectory:
@@ -385,10 +467,10 @@ class LatticeIDMPlanner:
         ego_pose = np.array([cx, cy, ego.heading])
         starts, num_lanes = self._start_lanes(np.array([ego.x, ego.y]))
         chains = [ch for st in starts for ch in self._chains_from(st)]
-        kept, cand_chain, cand_xy = self._candidates(ego_pose, chains)
+        kept, cand_chain, cand_xy, cand_src = self._candidates(ego_pose, chains)
         stay = bool(obs.traffic_lights) or (num_lanes >= cfg.stay_in_lane_min_lanes
                                             and ego.speed <= cfg.stay_in_lane_max_speed)
-        costs = self._costs(kept, cand_chain, cand_xy, obs.agents, center, stay)
+        costs = self._costs(kept, cand_chain, cand_xy, obs.agents, center, stay, cand_src)
         best = int(np.argmin(costs))
         poses = self._smooth(cand_xy[best])
         self._path_poses = poses
@@ -396,9 +478,9 @@ class LatticeIDMPlanner:
         # IDM along the chosen path (a 1 m copy keeps the projections cheap).
         step = max(1, int(round(cfg.idm_path_spacing / cfg.spline_spacing)))
         idm_xy = poses[::step, :2]
-        if not _allclose(idm_xy[-1], poses[-1, :2]):
+        if not _close_2d(idm_xy[-1], poses[-1, :2]):
             idm_xy = np.vstack([idm_xy, poses[-1:, :2]])
-        path = Polyline.from_xy(idm_xy)
+        path = _polyline(idm_xy)
         projector = ExactProjector(path)
         half_w, half_l = p.width / 2.0, p.length / 2.0
         obstacles = CorridorObstacles()
