@@ -75,6 +75,7 @@ from dualad_cli.planners.parts.frenetix_feasibility import (
     longitudinal_feasible,
 )
 from dualad_cli.planners.idm import connector_intervals
+from dualad_cli.planners.parts import frenetix_eval_kernel as eval_kernel
 from dualad_cli.planners.parts import frenetix_kernel
 from dualad_cli.planners.parts.route import PathProjector, extend_ends, plan_route
 from dualad_cli.scenario.map_index import MapIndex
@@ -218,6 +219,8 @@ class FrenetixPlanner:
                                         p.width / 2.0)
         self._passed_red: set[str] = set()
         self._poses = np.column_stack([self._path.xy, self._path.heading])
+        self._frame_xy = np.ascontiguousarray(self._path.xy.T, float)
+        self._unwrapped = np.ascontiguousarray(self._unwrapped, float)
 
     def _project(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s, d, _ = self._projector.project(pts)
@@ -392,18 +395,17 @@ class FrenetixPlanner:
     def _path_frame(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Path point x, y and the sine and cosine of the path heading at progress ``s`` (...,).
 
-        Linear interpolation of the vertices' x, y and heading (np.interp: the path is fixed, so
-        three C-level look-ups beat a general polyline interpolation by an order of magnitude)."""
-        ps, xy = self._path.s, self._path.xy
-        x = np.interp(s, ps, xy[:, 0])
-        y = np.interp(s, ps, xy[:, 1])
-        hd = np.interp(s, ps, self._unwrapped)
+        Linear interpolation of the vertices' x, y and heading, as np.interp gives it."""
+        s = np.ascontiguousarray(s, float)
+        x, y, sin, cos = (np.empty(s.shape) for _ in range(4))
         # Beyond either end the path continues straight along its end heading: a log's map ends
-        # somewhere, the road does not, and a clamped path would read as a wall.
-        over = np.maximum(s - ps[-1], 0.0) + np.minimum(s, 0.0)
-        x = x + over * np.where(s > 0.0, self._end_dir[1, 0], self._end_dir[0, 0])
-        y = y + over * np.where(s > 0.0, self._end_dir[1, 1], self._end_dir[0, 1])
-        return x, y, np.sin(hd), np.cos(hd)
+        # somewhere, the road does not, and a clamped path would read as a wall. Compiled
+        # (``frenetix_eval_kernel.path_frame``: np.interp, the straight continuation, sin, cos).
+        ps, xy, e = self._path.s, self._frame_xy, self._end_dir
+        eval_kernel.path_frame(s.reshape(-1), ps, xy[0], xy[1], self._unwrapped, e[0, 0], e[0, 1],
+                               e[1, 0], e[1, 1], x.reshape(-1), y.reshape(-1), sin.reshape(-1),
+                               cos.reshape(-1))
+        return x, y, sin, cos
 
     @staticmethod
     def _offset_xy(frame, d: np.ndarray) -> np.ndarray:

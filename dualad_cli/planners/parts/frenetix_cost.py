@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
+from dualad_cli.planners.parts import frenetix_eval_kernel as eval_kernel
 from dualad_cli.planners.parts import frenetix_kernel as kernel
-from dualad_cli.planners.parts.frenet_sampling import third_difference
 from dualad_cli.scenario.model import AGENT_KINDS, AgentKind, VehicleParams
 from dualad_cli.sim.state import AgentsView
 
@@ -103,19 +103,6 @@ def _sigma_d(t: np.ndarray, c: "FrenetixConfig") -> np.ndarray:
     return (c.risk_sigma_d + c.risk_sigma_d_rate * t)[:, None]
 
 
-def frenet_gaps(s, d, ext: Extents, t, cfg: "FrenetixConfig", params: VehicleParams):
-    """Longitudinal and lateral gap factors of samples to agents, shapes (..., K, M).
-
-    ``s``, ``d`` (..., K): rear-axle progress and offset. Returns (overlap_s, overlap_d,
-    risk_s, risk_d): whether the ego rectangle overlaps an agent's extent along s (along d)
-    and exp(-(gap / sigma)^2) per direction (the risk factorises over s and d)."""
-    p = params
-    s_lo, s_hi, d_lo, d_hi = ext
-    over_s, risk_s = axis_gaps(s, s_lo, s_hi, p.front_length, p.rear_length, _sigma_s(t, cfg))
-    over_d, risk_d = axis_gaps(d, d_lo, d_hi, p.width / 2.0, p.width / 2.0, _sigma_d(t, cfg))
-    return over_s, over_d, risk_s, risk_d
-
-
 def short_of_stopping(s, ds, ext: Extents, cfg: "FrenetixConfig", params: VehicleParams) -> np.ndarray:
     """Whether a sample ends too close behind an agent ahead to stop behind it, (..., M).
 
@@ -171,31 +158,41 @@ def prediction(s, ds, d, lon: np.ndarray, t, ext: Extents | None, feasible: np.n
             _, rd = axis_gaps(d[f], ext[2], ext[3], p.width / 2.0, p.width / 2.0, _sigma_d(t, c))
             risk[f] = (rs[lon[f]] * rd).sum((1, 2)) * c.dt
         return collide, unsafe, risk
-    s_u = s.reshape(nv, nt, -1)  # (V, T, K)
-    ds_u = ds.reshape(nv, nt, -1)
-    d_u = d.reshape(nd, nt, -1)  # (D, T, K)
-    over_s, over_d, rs, rd = frenet_gaps(s_u, d_u, ext, t, c, p)
-    k_m = over_s.shape[-2] * over_s.shape[-1]
-    # (T, D, K*M) @ (T, K*M, V) -> (T, D, V), then back to the sample order (D, V, T).
-    hits = np.matmul(over_d.reshape(nd, nt, k_m).transpose(1, 0, 2).astype(float),
-                     over_s.reshape(nv, nt, k_m).transpose(1, 2, 0).astype(float))
+    # The gap terms, the collision and terminal-safety flags in one kernel (the Boolean
+    # matrix products of the overlaps are its any-loops); the exponentials and the risk's
+    # matrix product (T, D, K*M) @ (T, K*M, V) -> (T, D, V), in BLAS's summation order, here.
+    num_k, num_m = ext[0].shape
+    arg_s = np.empty((nv * nt, num_k, num_m))
+    arg_d = np.empty((nd * nt, num_k, num_m))
+    collide = np.empty((nd, nv, nt), bool)
+    unsafe = np.empty((nd, nv, nt), bool)
+    f64 = np.ascontiguousarray
+    eval_kernel.separable_gaps(f64(s, float), f64(ds, float), f64(d, float),
+                               *(f64(e, float) for e in ext), float(p.front_length),
+                               float(p.rear_length), float(p.width / 2.0),
+                               f64(_sigma_s(t, c)[:, 0]), f64(_sigma_d(t, c)[:, 0]), float(c.dt),
+                               float(-c.a_min), float(c.min_gap), nt, arg_s, arg_d, collide,
+                               unsafe)
+    k_m = num_k * num_m
+    rs, rd = np.exp(arg_s), np.exp(arg_d)
     risk = np.matmul(rd.reshape(nd, nt, k_m).transpose(1, 0, 2),
                      rs.reshape(nv, nt, k_m).transpose(1, 2, 0))
-    short = short_of_stopping(s_u, ds_u, ext, c, p)  # (V, T, M)
-    unsafe = np.matmul(over_d[..., -1, :].transpose(1, 0, 2).astype(float),
-                       short.transpose(1, 2, 0).astype(float))  # (T, D, V)
-    collide = hits.transpose(1, 2, 0).ravel() > 0.5
-    unsafe = unsafe.transpose(1, 2, 0).ravel() > 0.5
-    return collide, unsafe, risk.transpose(1, 2, 0).ravel() * c.dt
+    return collide.ravel(), unsafe.ravel(), risk.transpose(1, 2, 0).ravel() * c.dt
 
 
 def sample_cost(s, ds, d, lon: np.ndarray, lat: np.ndarray, risk: np.ndarray, v_des: float,
                 cfg: "FrenetixConfig") -> np.ndarray:
     """Cost (N,): Frenetix cost.yaml terms, each a time integral over the horizon, computed per
-    profile and combined per sample in the order of the cost formula."""
+    profile and combined per sample in the order of the cost formula. The integrals are
+    compiled (``frenetix_eval_kernel.jerk_integrals``: the squared ``third_difference``;
+    ``offset_integrals``), summed in numpy's pairwise order."""
     c, dt = cfg, cfg.dt
-    jerk_d = c.w_lateral_jerk * np.sum(third_difference(d, dt) ** 2, 1) * dt
-    jerk_s = c.w_longitudinal_jerk * np.sum(third_difference(s, dt) ** 2, 1) * dt
-    v_off = c.w_velocity_offset * np.sum((ds - v_des) ** 2, 1) * dt
-    dist = c.w_distance_to_reference * np.sum(np.abs(d), 1) * dt
+    jerk_d, jerk_s = np.empty(d.shape[0]), np.empty(s.shape[0])
+    v_off, dist = np.empty(s.shape[0]), np.empty(d.shape[0])
+    eval_kernel.jerk_integrals(np.ascontiguousarray(d, float), dt, dt**3, c.w_lateral_jerk, jerk_d)
+    eval_kernel.jerk_integrals(np.ascontiguousarray(s, float), dt, dt**3, c.w_longitudinal_jerk,
+                               jerk_s)
+    eval_kernel.offset_integrals(np.ascontiguousarray(ds, float), float(v_des),
+                                 np.ascontiguousarray(d, float), dt, c.w_velocity_offset,
+                                 c.w_distance_to_reference, v_off, dist)
     return jerk_d[lat] + jerk_s[lon] + v_off[lon] + dist[lat] + c.w_prediction * risk

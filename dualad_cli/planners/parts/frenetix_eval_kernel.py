@@ -1,0 +1,316 @@
+"""Compiled kernels of the Frenetix-style sampler's per-step evaluation: the path frame at the
+samples' progress, the agents' gap terms with the collision and terminal-safety flags, and the
+cost integrals. Used by ``planners.frenetix`` and ``frenetix_cost``.
+
+Each replaces a chain of numpy calls (a dozen ``np.interp`` per step, (V*T, K, M) temporaries, two
+Boolean matrix products) whose per-call overhead and temporaries cost more than the arithmetic
+at these sizes (~90-810 profiles x 31 steps x ~10-30 agents).
+
+Exactness: the same IEEE operations in the same order as the numpy code replaced, so every value
+is bitwise equal (``tests/planners/test_frenetix_eval_kernel.py`` checks it with ``==`` on real
+rollouts' inputs):
+
+* ``np.interp`` (numpy's ``compiled_base.c``): the interval is the last vertex at or below x;
+  x equal to a vertex gives its value; otherwise slope (x - x_j) + y_j with the slope
+  (y_j+1 - y_j) / (x_j+1 - x_j), whether numpy precomputes the slopes or not;
+* ``np.maximum`` / ``np.minimum`` with their NaN propagation, ``sin`` / ``cos`` of the C library
+  (which numpy's float64 loops call here);
+* ``np.sum`` along a contiguous row: numpy's pairwise sum (eight accumulators for 8 .. 128
+  elements, combined ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)), the rest added in
+  order), added to 0.0;
+* ``np.exp`` and the risk matrix product stay in numpy (its exp loop rounds differently from the
+  C library's; the product's summation order is BLAS's); Boolean products are exact anyway.
+
+Compiled once per machine (``cache=True``); ``nogil=True`` as the other kernels.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _maximum(a, b):
+    """np.maximum of two floats (NaN propagates)."""
+    return a if (a >= b or a != a) else b
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _minimum(a, b):
+    """np.minimum of two floats (NaN propagates)."""
+    return a if (a <= b or a != a) else b
+
+
+@njit(cache=True, nogil=True)
+def _interval(x, xp, guess):
+    """Index j with xp[j] <= x < xp[j + 1] (strictly increasing ``xp``, P >= 2,
+    xp[0] <= x <= xp[-1]; P - 1 for x == xp[-1]). Looks next to ``guess`` first, then within
+    eight vertices of it, then bisects (as numpy's ``binary_search_with_guess``: the samples'
+    stations grow by about one path vertex per step)."""
+    n = xp.size
+    if x >= xp[n - 1]:
+        return n - 1
+    g = min(max(guess, 0), n - 2)
+    lo, hi = 0, n - 1  # xp[lo] <= x < xp[hi]
+    if x >= xp[g]:
+        if x < xp[g + 1]:
+            return g
+        if g + 2 < n and x < xp[g + 2]:
+            return g + 1
+        lo = g + 1
+        if g + 8 < n and x < xp[g + 8]:
+            hi = g + 8
+    else:
+        if g >= 1 and x >= xp[g - 1]:
+            return g - 1
+        hi = g
+        if g >= 8 and x >= xp[g - 8]:
+            lo = g - 8
+    while hi - lo > 1:
+        mid = (lo + hi) >> 1
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, nogil=True)
+def _interp_nan(x, j, xp, fp):
+    """np.interp's retry when slope (x - x_j) + y_j is NaN (infinite vertex values): from the
+    right end of interval j, else y_j when both ends are equal."""
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    r = slope * (x - xp[j + 1]) + fp[j + 1]
+    if r != r and fp[j] == fp[j + 1]:
+        r = fp[j]
+    return r
+
+
+@njit(cache=True, nogil=True)
+def interp(x, xp, fp, out):
+    """``np.interp(x, xp, fp)`` of the flat points ``x`` (n,) on every row of ``fp`` (F, P),
+    written to ``out`` (F, n); ``xp`` (P,) strictly increasing, P >= 2. Outside
+    [xp[0], xp[-1]] the end values, NaN stays NaN."""
+    n, nf, last = x.size, fp.shape[0], xp.size - 1
+    j = 0
+    for i in range(n):
+        v = x[i]
+        if v >= xp[0] and v < xp[last]:
+            j = _interval(v, xp, j)
+            dx = v - xp[j]
+            w = xp[j + 1] - xp[j]
+            for f in range(nf):
+                r = (fp[f, j + 1] - fp[f, j]) / w * dx + fp[f, j]
+                if dx == 0.0:
+                    r = fp[f, j]
+                if r != r:
+                    r = _interp_nan(v, j, xp, fp[f])
+                out[f, i] = r
+        else:
+            for f in range(nf):
+                out[f, i] = v if v != v else (fp[f, 0] if v < xp[0] else fp[f, last])
+
+
+@njit(cache=True, nogil=True)
+def path_frame(s, ps, px, py, hd, start_dir_x, start_dir_y, end_dir_x, end_dir_y, x, y, sin,
+               cos):
+    """The path frame at progress ``s`` (n,), written to ``x``, ``y``, ``sin``, ``cos`` (n,)
+    (``FrenetixPlanner._path_frame``): the vertices' ``px``, ``py`` and unwrapped heading ``hd``
+    (P,) interpolated at s on the stations ``ps`` (P,) as ``interp``, the point continued
+    straight along the end direction beyond either end (over = max(s - ps[-1], 0) + min(s, 0)
+    metres), sine and cosine of the heading."""
+    last = ps.size - 1
+    j = 0
+    for i in range(s.size):
+        v = s[i]
+        if v >= ps[0] and v < ps[last]:
+            j = _interval(v, ps, j)
+            dx = v - ps[j]
+            w = ps[j + 1] - ps[j]
+            xv = (px[j + 1] - px[j]) / w * dx + px[j]
+            yv = (py[j + 1] - py[j]) / w * dx + py[j]
+            hv = (hd[j + 1] - hd[j]) / w * dx + hd[j]
+            if dx == 0.0:
+                xv, yv, hv = px[j], py[j], hd[j]
+            if xv != xv or yv != yv or hv != hv:
+                xv = _interp_nan(v, j, ps, px) if xv != xv else xv
+                yv = _interp_nan(v, j, ps, py) if yv != yv else yv
+                hv = _interp_nan(v, j, ps, hd) if hv != hv else hv
+        elif v != v:
+            xv = yv = hv = v
+        elif v < ps[0]:
+            xv, yv, hv = px[0], py[0], hd[0]
+        else:
+            xv, yv, hv = px[last], py[last], hd[last]
+        over = _maximum(v - ps[last], 0.0) + _minimum(v, 0.0)
+        if v > 0.0:
+            x[i] = xv + over * end_dir_x
+            y[i] = yv + over * end_dir_y
+        else:
+            x[i] = xv + over * start_dir_x
+            y[i] = yv + over * start_dir_y
+        sin[i] = math.sin(hv)
+        cos[i] = math.cos(hv)
+
+
+@njit(cache=True, nogil=True)
+def separable_gaps(s, ds, d, s_lo, s_hi, d_lo, d_hi, front, rear, half_w, sig_s, sig_d, dt,
+                   brake, min_gap, num_t, arg_s, arg_d, collide, unsafe):
+    """Gap terms, collision and terminal-safety flags of the separable samples
+    (``frenetix_cost.prediction``, time-parametrised mode, which documents them), in place.
+
+    ``s``, ``ds`` (V*T, K): the longitudinal profiles, ``d`` (D*T, K) the lateral ones (row
+    i_v * T + i_t, i_d * T + i_t); ``s_lo`` .. ``d_hi`` (K, M): the agents' Frenet extents;
+    ``front``, ``rear``, ``half_w``: the ego rectangle about its rear axle; ``sig_s``, ``sig_d``
+    (K,): the risk spreads; ``brake`` = -a_min; ``num_t`` = T.
+    Out: ``arg_s`` (V*T, K, M), ``arg_d`` (D*T, K, M): the risk exponents (``axis_gap_terms``);
+    ``collide``, ``unsafe`` (D, V, T): some (step, agent) with both overlaps, some agent
+    overlapping laterally at the last step that the end state cannot stop behind
+    (``short_of_stopping``)."""
+    num_s, num_k = s.shape
+    num_d = d.shape[0]
+    num_m = s_lo.shape[1]
+    num_v = num_s // num_t
+    nd = num_d // num_t
+    over_s = np.empty((num_s, num_k, num_m), np.bool_)
+    over_d = np.empty((num_d, num_k, num_m), np.bool_)
+    for a in range(num_s):
+        for k in range(num_k):
+            xa = s[a, k] + front
+            xb = s[a, k] - rear
+            for m in range(num_m):
+                u = s_lo[k, m] - xa
+                w = xb - s_hi[k, m]
+                g = u if u >= w else w
+                if not (g >= 0.0):
+                    g = 0.0
+                over_s[a, k, m] = g <= 0.0
+                q = g / sig_s[k]
+                q = q * q
+                arg_s[a, k, m] = -(q if q <= 50.0 else 50.0)
+    for a in range(num_d):
+        for k in range(num_k):
+            xa = d[a, k] + half_w
+            xb = d[a, k] - half_w
+            for m in range(num_m):
+                u = d_lo[k, m] - xa
+                w = xb - d_hi[k, m]
+                g = u if u >= w else w
+                if not (g >= 0.0):
+                    g = 0.0
+                over_d[a, k, m] = g <= 0.0
+                q = g / sig_d[k]
+                q = q * q
+                arg_d[a, k, m] = -(q if q <= 50.0 else 50.0)
+    # short_of_stopping: the agents' stopping points (M,) and each profile's end state.
+    agent_stop = np.empty(num_m)
+    for m in range(num_m):
+        if num_k > 1:
+            va = _maximum((s_lo[1, m] - s_lo[0, m]) / dt, 0.0)
+            agent_stop[m] = s_lo[0, m] + va * va / (2.0 * brake)
+        else:
+            agent_stop[m] = s_lo[0, m] + 0.0 / (2.0 * brake)
+    short = np.zeros((num_s, num_m), np.bool_)
+    for a in range(num_s):
+        vend = _maximum(ds[a, num_k - 1], 0.0)
+        ego_stop = s[a, num_k - 1] + front + vend * vend / (2.0 * brake) + min_gap
+        head = s[a, 0] + front
+        for m in range(num_m):
+            short[a, m] = (s_lo[0, m] > head) and (ego_stop > agent_stop[m])
+    # Collisions: the (step, agent) pairs each longitudinal profile overlaps, then every
+    # lateral profile of the same horizon at those pairs.
+    pk = np.empty(num_k * num_m, np.int64)
+    pm = np.empty(num_k * num_m, np.int64)
+    for iv in range(num_v):
+        for it in range(num_t):
+            a = iv * num_t + it
+            n_p = 0
+            for k in range(num_k):
+                for m in range(num_m):
+                    if over_s[a, k, m]:
+                        pk[n_p], pm[n_p] = k, m
+                        n_p += 1
+            for i_d in range(nd):
+                b = i_d * num_t + it
+                hit = False
+                for p in range(n_p):
+                    if over_d[b, pk[p], pm[p]]:
+                        hit = True
+                        break
+                collide[i_d, iv, it] = hit
+                bad = False
+                for m in range(num_m):
+                    if over_d[b, num_k - 1, m] and short[a, m]:
+                        bad = True
+                        break
+                unsafe[i_d, iv, it] = bad
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pairwise_sum(x, n):
+    """numpy's pairwise sum of the first n values of ``x`` (1-D, n <= 128), plus 0.0."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += x[i]
+        return 0.0 + res
+    r0, r1, r2, r3 = x[0], x[1], x[2], x[3]
+    r4, r5, r6, r7 = x[4], x[5], x[6], x[7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += x[i]
+        r1 += x[i + 1]
+        r2 += x[i + 2]
+        r3 += x[i + 3]
+        r4 += x[i + 4]
+        r5 += x[i + 5]
+        r6 += x[i + 6]
+        r7 += x[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += x[i]
+        i += 1
+    return 0.0 + res
+
+
+@njit(cache=True, nogil=True)
+def jerk_integrals(x, dt, dt3, weight, out):
+    """weight * sum(third_difference(x, dt) ** 2) * dt per row of ``x`` (R, K), written to
+    ``out`` (R,) (``frenetix_cost.sample_cost``): np.diff(x, 3) as three first differences,
+    divided by ``dt3`` (Python's dt**3), squared, summed pairwise."""
+    num_r, num_k = x.shape
+    buf = np.empty(num_k)
+    for r in range(num_r):
+        for k in range(num_k):
+            buf[k] = x[r, k]
+        n = num_k
+        for _ in range(3):
+            for k in range(n - 1):
+                buf[k] = buf[k + 1] - buf[k]
+            n -= 1
+        for k in range(n):
+            v = buf[k] / dt3
+            buf[k] = v * v
+        out[r] = weight * _pairwise_sum(buf, n) * dt
+
+
+@njit(cache=True, nogil=True)
+def offset_integrals(ds, v_des, d, dt, w_v, w_d, v_off, dist):
+    """The velocity-offset integrals w_v sum((ds - v_des)^2) dt per row of ``ds`` (R, K) into
+    ``v_off`` (R,) and the distance integrals w_d sum(|d|) dt per row of ``d`` (Q, K) into
+    ``dist`` (Q,) (``frenetix_cost.sample_cost``), summed pairwise."""
+    num_k = ds.shape[1]
+    buf = np.empty(max(num_k, d.shape[1]))
+    for r in range(ds.shape[0]):
+        for k in range(num_k):
+            v = ds[r, k] - v_des
+            buf[k] = v * v
+        v_off[r] = w_v * _pairwise_sum(buf, num_k) * dt
+    for r in range(d.shape[0]):
+        for k in range(d.shape[1]):
+            buf[k] = abs(d[r, k])
+        dist[r] = w_d * _pairwise_sum(buf, d.shape[1]) * dt
