@@ -177,6 +177,11 @@ def separable_gaps(s, ds, d, s_lo, s_hi, d_lo, d_hi, front, rear, half_w, sig_s,
     nd = num_d // num_t
     over_s = np.empty((num_s, num_k, num_m), np.bool_)
     over_d = np.empty((num_d, num_k, num_m), np.bool_)
+    # Most longitudinal gaps are many spreads long: beyond 7.1 spreads (g / sigma)^2 > 50.4
+    # whatever the rounding, so the exponent is the clip, -50, without the division.
+    far_s = np.empty(num_k)
+    for k in range(num_k):
+        far_s[k] = 7.1 * sig_s[k]
     for a in range(num_s):
         for k in range(num_k):
             xa = s[a, k] + front
@@ -188,9 +193,12 @@ def separable_gaps(s, ds, d, s_lo, s_hi, d_lo, d_hi, front, rear, half_w, sig_s,
                 if not (g >= 0.0):
                     g = 0.0
                 over_s[a, k, m] = g <= 0.0
-                q = g / sig_s[k]
-                q = q * q
-                arg_s[a, k, m] = -(q if q <= 50.0 else 50.0)
+                if g > far_s[k]:
+                    arg_s[a, k, m] = -50.0
+                else:
+                    q = g / sig_s[k]
+                    q = q * q
+                    arg_s[a, k, m] = -(q if q <= 50.0 else 50.0)
     for a in range(num_d):
         for k in range(num_k):
             xa = d[a, k] + half_w

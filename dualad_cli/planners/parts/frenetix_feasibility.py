@@ -123,6 +123,57 @@ def curve_speed_profile(path: Polyline, cfg: "FrenetixConfig") -> np.ndarray:
     return np.sqrt(np.maximum(np.minimum.accumulate(reach[::-1])[::-1] - 2.0 * cfg.curve_decel * path.s, 0.0))
 
 
+#: Block sizes (cells) of ``_label_cells``' coarse-to-fine passes: 16 x 16, 4 x 4, single cells.
+_BLOCKS = (16, 4, 1)
+
+
+def _label_cells(drivable: shapely.Geometry, near: np.ndarray, lo: np.ndarray, cell: float) -> np.ndarray:
+    """Whether the centre of each ``near`` cell (X, Y) lies in ``drivable`` (others False): the
+    same labels as ``contains_xy`` on every near centre, lo + (index + 0.5) cell.
+
+    Coarse to fine: a block of cells whose closed square lies in the drivable area's interior
+    (GEOS's exact ``contains_properly``) has all its centres inside, one that does not
+    intersect it none; the other blocks, on the boundary, are split (``_BLOCKS``), down to
+    single cells, which ``contains_xy`` labels one by one. Only cells near the road's edges
+    get there."""
+    big = _BLOCKS[0]
+    shape = np.array(near.shape)
+    nb = -(-shape // big)
+    padded = np.zeros(tuple(nb * big), bool)
+    padded[:shape[0], :shape[1]] = near
+    grid = np.zeros_like(padded)
+    shapely.prepare(drivable)
+    # The 16-blocks holding a near cell (along y, a block row's 16 bytes read as two words).
+    rows = (padded.view(np.uint64).reshape(padded.shape[0], nb[1], -1) != 0).any(2)
+    bx, by = np.nonzero(rows.reshape(nb[0], big, nb[1]).any(1))
+    for size, finer in zip(_BLOCKS[:-1], _BLOCKS[1:]):
+        x0, y0 = bx * size, by * size
+        boxes = shapely.box(lo[0] + x0 * cell, lo[1] + y0 * cell, lo[0] + (x0 + size) * cell,
+                            lo[1] + (y0 + size) * cell)
+        inside = shapely.contains_properly(drivable, boxes)
+        touch = ~inside & shapely.intersects(drivable, boxes)
+        free = ~touch
+        inside = inside[free]
+        n = padded.shape[0] // size, padded.shape[1] // size
+        blocks_near = padded.reshape(n[0], size, n[1], size)
+        blocks_grid = grid.reshape(n[0], size, n[1], size)
+        ix, iy = bx[free][inside], by[free][inside]
+        blocks_grid[ix, :, iy, :] = blocks_near[ix, :, iy, :]
+        # The touching blocks' sub-blocks that hold a near cell.
+        k = size // finer
+        sub = np.arange(k)
+        sx = (bx[touch][:, None, None] * k + sub[None, :, None]).repeat(k, 2).ravel()
+        sy = (by[touch][:, None, None] * k + sub[None, None, :]).repeat(k, 1).ravel()
+        m = padded.shape[0] // finer, padded.shape[1] // finer
+        keep = padded.reshape(m[0], finer, m[1], finer)[sx, :, sy, :].reshape(sx.size, -1).any(1)
+        bx, by = sx[keep], sy[keep]
+    # Single cells: contains_xy on each near centre.
+    cx, cy = bx, by
+    centres = lo + (np.column_stack([cx, cy]) + 0.5) * cell
+    grid[cx, cy] = shapely.contains_xy(drivable, centres[:, 0], centres[:, 1])
+    return np.ascontiguousarray(grid[:shape[0], :shape[1]])
+
+
 class DrivableRaster:
     """Occupancy raster of the drivable area in the band around a path, for O(1) look-ups of
     many points per call (one vectorised ``contains_xy`` at build; cells off the band are
@@ -151,11 +202,7 @@ class DrivableRaster:
         x1, y1 = (base + r).clip(0, shape - 1).T + 1
         for xa, xb, ya, yb in zip(x0.tolist(), x1.tolist(), y0.tolist(), y1.tolist()):
             near[xa:xb, ya:yb] = True
-        cx, cy = np.divmod(np.flatnonzero(near), shape[1])
-        centres = lo + (np.column_stack([cx, cy]) + 0.5) * cell
-        grid = np.zeros(tuple(shape), bool)
-        grid[cx, cy] = shapely.contains_xy(drivable, centres[:, 0], centres[:, 1])
-        self._grid = grid
+        self._grid = _label_cells(drivable, near, lo, cell)
 
     def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Whether points lie on drivable cells; shapes broadcast, out-of-box points are not."""
