@@ -17,6 +17,7 @@ import numpy as np
 import shapely
 
 from dualad_cli.geometry import Polyline
+from dualad_cli.planners.parts import frenetix_eval_kernel as eval_kernel
 from dualad_cli.planners.parts import frenetix_kernel as kernel
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
@@ -258,6 +259,8 @@ class RoadCheck:
                                           max(abs(c.d_min), c.d_max) + c.direction_margin,
                                           c.max_direction_deviation, c.max_connector_deviation)
         self.curve_speed = curve_speed_profile(path, c)
+        self._unwrapped_rows = np.ascontiguousarray(unwrapped[None], float)
+        self._direction_rows = np.ascontiguousarray(self.direction.T, float)
         # The band every sampled box corner can reach: the largest offset plus the box's
         # farthest corner from the rear axle.
         corner_reach = math.hypot(max(p.front_length, p.rear_length), p.width / 2.0)
@@ -278,13 +281,15 @@ class RoadCheck:
         p, r = self._params, self.road
         lon_c = np.array([p.front_length, -p.rear_length, -p.rear_length, p.front_length])
         lat_c = np.array([p.width, p.width, -p.width, -p.width]) / 2.0
-        ps, s_k = self._path.s, s[:, ks]
+        ps, s_k = self._path.s, np.ascontiguousarray(s[:, ks], float)
         # Per longitudinal profile: the path heading (standing poses) and the oncoming-free
-        # extent at the centre.
-        path_hd = np.interp(s_k, ps, self._unwrapped)
+        # extent at the centre (np.interp, compiled: ``frenetix_eval_kernel.interp``).
+        path_hd = np.empty((1,) + s_k.shape)
+        eval_kernel.interp(s_k.reshape(-1), ps, self._unwrapped_rows, path_hd.reshape(1, -1))
         sc = s_k + p.rear_axle_to_center
-        lo = np.interp(sc, ps, self.direction[:, 0])
-        hi = np.interp(sc, ps, self.direction[:, 1])
+        lo_hi = np.empty((2,) + s_k.shape)
+        eval_kernel.interp(sc.reshape(-1), ps, self._direction_rows, lo_hi.reshape(2, -1))
+        path_hd, lo, hi = path_hd[0], lo_hi[0], lo_hi[1]
         off_road = np.empty((idx.size, ks.size), bool)
         wrong_way = np.empty((idx.size, ks.size), bool)
         kernel.road_flags(idx, px, py, speed, heading, rows, d, drows, ks, path_hd, lon_c, lat_c,
