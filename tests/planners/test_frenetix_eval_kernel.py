@@ -15,7 +15,7 @@ import pytest
 
 from dualad_cli.planners.frenetix import FrenetixPlanner
 from dualad_cli.planners.parts import frenetix_eval_kernel as eval_kernel
-from dualad_cli.planners.parts.frenet_sampling import third_difference
+from dualad_cli.planners.parts.frenet_sampling import quartic_velocity_keeping, third_difference
 from dualad_cli.planners.parts.frenetix_cost import (
     _sigma_d,
     _sigma_s,
@@ -25,10 +25,15 @@ from dualad_cli.planners.parts.frenetix_cost import (
     sample_cost,
     short_of_stopping,
 )
+from dualad_cli.planners.parts.frenetix_feasibility import longitudinal_feasible
+from dualad_cli.planners.frenetix import FrenetixConfig
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.synth import generate_scenario
 from dualad_cli.sim.engine import rollout
 from dualad_cli.sim.state import Mode
+from tests.planners.reference.frenet_sampling_v1 import (
+    quartic_velocity_keeping as reference_quartic,
+)
 
 
 def numpy_path_frame(pl: FrenetixPlanner, s):
@@ -69,6 +74,13 @@ def numpy_separable_prediction(s, ds, d, t, ext, c, p):
     return collide, unsafe, risk.transpose(1, 2, 0).ravel() * c.dt
 
 
+def numpy_longitudinal_feasible(ds, dds, cfg):
+    c = cfg
+    a_up = np.minimum(c.a_max, c.physical_a_max * np.minimum(1.0, c.v_switch / np.maximum(ds, 1e-3)))
+    return (np.all((dds <= a_up + 1e-9) & (dds >= c.a_min - 1e-9), 1)
+            & np.all(ds >= -1e-6, 1))
+
+
 def numpy_sample_cost(s, ds, d, lon, lat, risk, v_des, cfg):
     c, dt = cfg, cfg.dt
     jerk_d = c.w_lateral_jerk * np.sum(third_difference(d, dt) ** 2, 1) * dt
@@ -84,6 +96,7 @@ class Checked:
     def __init__(self, planner: FrenetixPlanner, rng: np.random.Generator):
         self.planner, self.rng = planner, rng
         self.calls = self.separable = self.collisions = self.unsafe = self.beyond = 0
+        self.lon_ok = self.lon_bad = 0
         self._evaluate = planner._evaluate
         planner._evaluate = self.evaluate
 
@@ -91,6 +104,12 @@ class Checked:
         pl, c, p = self.planner, self.planner.cfg, self.planner._params
         shift = pl._path.length * (1.0 + self.rng.random()) * np.sign(self.rng.random() - 0.5)
         jitter = self.rng.normal(0.0, 0.3, d.shape) * np.linspace(0.0, 1.0, d.shape[1])
+        for v, a in ((ds, dds), (ds + self.rng.normal(0.0, 1.0, ds.shape),
+                                 dds + self.rng.normal(0.0, 0.5, dds.shape))):
+            got = longitudinal_feasible(v, a, c)
+            assert np.array_equal(got, numpy_longitudinal_feasible(v, a, c))
+            self.lon_ok += int(got.sum())
+            self.lon_bad += int((~got).sum())
         for ss, dd in ((s, d), (s + shift, d + jitter)):
             for got, want in zip(pl._path_frame(ss), numpy_path_frame(pl, ss)):
                 assert got.shape == want.shape and np.array_equal(got, want)
@@ -123,7 +142,7 @@ def test_compiled_evaluation_equals_the_numpy_one(scenario_type):
     checked = Checked(FrenetixPlanner(sc, mi), np.random.default_rng(1))
     rollout(sc, checked.planner, mode=Mode.NON_REACTIVE, map_index=mi)
     assert checked.calls == sc.num_steps - 1
-    assert checked.beyond > 0
+    assert checked.beyond > 0 and checked.lon_ok > 0 and checked.lon_bad > 0
     if scenario_type != "stationary_in_traffic":
         assert checked.separable > 0 and checked.collisions > 0 and checked.unsafe > 0
 
@@ -142,3 +161,20 @@ def test_interp_equals_numpy():
         eval_kernel.interp(x, xp, fp, out)
         for f in range(3):
             assert np.array_equal(out[f], np.interp(x, xp, fp[f]), equal_nan=True)
+
+
+def test_quartic_profiles_equal_the_numpy_ones():
+    """The compiled quartics against the replaced numpy code on random start states (braking,
+    standing, fast) and the planner's end velocities and horizons."""
+    c = FrenetixConfig()
+    t = c.dt * np.arange(c.num_steps + 1)
+    horizons = np.tile(np.linspace(c.t_min, c.horizon, c.num_t), c.num_v)
+    rng = np.random.default_rng(5)
+    for i in range(100):
+        v_des = 0.0 if i % 9 == 0 else float(rng.uniform(0.0, 25.0))
+        v_end = np.repeat(np.linspace(0.0, v_des, c.num_v), c.num_t)
+        state = (float(rng.uniform(-5.0, 400.0)), 0.0 if i % 5 == 0 else float(rng.uniform(0.0, 25.0)),
+                 float(rng.uniform(-6.0, 3.0)))
+        for got, want in zip(quartic_velocity_keeping(*state, v_end, horizons, t),
+                             reference_quartic(*state, v_end, horizons, t)):
+            assert got.shape == want.shape and np.array_equal(got, want)

@@ -17,13 +17,14 @@ import pytest
 
 from dualad_cli.geometry import box_corners
 from dualad_cli.planners.frenetix import FrenetixConfig, FrenetixPlanner
-from dualad_cli.planners.parts.frenet_sampling import SampleLayout, quartic_velocity_keeping
+from dualad_cli.planners.parts.frenet_sampling import SampleLayout
 from dualad_cli.planners.parts.frenetix_cost import axis_gaps
 from dualad_cli.planners.parts.frenetix_feasibility import RoadCheck, cartesian_feasible
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.synth import generate_scenario
 from dualad_cli.sim.engine import rollout
 from dualad_cli.sim.state import Mode
+from tests.planners.reference.frenet_sampling_v1 import quartic_velocity_keeping
 from tests.planners.reference.frenet_sampling_v1 import quintic as reference_quintic
 
 

@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from dualad_cli.planners.parts import frenetix_eval_kernel as eval_kernel
 from dualad_cli.planners.parts import frenetix_kernel as kernel
 
 
@@ -26,19 +27,16 @@ def quartic_velocity_keeping(s0: float, v0: float, a0: float, v_end: np.ndarray,
     solve s'(T) = v_end, s''(T) = 0 given s(0) = s0, s'(0) = v0, s''(0) = a0; for t > T the
     sample moves on at v_end.
     """
-    T = horizon[:, None]
-    a2 = 0.5 * a0
     # Two linear conditions on (a3, a4): 3 a3 T^2 + 4 a4 T^3 = v_end - v0 - a0 T and
-    # 6 a3 T + 12 a4 T^2 = -a0.
-    dv = v_end[:, None] - v0 - a0 * T
-    a3 = (3.0 * dv + a0 * T) / (3.0 * T * T)
-    a4 = (-a0 - 6.0 * a3 * T) / (12.0 * T * T)
-    tt = np.minimum(t[None, :], T)
-    rest = t[None, :] - tt  # time driven at v_end after the horizon
-    s = s0 + tt * (v0 + tt * (a2 + tt * (a3 + tt * a4))) + v_end[:, None] * rest
-    ds = v0 + tt * (2.0 * a2 + tt * (3.0 * a3 + tt * 4.0 * a4))
-    dds = 2.0 * a2 + tt * (6.0 * a3 + tt * 12.0 * a4)
-    # Past T the polynomial's own end state holds (s'(T) = v_end, s''(T) = 0) up to rounding.
+    # 6 a3 T + 12 a4 T^2 = -a0, with a2 = a0 / 2; the polynomial is evaluated at
+    # tt = min(t, T) and the sample drives on at v_end for t - tt (compiled:
+    # ``frenetix_eval_kernel.quartic_profiles``, the numpy expressions term by term). Past T
+    # the polynomial's own end state holds (s'(T) = v_end, s''(T) = 0) up to rounding.
+    shape = (v_end.size, t.size)
+    s, ds, dds = np.empty(shape), np.empty(shape), np.empty(shape)
+    eval_kernel.quartic_profiles(float(s0), float(v0), float(a0), np.ascontiguousarray(v_end, float),
+                                 np.ascontiguousarray(horizon, float), np.ascontiguousarray(t, float),
+                                 s, ds, dds)
     return s, ds, dds
 
 

@@ -322,3 +322,37 @@ def offset_integrals(ds, v_des, d, dt, w_v, w_d, v_off, dist):
         for k in range(d.shape[1]):
             buf[k] = abs(d[r, k])
         dist[r] = w_d * _pairwise_sum(buf, d.shape[1]) * dt
+
+
+@njit(cache=True, nogil=True)
+def quartic_profiles(s0, v0, a0, v_end, horizon, t, s, ds, dds):
+    """s(t), s'(t), s''(t) of the velocity-keeping quartics (``frenet_sampling
+    .quartic_velocity_keeping``, which documents them), written to ``s``, ``ds``, ``dds``
+    (N, K): ``v_end``, ``horizon`` (N,), ``t`` (K,); numpy's expressions term by term."""
+    a2 = 0.5 * a0
+    for n in range(v_end.size):
+        T = horizon[n]
+        dv = v_end[n] - v0 - a0 * T
+        a3 = (3.0 * dv + a0 * T) / (3.0 * T * T)
+        a4 = (-a0 - 6.0 * a3 * T) / (12.0 * T * T)
+        for k in range(t.size):
+            tt = _minimum(t[k], T)
+            rest = t[k] - tt
+            s[n, k] = s0 + tt * (v0 + tt * (a2 + tt * (a3 + tt * a4))) + v_end[n] * rest
+            ds[n, k] = v0 + tt * (2.0 * a2 + tt * (3.0 * a3 + tt * 4.0 * a4))
+            dds[n, k] = 2.0 * a2 + tt * (6.0 * a3 + tt * 12.0 * a4)
+
+
+@njit(cache=True, nogil=True)
+def longitudinal_ok(ds, dds, a_max, physical_a_max, v_switch, a_min, out):
+    """Per profile (R,) into ``out`` (``frenetix_feasibility.longitudinal_feasible``): every
+    s'' within [a_min, min(a_max, physical_a_max min(1, v_switch / max(s', 1e-3)))] (1e-9
+    slack) and every s' >= -1e-6, for ``ds``, ``dds`` (R, K)."""
+    for r in range(ds.shape[0]):
+        ok = True
+        for k in range(ds.shape[1]):
+            a_up = _minimum(a_max, physical_a_max * _minimum(1.0, v_switch / _maximum(ds[r, k], 1e-3)))
+            if not (dds[r, k] <= a_up + 1e-9 and dds[r, k] >= a_min - 1e-9 and ds[r, k] >= -1e-6):
+                ok = False
+                break
+        out[r] = ok

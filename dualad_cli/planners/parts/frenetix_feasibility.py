@@ -217,9 +217,13 @@ def longitudinal_feasible(ds: np.ndarray, dds: np.ndarray, cfg: "FrenetixConfig"
     """Per longitudinal profile (V*T,) of s'(t), s''(t) (V*T, K): acceleration within the comfort
     bounds (and the physical limit above the switching speed), no reversing."""
     c = cfg
-    a_up = np.minimum(c.a_max, c.physical_a_max * np.minimum(1.0, c.v_switch / np.maximum(ds, 1e-3)))
-    return (np.all((dds <= a_up + 1e-9) & (dds >= c.a_min - 1e-9), 1)
-            & np.all(ds >= -1e-6, 1))
+    out = np.empty(ds.shape[0], bool)
+    # Compiled (``frenetix_eval_kernel.longitudinal_ok``): a_up = min(a_max, physical limit *
+    # min(1, v_switch / max(s', 1e-3))), 1e-9 slack on both bounds, s' >= -1e-6.
+    eval_kernel.longitudinal_ok(np.ascontiguousarray(ds, float), np.ascontiguousarray(dds, float),
+                                float(c.a_max), float(c.physical_a_max), float(c.v_switch),
+                                float(c.a_min), out)
+    return out
 
 
 def cartesian_feasible(frame: tuple[np.ndarray, ...], rows: np.ndarray, d: np.ndarray,
