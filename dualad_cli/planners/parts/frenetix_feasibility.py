@@ -17,6 +17,7 @@ import numpy as np
 import shapely
 
 from dualad_cli.geometry import Polyline
+from dualad_cli.planners.parts import frenetix_eval_kernel as eval_kernel
 from dualad_cli.planners.parts import frenetix_kernel as kernel
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
@@ -123,6 +124,57 @@ def curve_speed_profile(path: Polyline, cfg: "FrenetixConfig") -> np.ndarray:
     return np.sqrt(np.maximum(np.minimum.accumulate(reach[::-1])[::-1] - 2.0 * cfg.curve_decel * path.s, 0.0))
 
 
+#: Block sizes (cells) of ``_label_cells``' coarse-to-fine passes: 16 x 16, 4 x 4, single cells.
+_BLOCKS = (16, 4, 1)
+
+
+def _label_cells(drivable: shapely.Geometry, near: np.ndarray, lo: np.ndarray, cell: float) -> np.ndarray:
+    """Whether the centre of each ``near`` cell (X, Y) lies in ``drivable`` (others False): the
+    same labels as ``contains_xy`` on every near centre, lo + (index + 0.5) cell.
+
+    Coarse to fine: a block of cells whose closed square lies in the drivable area's interior
+    (GEOS's exact ``contains_properly``) has all its centres inside, one that does not
+    intersect it none; the other blocks, on the boundary, are split (``_BLOCKS``), down to
+    single cells, which ``contains_xy`` labels one by one. Only cells near the road's edges
+    get there."""
+    big = _BLOCKS[0]
+    shape = np.array(near.shape)
+    nb = -(-shape // big)
+    padded = np.zeros(tuple(nb * big), bool)
+    padded[:shape[0], :shape[1]] = near
+    grid = np.zeros_like(padded)
+    shapely.prepare(drivable)
+    # The 16-blocks holding a near cell (along y, a block row's 16 bytes read as two words).
+    rows = (padded.view(np.uint64).reshape(padded.shape[0], nb[1], -1) != 0).any(2)
+    bx, by = np.nonzero(rows.reshape(nb[0], big, nb[1]).any(1))
+    for size, finer in zip(_BLOCKS[:-1], _BLOCKS[1:]):
+        x0, y0 = bx * size, by * size
+        boxes = shapely.box(lo[0] + x0 * cell, lo[1] + y0 * cell, lo[0] + (x0 + size) * cell,
+                            lo[1] + (y0 + size) * cell)
+        inside = shapely.contains_properly(drivable, boxes)
+        touch = ~inside & shapely.intersects(drivable, boxes)
+        free = ~touch
+        inside = inside[free]
+        n = padded.shape[0] // size, padded.shape[1] // size
+        blocks_near = padded.reshape(n[0], size, n[1], size)
+        blocks_grid = grid.reshape(n[0], size, n[1], size)
+        ix, iy = bx[free][inside], by[free][inside]
+        blocks_grid[ix, :, iy, :] = blocks_near[ix, :, iy, :]
+        # The touching blocks' sub-blocks that hold a near cell.
+        k = size // finer
+        sub = np.arange(k)
+        sx = (bx[touch][:, None, None] * k + sub[None, :, None]).repeat(k, 2).ravel()
+        sy = (by[touch][:, None, None] * k + sub[None, None, :]).repeat(k, 1).ravel()
+        m = padded.shape[0] // finer, padded.shape[1] // finer
+        keep = padded.reshape(m[0], finer, m[1], finer)[sx, :, sy, :].reshape(sx.size, -1).any(1)
+        bx, by = sx[keep], sy[keep]
+    # Single cells: contains_xy on each near centre.
+    cx, cy = bx, by
+    centres = lo + (np.column_stack([cx, cy]) + 0.5) * cell
+    grid[cx, cy] = shapely.contains_xy(drivable, centres[:, 0], centres[:, 1])
+    return np.ascontiguousarray(grid[:shape[0], :shape[1]])
+
+
 class DrivableRaster:
     """Occupancy raster of the drivable area in the band around a path, for O(1) look-ups of
     many points per call (one vectorised ``contains_xy`` at build; cells off the band are
@@ -151,11 +203,7 @@ class DrivableRaster:
         x1, y1 = (base + r).clip(0, shape - 1).T + 1
         for xa, xb, ya, yb in zip(x0.tolist(), x1.tolist(), y0.tolist(), y1.tolist()):
             near[xa:xb, ya:yb] = True
-        cx, cy = np.divmod(np.flatnonzero(near), shape[1])
-        centres = lo + (np.column_stack([cx, cy]) + 0.5) * cell
-        grid = np.zeros(tuple(shape), bool)
-        grid[cx, cy] = shapely.contains_xy(drivable, centres[:, 0], centres[:, 1])
-        self._grid = grid
+        self._grid = _label_cells(drivable, near, lo, cell)
 
     def contains(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Whether points lie on drivable cells; shapes broadcast, out-of-box points are not."""
@@ -169,9 +217,13 @@ def longitudinal_feasible(ds: np.ndarray, dds: np.ndarray, cfg: "FrenetixConfig"
     """Per longitudinal profile (V*T,) of s'(t), s''(t) (V*T, K): acceleration within the comfort
     bounds (and the physical limit above the switching speed), no reversing."""
     c = cfg
-    a_up = np.minimum(c.a_max, c.physical_a_max * np.minimum(1.0, c.v_switch / np.maximum(ds, 1e-3)))
-    return (np.all((dds <= a_up + 1e-9) & (dds >= c.a_min - 1e-9), 1)
-            & np.all(ds >= -1e-6, 1))
+    out = np.empty(ds.shape[0], bool)
+    # Compiled (``frenetix_eval_kernel.longitudinal_ok``): a_up = min(a_max, physical limit *
+    # min(1, v_switch / max(s', 1e-3))), 1e-9 slack on both bounds, s' >= -1e-6.
+    eval_kernel.longitudinal_ok(np.ascontiguousarray(ds, float), np.ascontiguousarray(dds, float),
+                                float(c.a_max), float(c.physical_a_max), float(c.v_switch),
+                                float(c.a_min), out)
+    return out
 
 
 def cartesian_feasible(frame: tuple[np.ndarray, ...], rows: np.ndarray, d: np.ndarray,
@@ -211,6 +263,8 @@ class RoadCheck:
                                           max(abs(c.d_min), c.d_max) + c.direction_margin,
                                           c.max_direction_deviation, c.max_connector_deviation)
         self.curve_speed = curve_speed_profile(path, c)
+        self._unwrapped_rows = np.ascontiguousarray(unwrapped[None], float)
+        self._direction_rows = np.ascontiguousarray(self.direction.T, float)
         # The band every sampled box corner can reach: the largest offset plus the box's
         # farthest corner from the rear axle.
         corner_reach = math.hypot(max(p.front_length, p.rear_length), p.width / 2.0)
@@ -231,13 +285,15 @@ class RoadCheck:
         p, r = self._params, self.road
         lon_c = np.array([p.front_length, -p.rear_length, -p.rear_length, p.front_length])
         lat_c = np.array([p.width, p.width, -p.width, -p.width]) / 2.0
-        ps, s_k = self._path.s, s[:, ks]
+        ps, s_k = self._path.s, np.ascontiguousarray(s[:, ks], float)
         # Per longitudinal profile: the path heading (standing poses) and the oncoming-free
-        # extent at the centre.
-        path_hd = np.interp(s_k, ps, self._unwrapped)
+        # extent at the centre (np.interp, compiled: ``frenetix_eval_kernel.interp``).
+        path_hd = np.empty((1,) + s_k.shape)
+        eval_kernel.interp(s_k.reshape(-1), ps, self._unwrapped_rows, path_hd.reshape(1, -1))
         sc = s_k + p.rear_axle_to_center
-        lo = np.interp(sc, ps, self.direction[:, 0])
-        hi = np.interp(sc, ps, self.direction[:, 1])
+        lo_hi = np.empty((2,) + s_k.shape)
+        eval_kernel.interp(sc.reshape(-1), ps, self._direction_rows, lo_hi.reshape(2, -1))
+        path_hd, lo, hi = path_hd[0], lo_hi[0], lo_hi[1]
         off_road = np.empty((idx.size, ks.size), bool)
         wrong_way = np.empty((idx.size, ks.size), bool)
         kernel.road_flags(idx, px, py, speed, heading, rows, d, drows, ks, path_hd, lon_c, lat_c,
