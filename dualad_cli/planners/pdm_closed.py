@@ -35,6 +35,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import shapely
 
+from dualad_cli.fp_kernels import svml_exact
 from dualad_cli.geometry import Polyline, box_corners, box_polygons, resample_polyline, wrap_angle
 from dualad_cli.planners.base import PlannerContext, register
 from dualad_cli.planners.idm import connector_intervals, strip_extent
@@ -51,10 +52,11 @@ from dualad_cli.planners.parts.pdm_kernels import (
     locate_tables,
     poses_along,
     quad_distance_table,
-    unroll_step,
     unroll_finish,
+    unroll_run,
+    unroll_step,
 )
-from dualad_cli.planners.parts.pdm_lqr_kernel import lqr_step
+from dualad_cli.planners.parts.pdm_lqr_kernel import lqr_run, lqr_step
 from dualad_cli.planners.parts.pdm_route import corrected_route
 from dualad_cli.planners.parts.pdm_tracker_fit import tuplan_profiles
 from dualad_cli.planners.parts.route import PathProjector, chain_path, extend_chain, starting_lane
@@ -267,6 +269,13 @@ def simulate_proposals(ego: EgoState, poses: np.ndarray, dt: float, params: Vehi
     # operations as the array code); tan comes from numpy, whose rounding the kernel cannot match.
     sin_h, cos_h = np.sin(poses[..., 2]), np.cos(poses[..., 2])
     q0, q1, q2 = cfg.q_lateral
+    if svml_exact():  # the loop in one compiled call, numpy's own tan inside
+        pad = -(-num_p // 8) * 8
+        lqr_run(m, n, dt, wb, cfg.q_longitudinal, cfg.r_longitudinal, q0, q1, q2, cfg.r_lateral,
+                cfg.stopping_velocity, cfg.stopping_proportional_gain, cfg.accel_time_constant,
+                cfg.steering_angle_time_constant, cfg.max_steering_angle, poses, sin_h, cos_h,
+                velocity, curvature, np.zeros(pad), np.empty(pad), x, y, h, v, a, delta, out)
+        return ProposalStates(x=out[0], y=out[1], heading=out[2], v=out[3], ax=out[4], dt=dt)
     for i in range(m):
         lqr_step(i, n, dt, wb, cfg.q_longitudinal, cfg.r_longitudinal, q0, q1, q2, cfg.r_lateral,
                  cfg.stopping_velocity, cfg.stopping_proportional_gain, cfg.accel_time_constant,
@@ -738,6 +747,25 @@ class PDMClosedPlanner:
         gap = np.empty((num_p, m + len(red_ids)))
         red_ahead = np.zeros((num_p, len(red_ids)), bool)
         speed_v = state[1]
+        if svml_exact():
+            # The whole loop in one compiled call (numpy's own pow inside), back here only on a
+            # step where a red connector is ahead, for shapely's distances.
+            pad = -(-num_p // 8) * 8
+            ratio, expo, pw = np.ones(pad), np.full(pad, float(c.exponent)), np.empty(pad)
+            k = 1
+            while k <= steps:
+                k = unroll_run(k, steps, k_prop, c.leading_agent_update_rate, c.forecast_resolution,
+                               f_num, v_des, ratio, expo, pw, state, pj, meet, s_c, fc.corners,
+                               red_meet, red_s, *self._packed, geo, fc.speed, fc.heading, path_end,
+                               n_frac, pose, ego_box, gap, red_ahead, idm, nonneg, prog, vel)
+                if k <= steps:
+                    ego_polys = shapely.polygons(ego_box)
+                    gap[:, m:] = np.where(red_ahead, shapely.distance(ego_polys[:, None],
+                                                                      red_polys[None]), np.inf)
+                    unroll_finish(k, k <= k_prop, pw, state, pose, gap, fc.speed, fc.heading,
+                                  path_end, geo[3], n_frac, idm, nonneg, prog, vel)
+                    k += 1
+            return prog, vel
         for k in range(1, steps + 1):
             update = k % c.leading_agent_update_rate == 0
             f = min(k // c.forecast_resolution, f_num - 1)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dualad_cli.fp_kernels import svml_exact
 from dualad_cli.geometry import Polyline, box_corners
 from dualad_cli.planners.parts.pdm_kernels import path_pose, quad_distance, quad_distance_table
 from dualad_cli.planners.parts.pdm_scorer import boxes_intersect
@@ -317,6 +318,34 @@ def checked_rollouts():
         counts["ttc"] += int((want < 1.0).sum())
         return got
 
+    # The whole-loop kernels (numpy's own SVML pow / tan inside) against the per-step loops.
+    import dualad_cli.planners.pdm_closed as pdm_module
+
+    unroll, simulate = PDMClosedPlanner._unroll_tuplan, pdm_module.simulate_proposals
+    counts["unroll"] = counts["simulate"] = 0
+
+    def per_step(fn, *args):
+        with pytest.MonkeyPatch.context() as m:
+            m.setattr(pdm_module, "svml_exact", lambda: False)
+            return fn(*args)
+
+    def check_unroll(self, *args):
+        got = unroll(self, *args)
+        want = per_step(unroll, self, *args)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        counts["unroll"] += 1
+        return got
+
+    def check_simulate(*args):
+        got = simulate(*args)
+        want = per_step(simulate, *args)
+        assert all(np.array_equal(getattr(got, f), getattr(want, f)) for f in ("x", "y", "heading", "v", "ax"))
+        counts["simulate"] += 1
+        return got
+
+    if svml_exact():
+        mp.setattr(PDMClosedPlanner, "_unroll_tuplan", check_unroll)
+        mp.setattr(pdm_module, "simulate_proposals", check_simulate)
     mp.setattr(PDMScorer, "_collisions", check_collisions)
     mp.setattr(PDMScorer, "_ttc", check_ttc)
     mp.setattr(PDMClosedPlanner, "_corridor_near", check_near)
@@ -331,6 +360,37 @@ def checked_rollouts():
     finally:
         mp.undo()
     return counts
+
+
+@pytest.mark.skipif(not svml_exact(), reason="numpy does not run its AVX-512 SVML loops here")
+def test_whole_loop_kernels_are_the_per_step_loops_on_rollouts(checked_rollouts):
+    assert checked_rollouts["unroll"] > 300 and checked_rollouts["simulate"] > 300
+
+
+@pytest.mark.skipif(not svml_exact(), reason="numpy does not run its AVX-512 SVML loops here")
+def test_svml_kernels_are_numpys_power_and_tan_bit_for_bit():
+    from numba import njit
+
+    from dualad_cli.fp_kernels import svml_pow8, svml_tan8
+
+    @njit
+    def run(x, y, pw, tn):
+        for i in range(0, x.size, 8):
+            svml_pow8(x, y, pw, i)
+            svml_tan8(x, tn, i)
+
+    rng = np.random.default_rng(7)
+    n = 8 * 50_000
+    # IDM speed ratios (the exponent 10 and others), steering angles and wide ranges.
+    x = np.concatenate([rng.uniform(0.0, 10.0, n // 2), rng.uniform(0.0, 1.2, n // 4),
+                        rng.uniform(-0.7, 0.7, n // 8), rng.uniform(-50, 50, n // 8)])
+    y = np.where(np.arange(n) % 2 == 0, 10.0, rng.uniform(-4.0, 12.0, n))
+    pw, tn = np.empty(n), np.empty(n)
+    run(x, y, pw, tn)
+    ok = x >= 0  # negative bases with a non-integer exponent are NaN in both
+    assert np.array_equal(pw[ok], x[ok] ** y[ok])
+    assert np.array_equal(pw[::2], x[::2] ** 10.0)
+    assert np.array_equal(tn, np.tan(x))
 
 
 def test_corridor_prefilter_kernel_is_the_numpy_strip_test_on_rollouts(checked_rollouts):

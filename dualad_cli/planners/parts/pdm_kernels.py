@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
-from dualad_cli.fp_kernels import cmul
+from dualad_cli.fp_kernels import cmul, svml_pow8
 
 
 @njit(cache=True, nogil=True)
@@ -421,6 +421,36 @@ def unroll_finish(k, carry, pw, state, pose, gap, speed, heading, path_end, half
     lead_update(gap, state[0], pose[:, 2], speed, heading, speed.size, path_end, half_length,
                 n_frac, carry, state[2], state[3], state[4])
     idm_update(k, pw, state, idm, nonnegative, prog, vel)
+
+
+@njit(cache=True, nogil=True)
+def unroll_run(k, steps, k_prop, rate, res, f_num, v_des, ratio, expo, pw, state, path_of, meet,
+               s_c, corners, red_meet, red_s, off, s, xy, hd, plen, geo, speed, heading, path_end,
+               n_frac, pose, ego_box, gap, red_ahead, idm, nonnegative, prog, vel):
+    """Steps ``k`` .. ``steps`` of ``_unroll_tuplan`` in one call: per step numpy's
+    ``minimum(v / v_des, 10) ** exponent`` (numpy's own SVML ``pow``: ``fp_kernels.svml_pow8``,
+    so only when ``svml_exact()``), then ``unroll_step`` (the lead search every ``rate``-th step
+    on forecast map min(k // res, f_num - 1), carrying the lead state up to ``k_prop``). Returns
+    the step at which a red connector is ahead (``unroll_step`` returned True; that step's
+    powers are in ``pw``, for the caller's ``unroll_finish``), else steps + 1.
+
+    ``ratio``, ``expo``, ``pw`` are scratch arrays of P rounded up to a multiple of 8, ``expo``
+    filled with the exponent and the padding of ``ratio`` with 1."""
+    num_p = state.shape[1]
+    while k <= steps:
+        for p in range(num_p):
+            r = state[1, p] / v_des[p]
+            if r > 10.0:  # np.minimum(r, 10.0); a NaN stays NaN
+                r = 10.0
+            ratio[p] = r
+        for i in range(0, ratio.size, 8):
+            svml_pow8(ratio, expo, pw, i)
+        if unroll_step(k, k % rate == 0, min(k // res, f_num - 1), k <= k_prop, pw, state, path_of,
+                       meet, s_c, corners, red_meet, red_s, off, s, xy, hd, plen, geo, speed, heading,
+                       path_end, n_frac, pose, ego_box, gap, red_ahead, idm, nonnegative, prog, vel):
+            return k
+        k += 1
+    return k
 
 
 # ---------------------------------------------------------------------------- corridor prefilter

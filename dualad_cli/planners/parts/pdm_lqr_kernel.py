@@ -22,6 +22,8 @@ import math
 import numpy as np
 from numba import njit
 
+from dualad_cli.fp_kernels import svml_tan8
+
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 
@@ -127,3 +129,22 @@ def lqr_step(i, n, dt, wheelbase, q_lon, r_lon, q0, q1, q2, r_lat, stop_v, stop_
         delta[p] = min(max(delta[p] + rate * dt, -max_steer), max_steer)
         out[0, p, i + 1], out[1, p, i + 1], out[2, p, i + 1] = x[p], y[p], h[p]
         out[3, p, i + 1], out[4, p, i + 1] = v[p], a[p]
+
+
+@njit(cache=True, nogil=True)
+def lqr_run(m, n, dt, wheelbase, q_lon, r_lon, q0, q1, q2, r_lat, stop_v, stop_gain, tau_a, tau_s,
+            max_steer, poses, sin_h, cos_h, velocity, curvature, tan_buf, tan_delta, x, y, h, v, a,
+            delta, out):
+    """The ``m`` steps of ``lqr_step`` in one call, numpy's ``tan(delta)`` before each from
+    numpy's own SVML routine (``fp_kernels.svml_tan8``: only when ``svml_exact()``).
+    ``tan_buf``, ``tan_delta``: scratch arrays of P rounded up to a multiple of 8, ``tan_buf``'s
+    padding 0."""
+    num_p = x.size
+    for i in range(m):
+        for p in range(num_p):
+            tan_buf[p] = delta[p]
+        for j in range(0, tan_buf.size, 8):
+            svml_tan8(tan_buf, tan_delta, j)
+        lqr_step(i, n, dt, wheelbase, q_lon, r_lon, q0, q1, q2, r_lat, stop_v, stop_gain, tau_a,
+                 tau_s, max_steer, poses, sin_h, cos_h, velocity, curvature, tan_delta, x, y, h, v,
+                 a, delta, out)
