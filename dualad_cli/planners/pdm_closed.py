@@ -56,6 +56,7 @@ from dualad_cli.planners.parts.pdm_kernels import (
     unroll_run,
     unroll_step,
 )
+from dualad_cli.planners.parts.pdm_area_kernel import polygon_meets_boxes, ring_segments
 from dualad_cli.planners.parts.pdm_lqr_kernel import lqr_run, lqr_step
 from dualad_cli.planners.parts.pdm_route import corrected_route
 from dualad_cli.planners.parts.pdm_tracker_fit import tuplan_profiles
@@ -701,9 +702,12 @@ class PDMClosedPlanner:
                 near = np.zeros((f_num, m), bool)
                 near[cand] = self._corridor_near(j, fc.corners[cand], diag[cand], p0[j], end[j], hw)
                 if near.any():
-                    polys = shapely.polygons(fc.corners[near])
-                    shapely.prepare(corridors[j])
-                    meet[j][near] = shapely.intersects(corridors[j], polys)
+                    # shapely.intersects(corridor, box), compiled (pdm_area_kernel: the exact
+                    # predicate GEOS computes).
+                    hits = np.empty(int(near.sum()), bool)
+                    polygon_meets_boxes(self._corridors[j][2], np.ascontiguousarray(fc.corners[near]),
+                                        hits)
+                    meet[j][near] = hits
                 if meet[j].any():
                     # The centre's progress decides "ahead": tuplan projects it on the path exactly.
                     s_c[j][meet[j]] = (self._exact_s(j, fc.center[meet[j]]) if self.options.path == "tuplan"
@@ -789,7 +793,8 @@ class PDMClosedPlanner:
         return s
 
     def _corridor(self, j: int, start: float, end: float, hw: float) -> shapely.Geometry:
-        """``corridor_polygon`` of path ``j``, the last one kept: a call whose clipped
+        """``corridor_polygon`` of path ``j``, the last one kept (with its ring segments, in
+        ``self._corridors[j][2]``): a call whose clipped
         [start, end] keeps the same vertices (the ego standing or creeping) buffers the same
         line, so the polygon is reused."""
         pa = self._paths.paths[j]
@@ -799,7 +804,8 @@ class PDMClosedPlanner:
         key = (i0, i1, hw) if i1 - i0 > 1 else (lo, hi, hw)
         cached = self._corridors.get(j)
         if cached is None or cached[0] != key:
-            cached = self._corridors[j] = (key, corridor_polygon(pa, start, end, hw))
+            polygon = corridor_polygon(pa, start, end, hw)
+            cached = self._corridors[j] = (key, polygon, ring_segments(polygon))
         return cached[1]
 
     def _corridor_near(self, j: int, corners: np.ndarray, diag: np.ndarray, start: float, end: float,

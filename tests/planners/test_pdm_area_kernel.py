@@ -86,3 +86,39 @@ def test_a_table_with_a_line_part_is_not_polygonal():
     line_part = shapely.GeometryCollection([shapely.box(0, 0, 1, 1), shapely.LineString([(2, 0), (3, 0)])])
     assert not AreaTable([shapely.box(0, 0, 1, 1), line_part]).polygonal
     assert AreaTable([shapely.box(0, 0, 1, 1), shapely.Polygon(), shapely.MultiPolygon([shapely.box(0, 0, 1, 1)])]).polygonal
+
+
+def _probe_boxes(geom, rng, n=3000):
+    """Boxes around a geometry: random poses and sizes, and integer-grid boxes whose edges and
+    corners fall on its integer vertices and edges (touching, collinear), degenerate ones too."""
+    from dualad_cli.geometry import box_corners
+
+    x0, y0, x1, y1 = geom.bounds
+    cx, cy = rng.uniform(x0 - 3, x1 + 3, n), rng.uniform(y0 - 3, y1 + 3, n)
+    rand = box_corners(cx, cy, rng.uniform(-3, 3, n), rng.uniform(0.3, 6, n), rng.uniform(0.3, 3, n))
+    gx = rng.integers(int(x0) - 2, int(x1) + 3, n).astype(float)
+    gy = rng.integers(int(y0) - 2, int(y1) + 3, n).astype(float)
+    grid = np.round(box_corners(gx, gy, rng.integers(0, 4, n) * np.pi / 2,
+                                rng.integers(0, 5, n).astype(float), rng.integers(0, 3, n).astype(float)))
+    big = box_corners(np.array([(x0 + x1) / 2]), np.array([(y0 + y1) / 2]), np.array([0.2]),
+                      np.array([3 * (x1 - x0) + 10]), np.array([3 * (y1 - y0) + 10]))
+    return np.ascontiguousarray(np.concatenate([rand, grid, big]))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_polygon_meets_boxes_is_shapelys_intersects(seed):
+    from dualad_cli.planners.parts.pdm_area_kernel import polygon_meets_boxes, ring_segments
+
+    rng = np.random.default_rng(seed)
+    line = shapely.LineString(np.column_stack([np.linspace(0, 120, 121), 3 * np.sin(np.linspace(0, 3, 121))]))
+    hairpin = shapely.LineString([(0, 0), (30, 0), (30, 8), (0, 8), (0, 2)])  # its buffer has a hole
+    corridors = [line.buffer(1.15, cap_style="square"), hairpin.buffer(1.0, cap_style="square"),
+                 shapely.LineString([(0, 0), (0, 1)]).buffer(1.15, cap_style="square")]
+    assert shapely.get_num_interior_rings(corridors[1]) == 1
+    for geom in [g for g in _geometries(rng) if not g.is_empty] + corridors:
+        boxes = _probe_boxes(geom, rng)
+        got = np.empty(len(boxes), bool)
+        polygon_meets_boxes(ring_segments(geom), boxes, got)
+        want = shapely.intersects(geom, shapely.polygons(boxes))
+        assert np.array_equal(got, want), (geom.wkt[:60], np.flatnonzero(got != want)[:5])
+        assert want.any() and (~want).any() and want[-1]

@@ -343,6 +343,20 @@ def checked_rollouts():
         counts["simulate"] += 1
         return got
 
+    # The corridor's exact box test against shapely's intersects, on every box it is asked about.
+    meets = pdm_module.polygon_meets_boxes
+    counts["meet"] = counts["meet_true"] = 0
+
+    def check_meet(seg, boxes, out):
+        meets(seg, boxes, out)
+        chain = np.array_equal(seg[1:, :2], seg[:-1, 2:]) and np.array_equal(seg[0, :2], seg[-1, 2:])
+        if chain:  # one ring (a hole-free corridor): the polygon is the chain of segments
+            want = shapely.intersects(shapely.Polygon(seg[:, :2]), shapely.polygons(boxes))
+            assert np.array_equal(out, want)
+            counts["meet"] += len(want)
+            counts["meet_true"] += int(want.sum())
+
+    mp.setattr(pdm_module, "polygon_meets_boxes", check_meet)
     if svml_exact():
         mp.setattr(PDMClosedPlanner, "_unroll_tuplan", check_unroll)
         mp.setattr(pdm_module, "simulate_proposals", check_simulate)
@@ -360,6 +374,11 @@ def checked_rollouts():
     finally:
         mp.undo()
     return counts
+
+
+def test_corridor_box_test_is_shapelys_intersects_on_rollouts(checked_rollouts):
+    assert checked_rollouts["meet"] > 10_000
+    assert 0 < checked_rollouts["meet_true"] < checked_rollouts["meet"]
 
 
 @pytest.mark.skipif(not svml_exact(), reason="numpy does not run its AVX-512 SVML loops here")

@@ -272,3 +272,124 @@ def corner_flags(corners, cand, seg, seg_off, bbox, band_off, band_start, band_s
                 all_four = True
         multiple[n] = touched > 1 and not all_four
         off_area[n] = not (covered[0] and covered[1] and covered[2] and covered[3])
+
+
+# ---------------------------------------------------------------------------- polygon meets boxes
+@njit(cache=True, nogil=True, inline="always")
+def _segments_meet(ax, ay, bx, by, cx, cy, dx, dy):
+    """Whether segments a-b and c-d share a point (GEOS's ``RobustLineIntersector``: envelopes,
+    then exact orientations; collinear segments with meeting envelopes overlap)."""
+    if max(ax, bx) < min(cx, dx) or max(cx, dx) < min(ax, bx) \
+            or max(ay, by) < min(cy, dy) or max(cy, dy) < min(ay, by):
+        return False
+    o1 = _orientation(ax, ay, bx, by, cx, cy)
+    o2 = _orientation(ax, ay, bx, by, dx, dy)
+    if (o1 > 0 and o2 > 0) or (o1 < 0 and o2 < 0):
+        return False
+    o3 = _orientation(cx, cy, dx, dy, ax, ay)
+    o4 = _orientation(cx, cy, dx, dy, bx, by)
+    return not ((o3 > 0 and o4 > 0) or (o3 < 0 and o4 < 0))
+
+
+@njit(cache=True, nogil=True)
+def polygon_meets_boxes(seg, boxes, out):
+    """``shapely.intersects(polygon, box)`` for the boxes (K, 4, 2) into ``out`` (K,) bool; the
+    polygon given by its ring segments ``seg`` (S, 4) x1, y1, x2, y2 (every ring, closed).
+
+    The exact predicate, which is GEOS's (its prepared-polygon ``intersects``: a box vertex in
+    the polygon, a box edge meeting a ring segment, or a polygon vertex in the box, each decided
+    with exact orientations): True when a box edge meets a ring segment (``_segments_meet``);
+    else, with no boundary contact, when the box's first corner is inside the polygon (ring
+    parity, ``_count_segment``) or a ring vertex is inside the box. Ring segments are visited by
+    y bands (about four segments per band), only those of the bands the box's y-range spans."""
+    n_seg = seg.shape[0]
+    if n_seg == 0:
+        out[:] = False
+        return
+    x_lo, y_lo = np.inf, np.inf
+    x_hi, y_hi = -np.inf, -np.inf
+    for k in range(n_seg):
+        x_lo, x_hi = min(x_lo, seg[k, 0], seg[k, 2]), max(x_hi, seg[k, 0], seg[k, 2])
+        y_lo, y_hi = min(y_lo, seg[k, 1], seg[k, 3]), max(y_hi, seg[k, 1], seg[k, 3])
+    nb = min(max(n_seg // 4, 1), 4096)
+    inv = nb / (y_hi - y_lo) if y_hi > y_lo else 0.0
+    start = np.zeros(nb + 1, np.int64)
+    for k in range(n_seg):
+        b0 = min(max(int((min(seg[k, 1], seg[k, 3]) - y_lo) * inv), 0), nb - 1)
+        b1 = min(max(int((max(seg[k, 1], seg[k, 3]) - y_lo) * inv), 0), nb - 1)
+        for b in range(b0, b1 + 1):
+            start[b + 1] += 1
+    for b in range(nb):
+        start[b + 1] += start[b]
+    fill = start[:-1].copy()
+    band = np.empty(start[nb], np.int64)
+    for k in range(n_seg):
+        b0 = min(max(int((min(seg[k, 1], seg[k, 3]) - y_lo) * inv), 0), nb - 1)
+        b1 = min(max(int((max(seg[k, 1], seg[k, 3]) - y_lo) * inv), 0), nb - 1)
+        for b in range(b0, b1 + 1):
+            band[fill[b]] = k
+            fill[b] += 1
+    for i in range(boxes.shape[0]):
+        bx_lo, by_lo = np.inf, np.inf
+        bx_hi, by_hi = -np.inf, -np.inf
+        for c in range(4):
+            bx_lo, bx_hi = min(bx_lo, boxes[i, c, 0]), max(bx_hi, boxes[i, c, 0])
+            by_lo, by_hi = min(by_lo, boxes[i, c, 1]), max(by_hi, boxes[i, c, 1])
+        out[i] = False
+        if bx_hi < x_lo or bx_lo > x_hi or by_hi < y_lo or by_lo > y_hi:
+            continue
+        b0 = min(max(int((by_lo - y_lo) * inv), 0), nb - 1)
+        b1 = min(max(int((by_hi - y_lo) * inv), 0), nb - 1)
+        hit = False
+        for b in range(b0, b1 + 1):
+            for j in range(start[b], start[b + 1]):
+                k = band[j]
+                for c in range(4):
+                    e = (c + 1) % 4
+                    if _segments_meet(boxes[i, c, 0], boxes[i, c, 1], boxes[i, e, 0], boxes[i, e, 1],
+                                      seg[k, 0], seg[k, 1], seg[k, 2], seg[k, 3]):
+                        hit = True
+                        break
+                if hit:
+                    break
+            if hit:
+                break
+        if not hit:
+            # No boundary contact: the box lies inside the polygon, or holds a ring, or neither.
+            px, py = boxes[i, 0, 0], boxes[i, 0, 1]
+            crossings = 0
+            b = min(max(int((py - y_lo) * inv), 0), nb - 1)  # the band holding every segment
+            for j in range(start[b], start[b + 1]):  # whose y-range spans py
+                k = band[j]
+                crossings += _count_segment(px, py, seg[k, 0], seg[k, 1], seg[k, 2], seg[k, 3])
+            hit = crossings % 2 == 1
+        if not hit:
+            # A ring inside the box has its vertices in the box's y-range, so in its bands.
+            for b in range(b0, b1 + 1):
+                for j in range(start[b], start[b + 1]):
+                    k = band[j]
+                    qx, qy = seg[k, 0], seg[k, 1]
+                    if qx < bx_lo or qx > bx_hi or qy < by_lo or qy > by_hi:
+                        continue
+                    crossings = 0
+                    for c in range(4):
+                        e = (c + 1) % 4
+                        crossings += _count_segment(qx, qy, boxes[i, c, 0], boxes[i, c, 1],
+                                                    boxes[i, e, 0], boxes[i, e, 1])
+                    if crossings % 2 == 1:
+                        hit = True
+                        break
+                if hit:
+                    break
+        out[i] = hit
+
+
+def ring_segments(polygon) -> np.ndarray:
+    """The segments (S, 4) x1, y1, x2, y2 of every ring of a shapely (multi)polygon."""
+    if shapely.get_type_id(polygon) == 3 and shapely.get_num_interior_rings(polygon) == 0:
+        coords = shapely.get_coordinates(polygon)
+        return np.ascontiguousarray(np.hstack([coords[:-1], coords[1:]]))
+    rings = shapely.get_rings(shapely.get_parts(polygon))
+    coords, ring_of = shapely.get_coordinates(rings, return_index=True)
+    same = ring_of[:-1] == ring_of[1:]
+    return np.ascontiguousarray(np.hstack([coords[:-1][same], coords[1:][same]]))
