@@ -109,19 +109,21 @@ def test_simulate_proposals_is_the_numpy_batch_lqr_bit_for_bit(seed):
 
 
 @pytest.mark.parametrize("window, poly, deriv, delta", [(41, 2, 0, 1.0), (8, 2, 0, 1.0), (41, 2, 1, 0.1),
-                                                         (5, 2, 1, 0.1), (5, 3, 2, 0.1)])
+                                                         (5, 2, 1, 0.1), (5, 3, 2, 0.1), (7, 3, 1, 0.1),
+                                                         (6, 2, 1, 0.1), (9, 4, 3, 0.1), (8, 2, 2, 1.0)])
 def test_scorer_savgol_is_scipys_savgol_filter_bit_for_bit(window, poly, deriv, delta):
     from scipy.signal import savgol_filter
 
     from dualad_cli.planners.parts.pdm_scorer import _savgol
 
     rng = np.random.default_rng(window + 10 * deriv)
-    for num_t in (41, 12, 5):
+    for num_t in (41, 41, 41, 12, 5):
         w = min(window, num_t)
         if w <= poly:
             continue
         y = np.cumsum(rng.normal(size=(15, num_t)), 1) * rng.uniform(0.1, 10.0)
         y[3] = 0.0  # a constant row
+        y[4] = np.round(y[4], 8)  # rounded as the comfort's chained filters
         want = savgol_filter(y, w, poly, deriv=deriv, delta=delta, axis=-1, mode="interp")
         assert np.array_equal(_savgol(y, window, poly, deriv, delta), want)
 

@@ -28,6 +28,7 @@ a hit from the proposal's own rear axle, not the projected one.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import shapely
@@ -35,9 +36,10 @@ from scipy.signal import savgol_filter
 from shapely import STRtree
 
 from dualad_cli.geometry import box_corners, ring_polygon, unwrap_angle
-from dualad_cli.metrics.comfort import savgol_rows
+from dualad_cli.metrics.comfort import _coefficients, _edge_poly
 from dualad_cli.planners.parts.pdm_area_kernel import AreaTable, contains_any, corner_flags
 from dualad_cli.planners.parts.pdm_kernels import boxes_meet_pairs, first_hits
+from dualad_cli.planners.parts.pdm_savgol_kernel import correlate_plan, correlate_rows, edge_values
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
 
@@ -429,9 +431,29 @@ class PDMScorer:
 
 def _savgol(y: np.ndarray, window: int, order: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
     """scipy's ``savgol_filter(y, min(window, T), order, deriv, delta, axis=-1, mode="interp")``
-    of rows (P, T), bit for bit (``metrics.comfort.savgol_rows``: cached coefficients and edge
-    designs, one least-squares solve per edge for all rows)."""
-    return savgol_rows(y, min(window, y.shape[-1]), order, deriv, delta)
+    of rows (P, T), bit for bit: ``metrics.comfort.savgol_rows`` (cached coefficients and edge
+    designs, one least-squares solve per edge for all rows, one for both when the window is the
+    whole series) with the interior convolution and the edge evaluation compiled
+    (``pdm_savgol_kernel``: scipy's loops, the same operations)."""
+    x = np.ascontiguousarray(y, dtype=float)
+    n = x.shape[-1]
+    window = min(window, n)
+    fw, origin, symmetric = _correlate_plan(window, order, deriv, float(delta))
+    out = np.empty_like(x)
+    half = window // 2
+    correlate_rows(x, fw, origin, symmetric, half, n - half, out)
+    scale = delta ** deriv
+    c = np.ascontiguousarray(_edge_poly(x, 0, window, order, deriv))
+    edge_values(c, 0, 0, half, scale, out)
+    if n != window:
+        c = np.ascontiguousarray(_edge_poly(x, n - window, n, order, deriv))
+    edge_values(c, n - window, n - half, n, scale, out)
+    return out
+
+
+@lru_cache(maxsize=32)
+def _correlate_plan(window: int, order: int, deriv: int, delta: float) -> tuple:
+    return correlate_plan(_coefficients(window, order, deriv, delta))
 
 
 def _unwrap_rows(a: np.ndarray) -> np.ndarray:
