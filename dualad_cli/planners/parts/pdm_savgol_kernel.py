@@ -53,35 +53,35 @@ def correlate_plan(weights: np.ndarray) -> tuple[np.ndarray, int, int]:
     return fw, origin, symmetric
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _at(x, p, i):
-    """Row p's sample i, 0 outside the row (mode "constant", cval 0)."""
-    return x[p, i] if 0 <= i < x.shape[1] else 0.0
-
-
 @njit(cache=True, nogil=True)
 def correlate_rows(x, fw, origin, symmetric, lo, hi, y):
     """``convolve1d(x, w, axis=-1, mode="constant")`` of rows ``x`` (P, T) at outputs
     lo .. hi - 1 into ``y`` (P, T); ``fw``, ``origin``, ``symmetric`` from ``correlate_plan``.
-    scipy's loop: output l reads the row around l - origin."""
+    scipy's loop over its line buffer (the row between cval 0 paddings): output l reads the
+    row around l - origin, the far taps first."""
     size = fw.size
     size1 = size // 2
     size2 = size - size1 - 1
+    n = x.shape[1]
+    pad = size + 1
+    buf = np.zeros(n + 2 * pad)
     for p in range(x.shape[0]):
+        for i in range(n):
+            buf[pad + i] = x[p, i]
         for ll in range(lo, hi):
-            c = ll - origin
+            c = ll - origin + pad
             if symmetric > 0:
-                acc = _at(x, p, c) * fw[size1]
+                acc = buf[c] * fw[size1]
                 for jj in range(-size1, 0):
-                    acc += (_at(x, p, c + jj) + _at(x, p, c - jj)) * fw[size1 + jj]
+                    acc += (buf[c + jj] + buf[c - jj]) * fw[size1 + jj]
             elif symmetric < 0:
-                acc = _at(x, p, c) * fw[size1]
+                acc = buf[c] * fw[size1]
                 for jj in range(-size1, 0):
-                    acc += (_at(x, p, c + jj) - _at(x, p, c - jj)) * fw[size1 + jj]
+                    acc += (buf[c + jj] - buf[c - jj]) * fw[size1 + jj]
             else:
-                acc = _at(x, p, c + size2) * fw[size1 + size2]
+                acc = buf[c + size2] * fw[size1 + size2]
                 for jj in range(-size1, size2):
-                    acc += _at(x, p, c + jj) * fw[size1 + jj]
+                    acc += buf[c + jj] * fw[size1 + jj]
             y[p, ll] = acc
 
 
