@@ -47,6 +47,7 @@ from dualad_cli.planners.parts.pdm_scorer import (
     boxes_intersect,
 )
 from dualad_cli.planners.parts.pdm_kernels import (
+    box_bounds,
     corridor_near,
     locate_on_path,
     locate_tables,
@@ -691,8 +692,9 @@ class PDMClosedPlanner:
         meet = np.zeros((num_j, f_num, m), bool)
         s_c = np.full((num_j, f_num, m), -np.inf)  # centre progress, where meeting
         if m:
-            diag = np.hypot(np.ptp(fc.corners[..., 0], -1), np.ptp(fc.corners[..., 1], -1))  # (F, M)
-            lo_xy, hi_xy = fc.corners.min(2), fc.corners.max(2)  # (F, M, 2) bounding boxes
+            lo_xy, hi_xy = np.empty((f_num, m, 2)), np.empty((f_num, m, 2))  # bounding boxes
+            box_bounds(fc.corners, lo_xy, hi_xy)
+            diag = np.hypot(hi_xy[..., 0] - lo_xy[..., 0], hi_xy[..., 1] - lo_xy[..., 1])  # (F, M), as ptp
             for j in range(num_j):
                 # A box whose bounding box misses the corridor's cannot meet it: only the others
                 # are projected for the prefilter (the same per-box test as on all of them).

@@ -484,3 +484,18 @@ def test_comfort_is_the_references_bit_for_bit():
         assert np.array_equal(comfort_tuplan(states, cfg), want)
         seen.append(want)
     assert 0.0 in np.concatenate(seen) and 1.0 in np.concatenate(seen)
+
+
+def test_box_bounds_are_numpys_min_and_max():
+    from dualad_cli.planners.parts.pdm_kernels import box_bounds
+
+    rng = np.random.default_rng(3)
+    corners = box_corners(rng.uniform(-50, 50, (41, 30)), rng.uniform(-50, 50, (41, 30)),
+                          rng.uniform(-4, 4, (41, 30)), rng.uniform(0, 6, (41, 30)), rng.uniform(0, 3, (41, 30)))
+    corners[3, 4, 2, 0] = np.nan  # a NaN corner propagates, as numpy's
+    lo, hi = np.empty((41, 30, 2)), np.empty((41, 30, 2))
+    box_bounds(corners, lo, hi)
+    assert np.array_equal(lo, corners.min(2), equal_nan=True)
+    assert np.array_equal(hi, corners.max(2), equal_nan=True)
+    assert np.array_equal(np.hypot(hi[..., 0] - lo[..., 0], hi[..., 1] - lo[..., 1]),
+                          np.hypot(np.ptp(corners[..., 0], -1), np.ptp(corners[..., 1], -1)), equal_nan=True)

@@ -453,6 +453,25 @@ def unroll_run(k, steps, k_prop, rate, res, f_num, v_des, ratio, expo, pw, state
     return k
 
 
+@njit(cache=True, nogil=True)
+def box_bounds(corners, lo, hi):
+    """Bounding boxes of boxes ``corners`` (F, M, 4, 2): ``lo`` and ``hi`` (F, M, 2) their
+    corners' least and greatest x and y (numpy's ``min`` / ``max`` over axis 2: exact; only
+    the sign of a zero may differ, which no comparison sees)."""
+    for f in range(corners.shape[0]):
+        for m in range(corners.shape[1]):
+            for a in range(2):
+                v_lo = corners[f, m, 0, a]
+                v_hi = v_lo
+                for c in range(1, 4):
+                    v = corners[f, m, c, a]
+                    if v < v_lo or v != v:  # numpy's min and max propagate a NaN
+                        v_lo = v
+                    if v > v_hi or v != v:
+                        v_hi = v
+                lo[f, m, a], hi[f, m, a] = v_lo, v_hi
+
+
 # ---------------------------------------------------------------------------- corridor prefilter
 @njit(cache=True, nogil=True)
 def corridor_near(z, grid, origin_x, origin_y, cell, max_ix, max_iy, a_re, a_im, ab_re, ab_im,
