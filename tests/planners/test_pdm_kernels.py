@@ -499,3 +499,40 @@ def test_box_bounds_are_numpys_min_and_max():
     assert np.array_equal(hi, corners.max(2), equal_nan=True)
     assert np.array_equal(np.hypot(hi[..., 0] - lo[..., 0], hi[..., 1] - lo[..., 1]),
                           np.hypot(np.ptp(corners[..., 0], -1), np.ptp(corners[..., 1], -1)), equal_nan=True)
+
+
+def test_tridiagonal_kernel_is_lapacks_dgtsv_bit_for_bit():
+    from scipy.linalg.lapack import dgtsv
+
+    from dualad_cli.planners.parts.pdm_tracker_fit import _dgtsv
+
+    rng = np.random.default_rng(11)
+    for t in range(3000):
+        n = int(rng.integers(2, 45))
+        if t % 3 == 0:  # the curvature fit's systems: w^2 + 2 mu on the diagonal, -mu beside it
+            w, mu = rng.uniform(0, 1.5, n), rng.uniform(0.01, 50)
+            d = w * w + 2 * mu
+            d[0] += rng.uniform(0, 5) - mu
+            d[-1] -= mu
+            dl = du = np.full(n - 1, -mu)
+        else:  # general systems: row interchanges
+            d, dl, du = rng.normal(size=n), rng.normal(size=n - 1), rng.normal(size=n - 1)
+        if t % 50 == 7:
+            d[int(rng.integers(0, n))] = 0.0  # zero pivots, LAPACK's early returns
+        b = rng.normal(size=n)
+        want = dgtsv(dl, d, du, b)[3]
+        got = b.copy()
+        _dgtsv(dl.copy(), d.copy(), du.copy(), got)
+        assert np.array_equal(got, want, equal_nan=True), t
+
+
+def test_curvature_profiles_kernel_is_the_per_proposal_fit():
+    from dualad_cli.planners.parts.pdm_tracker_fit import _curvature_profile, curvature_profiles
+
+    rng = np.random.default_rng(12)
+    dpsi, velocity = rng.normal(size=(15, 40)) * 0.02, rng.uniform(-0.5, 15.0, (15, 40))
+    velocity[2] = 0.0
+    got = np.empty((15, 40))
+    curvature_profiles(dpsi, velocity, 0.1, 1e-2, 1e-10, got)
+    want = np.stack([_curvature_profile(dpsi[i], velocity[i], 0.1, 1e-2, 1e-10) for i in range(15)])
+    assert np.array_equal(got, want)

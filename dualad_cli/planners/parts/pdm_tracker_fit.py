@@ -28,6 +28,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 from scipy.linalg.lapack import dgtsv
 
 
@@ -80,6 +81,86 @@ def tuplan_profiles(poses: np.ndarray, dt: float, jerk_penalty: float, rate_pena
     x = aty @ _velocity_fit_inverse(m, dt, jerk_penalty).T
     velocity = x[:, :1] + np.concatenate([np.zeros((num_p, 1)), np.cumsum(x[:, 1:] * dt, axis=1)], axis=1)
     dpsi = np.arctan2(np.sin(d[..., 2]), np.cos(d[..., 2]))  # tuplan's normalize_angle
-    curvature = np.stack([_curvature_profile(dpsi[i], velocity[i], dt, rate_penalty, initial_penalty)
-                          for i in range(num_p)])
+    if m < 2:
+        curvature = np.stack([_curvature_profile(dpsi[i], velocity[i], dt, rate_penalty, initial_penalty)
+                              for i in range(num_p)])
+        return velocity, curvature
+    curvature = np.empty((num_p, m))  # the P tridiagonal solves in one compiled call
+    curvature_profiles(np.ascontiguousarray(dpsi), np.ascontiguousarray(velocity), dt, rate_penalty,
+                       initial_penalty, curvature)
     return velocity, curvature
+
+
+@njit(cache=True, nogil=True)
+def _dgtsv(dl, d, du, b):
+    """LAPACK's ``dgtsv`` for one right-hand side, in place (reference LAPACK's NRHS = 1
+    branch operation for operation: Gaussian elimination with partial pivoting, then the back
+    substitution). On a zero pivot it stops where LAPACK returns (INFO > 0), leaving ``b`` as
+    LAPACK leaves it. ``dl``, ``du`` (N-1,), ``d``, ``b`` (N,)."""
+    n = d.size
+    for i in range(n - 2):
+        if abs(d[i]) >= abs(dl[i]):
+            if d[i] != 0.0:
+                fact = dl[i] / d[i]
+                d[i + 1] = d[i + 1] - fact * du[i]
+                b[i + 1] = b[i + 1] - fact * b[i]
+            else:
+                return
+            dl[i] = 0.0
+        else:
+            fact = d[i] / dl[i]
+            d[i] = dl[i]
+            temp = d[i + 1]
+            d[i + 1] = du[i] - fact * temp
+            dl[i] = du[i + 1]
+            du[i + 1] = -fact * dl[i]
+            du[i] = temp
+            temp = b[i]
+            b[i] = b[i + 1]
+            b[i + 1] = temp - fact * b[i + 1]
+    if n > 1:
+        i = n - 2
+        if abs(d[i]) >= abs(dl[i]):
+            if d[i] != 0.0:
+                fact = dl[i] / d[i]
+                d[i + 1] = d[i + 1] - fact * du[i]
+                b[i + 1] = b[i + 1] - fact * b[i]
+            else:
+                return
+        else:
+            fact = d[i] / dl[i]
+            d[i] = dl[i]
+            temp = d[i + 1]
+            d[i + 1] = du[i] - fact * temp
+            du[i] = temp
+            temp = b[i]
+            b[i] = b[i + 1]
+            b[i + 1] = temp - fact * b[i + 1]
+    if d[n - 1] == 0.0:
+        return
+    b[n - 1] = b[n - 1] / d[n - 1]
+    if n > 1:
+        b[n - 2] = (b[n - 2] - du[n - 2] * b[n - 1]) / d[n - 2]
+    for i in range(n - 3, -1, -1):
+        b[i] = (b[i] - du[i] * b[i + 1] - dl[i] * b[i + 2]) / d[i]
+
+
+@njit(cache=True, nogil=True)
+def curvature_profiles(dpsi, velocity, dt, rate_penalty, initial_penalty, out):
+    """``_curvature_profile`` of every row (P, M), M >= 2, into ``out`` (P, M): the same
+    system (the same float operations) solved by ``_dgtsv``, LAPACK's dgtsv step by step."""
+    num_p, m = dpsi.shape
+    mu = rate_penalty / (dt * dt)
+    d = np.empty(m)
+    dl = np.empty(m - 1)
+    du = np.empty(m - 1)
+    for p in range(num_p):
+        for k in range(m):
+            w = velocity[p, k] * dt
+            d[k] = w * w + 2.0 * mu
+            out[p, k] = w * dpsi[p, k]
+        d[0] += initial_penalty - mu
+        d[m - 1] -= mu
+        dl[:] = -mu
+        du[:] = -mu
+        _dgtsv(dl, d, du, out[p])
