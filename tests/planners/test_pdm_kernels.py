@@ -536,3 +536,45 @@ def test_curvature_profiles_kernel_is_the_per_proposal_fit():
     curvature_profiles(dpsi, velocity, 0.1, 1e-2, 1e-10, got)
     want = np.stack([_curvature_profile(dpsi[i], velocity[i], 0.1, 1e-2, 1e-10) for i in range(15)])
     assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("grid", [False, True])
+def test_lead_search_keeps_the_exact_least_gap_and_its_first_column(grid):
+    """``lead_candidates`` computes exact gaps only for boxes near a row's least one; the row's
+    least gap and its first column (what ``lead_update`` reads) are those of every exact gap,
+    ties on integer grids included."""
+    from dualad_cli.planners.parts.pdm_kernels import lead_candidates
+
+    rng = np.random.default_rng(21 + grid)
+    # Three straight paths 1 m apart (lateral-major, 5 proposals each), boxes around them.
+    paths = [Polyline.from_xy(np.column_stack([np.arange(0.0, 200.0, 2.0), np.full(100, y)])) for y in (0.0, -1.0, 1.0)]
+    off = np.cumsum([0] + [len(pa.s) for pa in paths])
+    s, xy = np.concatenate([pa.s for pa in paths]), np.vstack([pa.xy for pa in paths])
+    hd, plen = np.concatenate([np.unwrap(pa.heading) for pa in paths]), np.array([pa.length for pa in paths])
+    path_of = np.repeat(np.arange(3), 5)
+    for _ in range(60):
+        m = int(rng.integers(1, 40))
+        if grid:
+            corners = np.round(box_corners(rng.integers(0, 60, m).astype(float), rng.integers(-3, 4, m).astype(float),
+                                           rng.integers(0, 2, m) * np.pi / 2, np.full(m, 4.0), np.full(m, 2.0)))
+            pos = rng.integers(0, 40, 15).astype(float)
+        else:
+            corners = box_corners(rng.uniform(0, 80, m), rng.uniform(-4, 4, m), rng.uniform(-0.3, 0.3, m),
+                                  rng.uniform(0.5, 5, m), rng.uniform(0.5, 2.5, m))
+            pos = rng.uniform(0, 40, 15)
+        corners = np.ascontiguousarray(corners)
+        meet = rng.random((3, m)) < 0.8
+        s_c = corners.mean(1)[:, 0][None].repeat(3, 0)
+        pose, ego_box, gap = np.zeros((15, 3)), np.zeros((15, 4, 2)), np.empty((15, m))
+        red = np.zeros((3, 0), bool)
+        if not lead_candidates(pos, path_of, meet, s_c, corners, red, np.zeros((3, 0)), off, s, xy, hd, plen,
+                               1.5, 4.8, 1.9, pose, ego_box, gap, np.zeros((15, 0), bool)):
+            continue
+        exact = np.full((15, m), np.inf)
+        for p in range(15):
+            for q in range(m):
+                if meet[path_of[p], q] and s_c[path_of[p], q] > pos[p]:
+                    exact[p, q] = quad_distance(ego_box[p], corners[q])
+        assert np.array_equal(gap.argmin(1), exact.argmin(1))
+        assert np.array_equal(gap.min(1), exact.min(1))
+        assert np.all((gap == exact) | (gap > exact.min(1)[:, None]))

@@ -163,7 +163,8 @@ def lead_candidates(pos, path_of, meet, s_c, corners, red_meet, red_s, off, s, x
     candidate is ahead when its progress exceeds the proposal's. When any proposal has one,
     every proposal's ``pose`` (P, 3) and ``ego_box`` (P, 4, 2) (its box at that pose) are
     written, and ``gap`` (P, M + R) gets, for objects ahead, the polygon distance (m) from the
-    ego box (inf elsewhere; red columns are left for the caller). ``red_ahead`` (P, R) is
+    ego box, or for boxes far beyond a row's least one a lower bound of it (see below; inf
+    where no object is ahead; red columns are left for the caller). ``red_ahead`` (P, R) is
     written. Returns whether any candidate (object or red) is ahead of any proposal."""
     num_p, m = pos.size, meet.shape[1]
     num_r = red_meet.shape[1]
@@ -179,6 +180,12 @@ def lead_candidates(pos, path_of, meet, s_c, corners, red_meet, red_s, off, s, x
     if not any_ahead:
         pose[:] = 0.0
         return False
+    # Only each row's least gap and its first column matter (lead_update's argmin). A box
+    # whose bounding box lies farther from the ego box's than U + 1e-6 (1 + U) m, U an exact
+    # gap of the row, is farther than the least gap by far more than either distance's
+    # rounding: it gets that bounding-box distance (a lower bound of its gap, above the least)
+    # instead of its exact gap, and the argmin and its value are those of the exact gaps.
+    bound = np.empty(m)
     for p in range(num_p):
         j = path_of[p]
         a, b = off[j], off[j + 1]
@@ -186,9 +193,30 @@ def lead_candidates(pos, path_of, meet, s_c, corners, red_meet, red_s, off, s, x
         h = pose[p, 2]
         _box(pose[p, 0] + rear_to_center * np.cos(h), pose[p, 1] + rear_to_center * np.sin(h), h,
              length, width, ego_box[p])
+        ex_lo, ex_hi, ey_lo, ey_hi = np.inf, -np.inf, np.inf, -np.inf
+        for c in range(4):
+            ex_lo, ex_hi = min(ex_lo, ego_box[p, c, 0]), max(ex_hi, ego_box[p, c, 0])
+            ey_lo, ey_hi = min(ey_lo, ego_box[p, c, 1]), max(ey_hi, ego_box[p, c, 1])
+        first, first_bound = -1, np.inf
         for q in range(m):
             if meet[j, q] and s_c[j, q] > pos[p]:
-                gap[p, q] = quad_distance(ego_box[p], corners[q])
+                ox_lo, ox_hi, oy_lo, oy_hi = np.inf, -np.inf, np.inf, -np.inf
+                for c in range(4):
+                    ox_lo, ox_hi = min(ox_lo, corners[q, c, 0]), max(ox_hi, corners[q, c, 0])
+                    oy_lo, oy_hi = min(oy_lo, corners[q, c, 1]), max(oy_hi, corners[q, c, 1])
+                dx = max(ox_lo - ex_hi, ex_lo - ox_hi, 0.0)
+                dy = max(oy_lo - ey_hi, ey_lo - oy_hi, 0.0)
+                bound[q] = np.sqrt(dx * dx + dy * dy)
+                if first < 0 or bound[q] < first_bound:
+                    first, first_bound = q, bound[q]
+        if first < 0:
+            continue
+        upper = quad_distance(ego_box[p], corners[first])
+        gap[p, first] = upper
+        limit = upper + 1e-6 * (1.0 + upper)
+        for q in range(m):
+            if q != first and meet[j, q] and s_c[j, q] > pos[p]:
+                gap[p, q] = bound[q] if bound[q] > limit else quad_distance(ego_box[p], corners[q])
     return True
 
 
