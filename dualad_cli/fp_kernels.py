@@ -51,13 +51,14 @@ def _register_svml() -> bool:
     import ctypes
 
     import llvmlite.binding as llvm
-    import numpy._core._multiarray_umath as umath
 
     try:
+        import numpy._core._multiarray_umath as umath
+
         lib = ctypes.CDLL(umath.__file__)
         addresses = {name: ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
                      for name in _SVML_SYMBOLS}
-    except (OSError, AttributeError):
+    except (ImportError, OSError, AttributeError):
         return False
     for name, address in addresses.items():
         llvm.add_symbol(name, address)
@@ -119,8 +120,11 @@ def svml_exact() -> bool:
 
 def _check_svml() -> bool:
     import numpy as np
-    from numpy.lib.introspect import opt_func_info
 
+    try:  # numpy >= 2.0 reports its dispatch; older ones do not, so the kernels are not used
+        from numpy.lib.introspect import opt_func_info
+    except ImportError:
+        return False
     info = opt_func_info(func_name="^power$|^tan$", signature="float64")
     current = {loops.get("current") for func in info.values() for loops in func.values()}
     if len(info) != 2 or not current <= _SVML_TARGETS or not _register_svml():
