@@ -35,6 +35,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import shapely
 
+from dualad_cli.fp_kernels import svml_exact
 from dualad_cli.geometry import Polyline, box_corners, box_polygons, resample_polyline, wrap_angle
 from dualad_cli.planners.base import PlannerContext, register
 from dualad_cli.planners.idm import connector_intervals, strip_extent
@@ -46,15 +47,18 @@ from dualad_cli.planners.parts.pdm_scorer import (
     boxes_intersect,
 )
 from dualad_cli.planners.parts.pdm_kernels import (
+    box_bounds,
     corridor_near,
     locate_on_path,
     locate_tables,
     poses_along,
     quad_distance_table,
-    unroll_step,
     unroll_finish,
+    unroll_run,
+    unroll_step,
 )
-from dualad_cli.planners.parts.pdm_lqr_kernel import lqr_step
+from dualad_cli.planners.parts.pdm_area_kernel import polygon_meets_boxes, ring_segments
+from dualad_cli.planners.parts.pdm_lqr_kernel import lqr_run, lqr_step
 from dualad_cli.planners.parts.pdm_route import corrected_route
 from dualad_cli.planners.parts.pdm_tracker_fit import tuplan_profiles
 from dualad_cli.planners.parts.route import PathProjector, chain_path, extend_chain, starting_lane
@@ -279,6 +283,13 @@ def simulate_proposals(ego: EgoState, poses: np.ndarray, dt: float, params: Vehi
     # operations as the array code); tan comes from numpy, whose rounding the kernel cannot match.
     sin_h, cos_h = np.sin(poses[..., 2]), np.cos(poses[..., 2])
     q0, q1, q2 = cfg.q_lateral
+    if svml_exact():  # the loop in one compiled call, numpy's own tan inside
+        pad = -(-num_p // 8) * 8
+        lqr_run(m, n, dt, wb, cfg.q_longitudinal, cfg.r_longitudinal, q0, q1, q2, cfg.r_lateral,
+                cfg.stopping_velocity, cfg.stopping_proportional_gain, cfg.accel_time_constant,
+                cfg.steering_angle_time_constant, cfg.max_steering_angle, poses, sin_h, cos_h,
+                velocity, curvature, np.zeros(pad), np.empty(pad), x, y, h, v, a, delta, out)
+        return ProposalStates(x=out[0], y=out[1], heading=out[2], v=out[3], ax=out[4], dt=dt)
     for i in range(m):
         lqr_step(i, n, dt, wb, cfg.q_longitudinal, cfg.r_longitudinal, q0, q1, q2, cfg.r_lateral,
                  cfg.stopping_velocity, cfg.stopping_proportional_gain, cfg.accel_time_constant,
@@ -695,8 +706,9 @@ class PDMClosedPlanner:
         meet = np.zeros((num_j, f_num, m), bool)
         s_c = np.full((num_j, f_num, m), -np.inf)  # centre progress, where meeting
         if m:
-            diag = np.hypot(np.ptp(fc.corners[..., 0], -1), np.ptp(fc.corners[..., 1], -1))  # (F, M)
-            lo_xy, hi_xy = fc.corners.min(2), fc.corners.max(2)  # (F, M, 2) bounding boxes
+            lo_xy, hi_xy = np.empty((f_num, m, 2)), np.empty((f_num, m, 2))  # bounding boxes
+            box_bounds(fc.corners, lo_xy, hi_xy)
+            diag = np.hypot(hi_xy[..., 0] - lo_xy[..., 0], hi_xy[..., 1] - lo_xy[..., 1])  # (F, M), as ptp
             for j in range(num_j):
                 # A box whose bounding box misses the corridor's cannot meet it: only the others
                 # are projected for the prefilter (the same per-box test as on all of them).
@@ -706,9 +718,12 @@ class PDMClosedPlanner:
                 near = np.zeros((f_num, m), bool)
                 near[cand] = self._corridor_near(j, fc.corners[cand], diag[cand], p0[j], end[j], hw)
                 if near.any():
-                    polys = shapely.polygons(fc.corners[near])
-                    shapely.prepare(corridors[j])
-                    meet[j][near] = shapely.intersects(corridors[j], polys)
+                    # shapely.intersects(corridor, box), compiled (pdm_area_kernel: the exact
+                    # predicate GEOS computes).
+                    hits = np.empty(int(near.sum()), bool)
+                    polygon_meets_boxes(self._corridors[j][2], np.ascontiguousarray(fc.corners[near]),
+                                        hits)
+                    meet[j][near] = hits
                 if meet[j].any():
                     # The centre's progress decides "ahead": tuplan projects it on the path exactly.
                     s_c[j][meet[j]] = (self._exact_s(j, fc.center[meet[j]]) if self.options.path == "tuplan"
@@ -752,6 +767,25 @@ class PDMClosedPlanner:
         gap = np.empty((num_p, m + len(red_ids)))
         red_ahead = np.zeros((num_p, len(red_ids)), bool)
         speed_v = state[1]
+        if svml_exact():
+            # The whole loop in one compiled call (numpy's own pow inside), back here only on a
+            # step where a red connector is ahead, for shapely's distances.
+            pad = -(-num_p // 8) * 8
+            ratio, expo, pw = np.ones(pad), np.full(pad, float(c.exponent)), np.empty(pad)
+            k = 1
+            while k <= steps:
+                k = unroll_run(k, steps, k_prop, c.leading_agent_update_rate, c.forecast_resolution,
+                               f_num, v_des, ratio, expo, pw, state, pj, meet, s_c, fc.corners,
+                               red_meet, red_s, *self._packed, geo, fc.speed, fc.heading, path_end,
+                               n_frac, pose, ego_box, gap, red_ahead, idm, nonneg, prog, vel)
+                if k <= steps:
+                    ego_polys = shapely.polygons(ego_box)
+                    gap[:, m:] = np.where(red_ahead, shapely.distance(ego_polys[:, None],
+                                                                      red_polys[None]), np.inf)
+                    unroll_finish(k, k <= k_prop, pw, state, pose, gap, fc.speed, fc.heading,
+                                  path_end, geo[3], n_frac, idm, nonneg, prog, vel)
+                    k += 1
+            return prog, vel
         for k in range(1, steps + 1):
             update = k % c.leading_agent_update_rate == 0
             f = min(k // c.forecast_resolution, f_num - 1)
@@ -775,7 +809,8 @@ class PDMClosedPlanner:
         return s
 
     def _corridor(self, j: int, start: float, end: float, hw: float) -> shapely.Geometry:
-        """``corridor_polygon`` of path ``j``, the last one kept: a call whose clipped
+        """``corridor_polygon`` of path ``j``, the last one kept (with its ring segments, in
+        ``self._corridors[j][2]``): a call whose clipped
         [start, end] keeps the same vertices (the ego standing or creeping) buffers the same
         line, so the polygon is reused."""
         pa = self._paths.paths[j]
@@ -785,7 +820,8 @@ class PDMClosedPlanner:
         key = (i0, i1, hw) if i1 - i0 > 1 else (lo, hi, hw)
         cached = self._corridors.get(j)
         if cached is None or cached[0] != key:
-            cached = self._corridors[j] = (key, corridor_polygon(pa, start, end, hw))
+            polygon = corridor_polygon(pa, start, end, hw)
+            cached = self._corridors[j] = (key, polygon, ring_segments(polygon))
         return cached[1]
 
     def _corridor_near(self, j: int, corners: np.ndarray, diag: np.ndarray, start: float, end: float,

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dualad_cli.fp_kernels import svml_exact
 from dualad_cli.geometry import Polyline, box_corners
 from dualad_cli.planners.parts.pdm_kernels import path_pose, quad_distance, quad_distance_table
 from dualad_cli.planners.parts.pdm_scorer import boxes_intersect
@@ -108,19 +109,21 @@ def test_simulate_proposals_is_the_numpy_batch_lqr_bit_for_bit(seed):
 
 
 @pytest.mark.parametrize("window, poly, deriv, delta", [(41, 2, 0, 1.0), (8, 2, 0, 1.0), (41, 2, 1, 0.1),
-                                                         (5, 2, 1, 0.1), (5, 3, 2, 0.1)])
+                                                         (5, 2, 1, 0.1), (5, 3, 2, 0.1), (7, 3, 1, 0.1),
+                                                         (6, 2, 1, 0.1), (9, 4, 3, 0.1), (8, 2, 2, 1.0)])
 def test_scorer_savgol_is_scipys_savgol_filter_bit_for_bit(window, poly, deriv, delta):
     from scipy.signal import savgol_filter
 
     from dualad_cli.planners.parts.pdm_scorer import _savgol
 
     rng = np.random.default_rng(window + 10 * deriv)
-    for num_t in (41, 12, 5):
+    for num_t in (41, 41, 41, 12, 5):
         w = min(window, num_t)
         if w <= poly:
             continue
         y = np.cumsum(rng.normal(size=(15, num_t)), 1) * rng.uniform(0.1, 10.0)
         y[3] = 0.0  # a constant row
+        y[4] = np.round(y[4], 8)  # rounded as the comfort's chained filters
         want = savgol_filter(y, w, poly, deriv=deriv, delta=delta, axis=-1, mode="interp")
         assert np.array_equal(_savgol(y, window, poly, deriv, delta), want)
 
@@ -317,6 +320,48 @@ def checked_rollouts():
         counts["ttc"] += int((want < 1.0).sum())
         return got
 
+    # The whole-loop kernels (numpy's own SVML pow / tan inside) against the per-step loops.
+    import dualad_cli.planners.pdm_closed as pdm_module
+
+    unroll, simulate = PDMClosedPlanner._unroll_tuplan, pdm_module.simulate_proposals
+    counts["unroll"] = counts["simulate"] = 0
+
+    def per_step(fn, *args):
+        with pytest.MonkeyPatch.context() as m:
+            m.setattr(pdm_module, "svml_exact", lambda: False)
+            return fn(*args)
+
+    def check_unroll(self, *args):
+        got = unroll(self, *args)
+        want = per_step(unroll, self, *args)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        counts["unroll"] += 1
+        return got
+
+    def check_simulate(*args):
+        got = simulate(*args)
+        want = per_step(simulate, *args)
+        assert all(np.array_equal(getattr(got, f), getattr(want, f)) for f in ("x", "y", "heading", "v", "ax"))
+        counts["simulate"] += 1
+        return got
+
+    # The corridor's exact box test against shapely's intersects, on every box it is asked about.
+    meets = pdm_module.polygon_meets_boxes
+    counts["meet"] = counts["meet_true"] = 0
+
+    def check_meet(seg, boxes, out):
+        meets(seg, boxes, out)
+        chain = np.array_equal(seg[1:, :2], seg[:-1, 2:]) and np.array_equal(seg[0, :2], seg[-1, 2:])
+        if chain:  # one ring (a hole-free corridor): the polygon is the chain of segments
+            want = shapely.intersects(shapely.Polygon(seg[:, :2]), shapely.polygons(boxes))
+            assert np.array_equal(out, want)
+            counts["meet"] += len(want)
+            counts["meet_true"] += int(want.sum())
+
+    mp.setattr(pdm_module, "polygon_meets_boxes", check_meet)
+    if svml_exact():
+        mp.setattr(PDMClosedPlanner, "_unroll_tuplan", check_unroll)
+        mp.setattr(pdm_module, "simulate_proposals", check_simulate)
     mp.setattr(PDMScorer, "_collisions", check_collisions)
     mp.setattr(PDMScorer, "_ttc", check_ttc)
     mp.setattr(PDMClosedPlanner, "_corridor_near", check_near)
@@ -331,6 +376,42 @@ def checked_rollouts():
     finally:
         mp.undo()
     return counts
+
+
+def test_corridor_box_test_is_shapelys_intersects_on_rollouts(checked_rollouts):
+    assert checked_rollouts["meet"] > 10_000
+    assert 0 < checked_rollouts["meet_true"] < checked_rollouts["meet"]
+
+
+@pytest.mark.skipif(not svml_exact(), reason="numpy does not run its AVX-512 SVML loops here")
+def test_whole_loop_kernels_are_the_per_step_loops_on_rollouts(checked_rollouts):
+    assert checked_rollouts["unroll"] > 300 and checked_rollouts["simulate"] > 300
+
+
+@pytest.mark.skipif(not svml_exact(), reason="numpy does not run its AVX-512 SVML loops here")
+def test_svml_kernels_are_numpys_power_and_tan_bit_for_bit():
+    from numba import njit
+
+    from dualad_cli.fp_kernels import svml_pow8, svml_tan8
+
+    @njit
+    def run(x, y, pw, tn):
+        for i in range(0, x.size, 8):
+            svml_pow8(x, y, pw, i)
+            svml_tan8(x, tn, i)
+
+    rng = np.random.default_rng(7)
+    n = 8 * 50_000
+    # IDM speed ratios (the exponent 10 and others), steering angles and wide ranges.
+    x = np.concatenate([rng.uniform(0.0, 10.0, n // 2), rng.uniform(0.0, 1.2, n // 4),
+                        rng.uniform(-0.7, 0.7, n // 8), rng.uniform(-50, 50, n // 8)])
+    y = np.where(np.arange(n) % 2 == 0, 10.0, rng.uniform(-4.0, 12.0, n))
+    pw, tn = np.empty(n), np.empty(n)
+    run(x, y, pw, tn)
+    ok = x >= 0  # negative bases with a non-integer exponent are NaN in both
+    assert np.array_equal(pw[ok], x[ok] ** y[ok])
+    assert np.array_equal(pw[::2], x[::2] ** 10.0)
+    assert np.array_equal(tn, np.tan(x))
 
 
 def test_corridor_prefilter_kernel_is_the_numpy_strip_test_on_rollouts(checked_rollouts):
@@ -403,3 +484,97 @@ def test_comfort_is_the_references_bit_for_bit():
         assert np.array_equal(comfort_tuplan(states, cfg), want)
         seen.append(want)
     assert 0.0 in np.concatenate(seen) and 1.0 in np.concatenate(seen)
+
+
+def test_box_bounds_are_numpys_min_and_max():
+    from dualad_cli.planners.parts.pdm_kernels import box_bounds
+
+    rng = np.random.default_rng(3)
+    corners = box_corners(rng.uniform(-50, 50, (41, 30)), rng.uniform(-50, 50, (41, 30)),
+                          rng.uniform(-4, 4, (41, 30)), rng.uniform(0, 6, (41, 30)), rng.uniform(0, 3, (41, 30)))
+    corners[3, 4, 2, 0] = np.nan  # a NaN corner propagates, as numpy's
+    lo, hi = np.empty((41, 30, 2)), np.empty((41, 30, 2))
+    box_bounds(corners, lo, hi)
+    assert np.array_equal(lo, corners.min(2), equal_nan=True)
+    assert np.array_equal(hi, corners.max(2), equal_nan=True)
+    assert np.array_equal(np.hypot(hi[..., 0] - lo[..., 0], hi[..., 1] - lo[..., 1]),
+                          np.hypot(np.ptp(corners[..., 0], -1), np.ptp(corners[..., 1], -1)), equal_nan=True)
+
+
+def test_tridiagonal_kernel_is_lapacks_dgtsv_bit_for_bit():
+    from scipy.linalg.lapack import dgtsv
+
+    from dualad_cli.planners.parts.pdm_tracker_fit import _dgtsv
+
+    rng = np.random.default_rng(11)
+    for t in range(3000):
+        n = int(rng.integers(2, 45))
+        if t % 3 == 0:  # the curvature fit's systems: w^2 + 2 mu on the diagonal, -mu beside it
+            w, mu = rng.uniform(0, 1.5, n), rng.uniform(0.01, 50)
+            d = w * w + 2 * mu
+            d[0] += rng.uniform(0, 5) - mu
+            d[-1] -= mu
+            dl = du = np.full(n - 1, -mu)
+        else:  # general systems: row interchanges
+            d, dl, du = rng.normal(size=n), rng.normal(size=n - 1), rng.normal(size=n - 1)
+        if t % 50 == 7:
+            d[int(rng.integers(0, n))] = 0.0  # zero pivots, LAPACK's early returns
+        b = rng.normal(size=n)
+        want = dgtsv(dl, d, du, b)[3]
+        got = b.copy()
+        _dgtsv(dl.copy(), d.copy(), du.copy(), got)
+        assert np.array_equal(got, want, equal_nan=True), t
+
+
+def test_curvature_profiles_kernel_is_the_per_proposal_fit():
+    from dualad_cli.planners.parts.pdm_tracker_fit import _curvature_profile, curvature_profiles
+
+    rng = np.random.default_rng(12)
+    dpsi, velocity = rng.normal(size=(15, 40)) * 0.02, rng.uniform(-0.5, 15.0, (15, 40))
+    velocity[2] = 0.0
+    got = np.empty((15, 40))
+    curvature_profiles(dpsi, velocity, 0.1, 1e-2, 1e-10, got)
+    want = np.stack([_curvature_profile(dpsi[i], velocity[i], 0.1, 1e-2, 1e-10) for i in range(15)])
+    assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("grid", [False, True])
+def test_lead_search_keeps_the_exact_least_gap_and_its_first_column(grid):
+    """``lead_candidates`` computes exact gaps only for boxes near a row's least one; the row's
+    least gap and its first column (what ``lead_update`` reads) are those of every exact gap,
+    ties on integer grids included."""
+    from dualad_cli.planners.parts.pdm_kernels import lead_candidates
+
+    rng = np.random.default_rng(21 + grid)
+    # Three straight paths 1 m apart (lateral-major, 5 proposals each), boxes around them.
+    paths = [Polyline.from_xy(np.column_stack([np.arange(0.0, 200.0, 2.0), np.full(100, y)])) for y in (0.0, -1.0, 1.0)]
+    off = np.cumsum([0] + [len(pa.s) for pa in paths])
+    s, xy = np.concatenate([pa.s for pa in paths]), np.vstack([pa.xy for pa in paths])
+    hd, plen = np.concatenate([np.unwrap(pa.heading) for pa in paths]), np.array([pa.length for pa in paths])
+    path_of = np.repeat(np.arange(3), 5)
+    for _ in range(60):
+        m = int(rng.integers(1, 40))
+        if grid:
+            corners = np.round(box_corners(rng.integers(0, 60, m).astype(float), rng.integers(-3, 4, m).astype(float),
+                                           rng.integers(0, 2, m) * np.pi / 2, np.full(m, 4.0), np.full(m, 2.0)))
+            pos = rng.integers(0, 40, 15).astype(float)
+        else:
+            corners = box_corners(rng.uniform(0, 80, m), rng.uniform(-4, 4, m), rng.uniform(-0.3, 0.3, m),
+                                  rng.uniform(0.5, 5, m), rng.uniform(0.5, 2.5, m))
+            pos = rng.uniform(0, 40, 15)
+        corners = np.ascontiguousarray(corners)
+        meet = rng.random((3, m)) < 0.8
+        s_c = corners.mean(1)[:, 0][None].repeat(3, 0)
+        pose, ego_box, gap = np.zeros((15, 3)), np.zeros((15, 4, 2)), np.empty((15, m))
+        red = np.zeros((3, 0), bool)
+        if not lead_candidates(pos, path_of, meet, s_c, corners, red, np.zeros((3, 0)), off, s, xy, hd, plen,
+                               1.5, 4.8, 1.9, pose, ego_box, gap, np.zeros((15, 0), bool)):
+            continue
+        exact = np.full((15, m), np.inf)
+        for p in range(15):
+            for q in range(m):
+                if meet[path_of[p], q] and s_c[path_of[p], q] > pos[p]:
+                    exact[p, q] = quad_distance(ego_box[p], corners[q])
+        assert np.array_equal(gap.argmin(1), exact.argmin(1))
+        assert np.array_equal(gap.min(1), exact.min(1))
+        assert np.all((gap == exact) | (gap > exact.min(1)[:, None]))

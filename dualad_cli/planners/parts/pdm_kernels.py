@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numba import njit
 
-from dualad_cli.fp_kernels import cmul
+from dualad_cli.fp_kernels import cmul, svml_pow8
 
 
 @njit(cache=True, nogil=True)
@@ -163,7 +163,8 @@ def lead_candidates(pos, path_of, meet, s_c, corners, red_meet, red_s, off, s, x
     candidate is ahead when its progress exceeds the proposal's. When any proposal has one,
     every proposal's ``pose`` (P, 3) and ``ego_box`` (P, 4, 2) (its box at that pose) are
     written, and ``gap`` (P, M + R) gets, for objects ahead, the polygon distance (m) from the
-    ego box (inf elsewhere; red columns are left for the caller). ``red_ahead`` (P, R) is
+    ego box, or for boxes far beyond a row's least one a lower bound of it (see below; inf
+    where no object is ahead; red columns are left for the caller). ``red_ahead`` (P, R) is
     written. Returns whether any candidate (object or red) is ahead of any proposal."""
     num_p, m = pos.size, meet.shape[1]
     num_r = red_meet.shape[1]
@@ -179,6 +180,12 @@ def lead_candidates(pos, path_of, meet, s_c, corners, red_meet, red_s, off, s, x
     if not any_ahead:
         pose[:] = 0.0
         return False
+    # Only each row's least gap and its first column matter (lead_update's argmin). A box
+    # whose bounding box lies farther from the ego box's than U + 1e-6 (1 + U) m, U an exact
+    # gap of the row, is farther than the least gap by far more than either distance's
+    # rounding: it gets that bounding-box distance (a lower bound of its gap, above the least)
+    # instead of its exact gap, and the argmin and its value are those of the exact gaps.
+    bound = np.empty(m)
     for p in range(num_p):
         j = path_of[p]
         a, b = off[j], off[j + 1]
@@ -186,9 +193,30 @@ def lead_candidates(pos, path_of, meet, s_c, corners, red_meet, red_s, off, s, x
         h = pose[p, 2]
         _box(pose[p, 0] + rear_to_center * np.cos(h), pose[p, 1] + rear_to_center * np.sin(h), h,
              length, width, ego_box[p])
+        ex_lo, ex_hi, ey_lo, ey_hi = np.inf, -np.inf, np.inf, -np.inf
+        for c in range(4):
+            ex_lo, ex_hi = min(ex_lo, ego_box[p, c, 0]), max(ex_hi, ego_box[p, c, 0])
+            ey_lo, ey_hi = min(ey_lo, ego_box[p, c, 1]), max(ey_hi, ego_box[p, c, 1])
+        first, first_bound = -1, np.inf
         for q in range(m):
             if meet[j, q] and s_c[j, q] > pos[p]:
-                gap[p, q] = quad_distance(ego_box[p], corners[q])
+                ox_lo, ox_hi, oy_lo, oy_hi = np.inf, -np.inf, np.inf, -np.inf
+                for c in range(4):
+                    ox_lo, ox_hi = min(ox_lo, corners[q, c, 0]), max(ox_hi, corners[q, c, 0])
+                    oy_lo, oy_hi = min(oy_lo, corners[q, c, 1]), max(oy_hi, corners[q, c, 1])
+                dx = max(ox_lo - ex_hi, ex_lo - ox_hi, 0.0)
+                dy = max(oy_lo - ey_hi, ey_lo - oy_hi, 0.0)
+                bound[q] = np.sqrt(dx * dx + dy * dy)
+                if first < 0 or bound[q] < first_bound:
+                    first, first_bound = q, bound[q]
+        if first < 0:
+            continue
+        upper = quad_distance(ego_box[p], corners[first])
+        gap[p, first] = upper
+        limit = upper + 1e-6 * (1.0 + upper)
+        for q in range(m):
+            if q != first and meet[j, q] and s_c[j, q] > pos[p]:
+                gap[p, q] = bound[q] if bound[q] > limit else quad_distance(ego_box[p], corners[q])
     return True
 
 
@@ -421,6 +449,55 @@ def unroll_finish(k, carry, pw, state, pose, gap, speed, heading, path_end, half
     lead_update(gap, state[0], pose[:, 2], speed, heading, speed.size, path_end, half_length,
                 n_frac, carry, state[2], state[3], state[4])
     idm_update(k, pw, state, idm, nonnegative, prog, vel)
+
+
+@njit(cache=True, nogil=True)
+def unroll_run(k, steps, k_prop, rate, res, f_num, v_des, ratio, expo, pw, state, path_of, meet,
+               s_c, corners, red_meet, red_s, off, s, xy, hd, plen, geo, speed, heading, path_end,
+               n_frac, pose, ego_box, gap, red_ahead, idm, nonnegative, prog, vel):
+    """Steps ``k`` .. ``steps`` of ``_unroll_tuplan`` in one call: per step numpy's
+    ``minimum(v / v_des, 10) ** exponent`` (numpy's own SVML ``pow``: ``fp_kernels.svml_pow8``,
+    so only when ``svml_exact()``), then ``unroll_step`` (the lead search every ``rate``-th step
+    on forecast map min(k // res, f_num - 1), carrying the lead state up to ``k_prop``). Returns
+    the step at which a red connector is ahead (``unroll_step`` returned True; that step's
+    powers are in ``pw``, for the caller's ``unroll_finish``), else steps + 1.
+
+    ``ratio``, ``expo``, ``pw`` are scratch arrays of P rounded up to a multiple of 8, ``expo``
+    filled with the exponent and the padding of ``ratio`` with 1."""
+    num_p = state.shape[1]
+    while k <= steps:
+        for p in range(num_p):
+            r = state[1, p] / v_des[p]
+            if r > 10.0:  # np.minimum(r, 10.0); a NaN stays NaN
+                r = 10.0
+            ratio[p] = r
+        for i in range(0, ratio.size, 8):
+            svml_pow8(ratio, expo, pw, i)
+        if unroll_step(k, k % rate == 0, min(k // res, f_num - 1), k <= k_prop, pw, state, path_of,
+                       meet, s_c, corners, red_meet, red_s, off, s, xy, hd, plen, geo, speed, heading,
+                       path_end, n_frac, pose, ego_box, gap, red_ahead, idm, nonnegative, prog, vel):
+            return k
+        k += 1
+    return k
+
+
+@njit(cache=True, nogil=True)
+def box_bounds(corners, lo, hi):
+    """Bounding boxes of boxes ``corners`` (F, M, 4, 2): ``lo`` and ``hi`` (F, M, 2) their
+    corners' least and greatest x and y (numpy's ``min`` / ``max`` over axis 2: exact; only
+    the sign of a zero may differ, which no comparison sees)."""
+    for f in range(corners.shape[0]):
+        for m in range(corners.shape[1]):
+            for a in range(2):
+                v_lo = corners[f, m, 0, a]
+                v_hi = v_lo
+                for c in range(1, 4):
+                    v = corners[f, m, c, a]
+                    if v < v_lo or v != v:  # numpy's min and max propagate a NaN
+                        v_lo = v
+                    if v > v_hi or v != v:
+                        v_hi = v
+                lo[f, m, a], hi[f, m, a] = v_lo, v_hi
 
 
 # ---------------------------------------------------------------------------- corridor prefilter
