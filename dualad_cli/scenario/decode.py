@@ -8,6 +8,7 @@ calls ``decode``; the writer never needs this module.
 from __future__ import annotations
 
 import itertools
+import json
 from typing import Any
 
 import numpy as np
@@ -55,6 +56,10 @@ from dualad_cli.scenario.model import (
 def _join(path: str, key: str | int) -> str:
     if isinstance(key, int):
         return f"{path}[{key}]"
+    if not key or not key.isprintable():
+        # A key with a newline or other control character (or an empty one) is shown quoted
+        # and escaped, so every problem stays on one line that names the file.
+        key = json.dumps(key)
     return f"{path}.{key}" if path else key
 
 

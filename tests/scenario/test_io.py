@@ -264,6 +264,9 @@ BAD_INPUTS = {
     "missing map": (_delete("map"), "map", "missing required key"),
     "missing agent key": (lambda d: d["agents"][0].pop("width"), "agents[0].width", "missing required key"),
     "misspelt key": (_set("ego.heding", []), "ego.heding", "unknown key"),
+    # Keys that would break the one-problem-a-line report are shown quoted and escaped.
+    "key with a newline": (_set("ego.a\nb", []), 'ego."a\\nb"', "unknown key"),
+    "empty key": (_set("ego.", []), 'ego.""', "unknown key"),
     "null at a valid step": (_set("agents[1].y[50]", None), "agents[1].y[50]", "missing value (null)"),
     "number at an invalid step": (_set("agents[1].y[5]", 1.0), "agents[1].y[5]", "must be null"),
     "validity interval past the end": (_set("agents[2].valid[0]", [0, 152]), "agents[2].valid[0]",
