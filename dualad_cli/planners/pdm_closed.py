@@ -283,19 +283,19 @@ def simulate_proposals(ego: EgoState, poses: np.ndarray, dt: float, params: Vehi
     # operations as the array code); tan comes from numpy, whose rounding the kernel cannot match.
     sin_h, cos_h = np.sin(poses[..., 2]), np.cos(poses[..., 2])
     q0, q1, q2 = cfg.q_lateral
+    twb = wb if tracker_wheelbase is None else tracker_wheelbase
     if svml_exact():  # the loop in one compiled call, numpy's own tan inside
         pad = -(-num_p // 8) * 8
         lqr_run(m, n, dt, wb, cfg.q_longitudinal, cfg.r_longitudinal, q0, q1, q2, cfg.r_lateral,
                 cfg.stopping_velocity, cfg.stopping_proportional_gain, cfg.accel_time_constant,
                 cfg.steering_angle_time_constant, cfg.max_steering_angle, poses, sin_h, cos_h,
-                velocity, curvature, np.zeros(pad), np.empty(pad), x, y, h, v, a, delta, out)
+                velocity, curvature, np.zeros(pad), np.empty(pad), x, y, h, v, a, delta, out, twb)
         return ProposalStates(x=out[0], y=out[1], heading=out[2], v=out[3], ax=out[4], dt=dt)
     for i in range(m):
         lqr_step(i, n, dt, wb, cfg.q_longitudinal, cfg.r_longitudinal, q0, q1, q2, cfg.r_lateral,
                  cfg.stopping_velocity, cfg.stopping_proportional_gain, cfg.accel_time_constant,
                  cfg.steering_angle_time_constant, cfg.max_steering_angle, poses, sin_h, cos_h,
-                 velocity, curvature, np.tan(delta), x, y, h, v, a, delta, out,
-                 wb if tracker_wheelbase is None else tracker_wheelbase)
+                 velocity, curvature, np.tan(delta), x, y, h, v, a, delta, out, twb)
     return ProposalStates(x=out[0], y=out[1], heading=out[2], v=out[3], ax=out[4], dt=dt)
 
 

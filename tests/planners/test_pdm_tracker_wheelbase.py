@@ -109,8 +109,18 @@ def _proposals(seed: int):
     return ego, poses, dt
 
 
+@pytest.mark.parametrize("whole_loop", [True, False], ids=["one-call", "per-step"])
 @pytest.mark.parametrize("seed", [0, 1])
-def test_proposals_are_simulated_with_the_tracker_keeping_the_pacifica_wheelbase(seed):
+def test_proposals_are_simulated_with_the_tracker_keeping_the_pacifica_wheelbase(seed, whole_loop,
+                                                                                 monkeypatch):
+    """Both simulation paths (the whole loop in one compiled call, and the per-step loop used
+    where numpy's SVML routines cannot be called) hand the tracker its wheelbase."""
+    import dualad_cli.planners.pdm_closed as pdm_module
+
+    if whole_loop and not pdm_module.svml_exact():
+        pytest.skip("numpy does not run its AVX-512 SVML loops here: only the per-step loop runs")
+    if not whole_loop:
+        monkeypatch.setattr(pdm_module, "svml_exact", lambda: False)
     ego, poses, dt = _proposals(seed)
     cfg = ControllerConfig()
     velocity, curvature = tuplan_profiles(poses, dt, cfg.jerk_penalty, cfg.curvature_rate_penalty,

@@ -137,9 +137,10 @@ def lqr_step(i, n, dt, wheelbase, q_lon, r_lon, q0, q1, q2, r_lat, stop_v, stop_
 @njit(cache=True, nogil=True)
 def lqr_run(m, n, dt, wheelbase, q_lon, r_lon, q0, q1, q2, r_lat, stop_v, stop_gain, tau_a, tau_s,
             max_steer, poses, sin_h, cos_h, velocity, curvature, tan_buf, tan_delta, x, y, h, v, a,
-            delta, out):
-    """The ``m`` steps of ``lqr_step`` in one call, numpy's ``tan(delta)`` before each from
-    numpy's own SVML routine (``fp_kernels.svml_tan8``: only when ``svml_exact()``).
+            delta, out, tracker_wheelbase):
+    """The ``m`` steps of ``lqr_step`` in one call (``tracker_wheelbase`` as there), numpy's
+    ``tan(delta)`` before each from numpy's own SVML routine (``fp_kernels.svml_tan8``: only
+    when ``svml_exact()``).
     ``tan_buf``, ``tan_delta``: scratch arrays of P rounded up to a multiple of 8, ``tan_buf``'s
     padding 0."""
     num_p = x.size
@@ -150,4 +151,4 @@ def lqr_run(m, n, dt, wheelbase, q_lon, r_lon, q0, q1, q2, r_lat, stop_v, stop_g
             svml_tan8(tan_buf, tan_delta, j)
         lqr_step(i, n, dt, wheelbase, q_lon, r_lon, q0, q1, q2, r_lat, stop_v, stop_gain, tau_a,
                  tau_s, max_steer, poses, sin_h, cos_h, velocity, curvature, tan_delta, x, y, h, v,
-                 a, delta, out)
+                 a, delta, out, tracker_wheelbase)
