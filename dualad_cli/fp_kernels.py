@@ -1,19 +1,20 @@
-"""Two float primitives the compiled kernels share to round as numpy does on this kind of
-machine: ``fma`` (a * b + c rounded once) and ``cmul`` (a complex product as numpy's array loop
+"""Float primitives the compiled kernels share to round as numpy (or GEOS) does on this kind
+of machine: ``fma`` (a * b + c rounded once), ``cmul`` (a complex product as numpy's array loop
 rounds it: its SIMD loop computes ``re = fma(ar, br, -(ai bi))``, ``im = fma(ar, bi, ai br)``; a
 real times a complex array is a complex product with a zero imaginary part, which ``fma``
-rounds like a plain product).
+rounds like a plain product), ``pairwise_sum`` (numpy's summation order), ``segment_distance``
+(GEOS's point-to-segment distance) and, where numpy exports them, its SVML ``pow`` and ``tan``.
 
-Used by the kernels of the controller (``sim.controller_kernel``) and of the planners
-(``planners.parts.{idm_kernel,frenetix_kernel,pdm_kernels,pdm_area_kernel}``), each of which is
-``==``-tested against the numpy code it replaced. Both are inlined into their callers, and
-numba's on-disk cache of a caller does not notice a change in this file: they are fixed
-definitions (the LLVM intrinsic and numpy's rounding), and whoever edits them must clear the
-kernels' ``__pycache__`` folders.
-"""
+Used by the kernels of the controller (``sim.controller_kernel``), of the metrics
+(``metrics.locate_kernel``) and of the planners (``planners.parts.*_kernel*``), each of which is
+``==``-tested against the numpy or GEOS code it replaced. They are inlined into their callers,
+and numba's on-disk cache of a caller does not notice a change in this file: they are fixed
+definitions (the LLVM intrinsic, numpy's and GEOS's rounding), and whoever edits them must clear
+the kernels' ``__pycache__`` folders."""
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
 
@@ -33,6 +34,57 @@ def fma(typingctx, a, b, c):
 def cmul(ar, ai, br, bi):
     """Complex product (ar + i ai)(br + i bi) rounded as numpy's array loop: (re, im)."""
     return fma(ar, br, -(ai * bi)), fma(ar, bi, ai * br)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def pairwise_sum(t, n):
+    """``np.sum`` of t[:n] (1-D float64) as numpy's pairwise summation computes it (n < 8: in
+    order; up to 128: eight interleaved partial sums, combined as a tree, then the remainder in
+    order). Longer rows would need numpy's recursive blocks: refused."""
+    if n < 8:
+        r = 0.0
+        for i in range(n):
+            r += t[i]
+        return r
+    if n > 128:
+        raise ValueError("row longer than numpy's pairwise block")
+    r0, r1, r2, r3, r4, r5, r6, r7 = t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += t[i]
+        r1 += t[i + 1]
+        r2 += t[i + 2]
+        r3 += t[i + 3]
+        r4 += t[i + 4]
+        r5 += t[i + 5]
+        r6 += t[i + 6]
+        r7 += t[i + 7]
+        i += 8
+    r = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        r += t[i]
+        i += 1
+    return r
+
+
+@njit(cache=True, nogil=True, inline="always")
+def segment_distance(px, py, ax, ay, bx, by):
+    """GEOS's Distance::pointToSegment (m): the start point's distance for a degenerate segment
+    or a projection parameter r <= 0, the end point's for r >= 1, else |s| sqrt(len2)."""
+    dax, day = px - ax, py - ay
+    d_a = np.sqrt(dax * dax + day * day)
+    if ax == bx and ay == by:
+        return d_a
+    dxb, dyb = bx - ax, by - ay
+    len2 = dxb * dxb + dyb * dyb
+    r = ((px - ax) * dxb + (py - ay) * dyb) / len2
+    if r <= 0.0:
+        return d_a
+    if r >= 1.0:
+        dbx, dby = px - bx, py - by
+        return np.sqrt(dbx * dbx + dby * dby)
+    s = ((ay - py) * dxb - (ax - px) * dyb) / len2
+    return np.abs(s) * np.sqrt(len2)
 
 
 # ---------------------------------------------------------------------------- numpy's SVML

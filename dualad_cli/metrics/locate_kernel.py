@@ -11,25 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True, nogil=True, inline="always")
-def _segment_distance(px, py, ax, ay, bx, by):
-    """Distance::pointToSegment: the start point's distance for a degenerate segment or a
-    projection parameter r <= 0, the end point's for r >= 1, else |s| sqrt(len2)."""
-    dax, day = px - ax, py - ay
-    d_a = np.sqrt(dax * dax + day * day)
-    if ax == bx and ay == by:
-        return d_a
-    dxb, dyb = bx - ax, by - ay
-    len2 = dxb * dxb + dyb * dyb
-    r = ((px - ax) * dxb + (py - ay) * dyb) / len2
-    if r <= 0.0:
-        return d_a
-    if r >= 1.0:
-        dbx, dby = px - bx, py - by
-        return np.sqrt(dbx * dbx + dby * dby)
-    s = ((ay - py) * dxb - (ax - px) * dyb) / len2
-    return np.abs(s) * np.sqrt(len2)
+from dualad_cli.fp_kernels import segment_distance
 
 
 # error_model="numpy": a degenerate closest segment divides 0 by 0, which must give NaN (and
@@ -63,7 +45,7 @@ def locate(line, pts, out):
     for i in range(pts.shape[0]):
         px, py = pts[i, 0], pts[i, 1]
         best_k = prev
-        best = _segment_distance(px, py, line[prev, 0], line[prev, 1], line[prev + 1, 0],
+        best = segment_distance(px, py, line[prev, 0], line[prev, 1], line[prev + 1, 0],
                                  line[prev + 1, 1])
         if best != best:  # NaN coordinates: the plain in-order scan decides
             best, best_k = np.inf, 0
@@ -74,7 +56,7 @@ def locate(line, pts, out):
             reach = best * (1.0 + 1e-9) + 1e-100
             if gx * gx + gy * gy > reach * reach:
                 continue
-            d = _segment_distance(px, py, ax, ay, bx, by)
+            d = segment_distance(px, py, ax, ay, bx, by)
             if d < best or (d == best and k < best_k):
                 best, best_k = d, k
         prev = best_k

@@ -31,6 +31,8 @@ import math
 import numpy as np
 from numba import njit
 
+from dualad_cli.fp_kernels import pairwise_sum
+
 
 @njit(cache=True, nogil=True, inline="always")
 def _maximum(a, b):
@@ -257,34 +259,6 @@ def separable_gaps(s, ds, d, s_lo, s_hi, d_lo, d_hi, front, rear, half_w, sig_s,
                 unsafe[i_d, iv, it] = bad
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _pairwise_sum(x, n):
-    """numpy's pairwise sum of the first n values of ``x`` (1-D, n <= 128), plus 0.0."""
-    if n < 8:
-        res = 0.0
-        for i in range(n):
-            res += x[i]
-        return 0.0 + res
-    r0, r1, r2, r3 = x[0], x[1], x[2], x[3]
-    r4, r5, r6, r7 = x[4], x[5], x[6], x[7]
-    i = 8
-    while i < n - (n % 8):
-        r0 += x[i]
-        r1 += x[i + 1]
-        r2 += x[i + 2]
-        r3 += x[i + 3]
-        r4 += x[i + 4]
-        r5 += x[i + 5]
-        r6 += x[i + 6]
-        r7 += x[i + 7]
-        i += 8
-    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < n:
-        res += x[i]
-        i += 1
-    return 0.0 + res
-
-
 @njit(cache=True, nogil=True)
 def jerk_integrals(x, dt, dt3, weight, out):
     """weight * sum(third_difference(x, dt) ** 2) * dt per row of ``x`` (R, K), written to
@@ -303,7 +277,7 @@ def jerk_integrals(x, dt, dt3, weight, out):
         for k in range(n):
             v = buf[k] / dt3
             buf[k] = v * v
-        out[r] = weight * _pairwise_sum(buf, n) * dt
+        out[r] = weight * (0.0 + pairwise_sum(buf, n)) * dt
 
 
 @njit(cache=True, nogil=True)
@@ -317,11 +291,11 @@ def offset_integrals(ds, v_des, d, dt, w_v, w_d, v_off, dist):
         for k in range(num_k):
             v = ds[r, k] - v_des
             buf[k] = v * v
-        v_off[r] = w_v * _pairwise_sum(buf, num_k) * dt
+        v_off[r] = w_v * (0.0 + pairwise_sum(buf, num_k)) * dt
     for r in range(d.shape[0]):
         for k in range(d.shape[1]):
             buf[k] = abs(d[r, k])
-        dist[r] = w_d * _pairwise_sum(buf, d.shape[1]) * dt
+        dist[r] = w_d * (0.0 + pairwise_sum(buf, d.shape[1])) * dt
 
 
 @njit(cache=True, nogil=True)

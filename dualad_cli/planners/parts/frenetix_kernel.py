@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from dualad_cli.fp_kernels import cmul
+from dualad_cli.planners.parts.route_kernel import nearest_of_four
 
 
 @njit(cache=True, nogil=True)
@@ -283,17 +284,8 @@ def agent_corners_frenet(x, y, vx, vy, cos, sin, half_l, half_w, t, grid, origin
                 g = grid[ix, iy]
                 far[k, m, c] = g < 0
                 base = max(g, 2)
-                best_j = -1
-                best_d2 = best_t = best_rr = best_ri = 0.0
-                for j in range(base - 2, base + 2):
-                    apr, api = zr - a_re[j], zi - a_im[j]
-                    dot, _ = cmul(apr, api, ab_re[j], -ab_im[j])  # (ap * conj(ab)).real
-                    tt = min(max(dot / seg_len2[j], 0.0), 1.0)
-                    tr, ti = cmul(tt, 0.0, ab_re[j], ab_im[j])  # t * ab, t cast to t + 0i
-                    rr, ri = apr - tr, api - ti
-                    d2 = rr * rr + ri * ri
-                    if best_j < 0 or d2 < best_d2:
-                        best_j, best_d2, best_t, best_rr, best_ri = j, d2, tt, rr, ri
+                best_j, best_d2, best_t, best_rr, best_ri = nearest_of_four(
+                    zr, zi, base, a_re, a_im, ab_re, ab_im, seg_len2)
                 sk = seg_s0[best_j] + best_t * seg_len[best_j]
                 _, side = cmul(ab_re[best_j], -ab_im[best_j], best_rr, best_ri)
                 s[k, m, c] = sk

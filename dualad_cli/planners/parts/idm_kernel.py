@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from dualad_cli.fp_kernels import cmul
+from dualad_cli.planners.parts.route_kernel import nearest_of_four
 
 
 #: Box corners FL, RL, RR, FR as multiples of (length/2, width/2) (``idm._CORNER_LON/_LAT``).
@@ -102,17 +103,8 @@ def corner_frenet(zc_re, zc_im, radius, given, near, x, y, heading, length, widt
         base = max(g, 2)
         # The four segments around the cell's vertex; the first smallest distance wins
         # (np.argmin).
-        best_j = -1
-        best_d2 = best_t = best_rr = best_ri = 0.0
-        for j in range(base - 2, base + 2):
-            apr, api = zr - a_re[j], zi - a_im[j]
-            dot, _ = cmul(apr, api, ab_re[j], -ab_im[j])  # (ap * conj(ab)).real
-            t = min(max(dot / seg_len2[j], 0.0), 1.0)
-            tr, ti = cmul(t, 0.0, ab_re[j], ab_im[j])  # t * ab, t cast to t + 0i
-            rr, ri = apr - tr, api - ti
-            d2 = rr * rr + ri * ri
-            if best_j < 0 or d2 < best_d2:
-                best_j, best_d2, best_t, best_rr, best_ri = j, d2, t, rr, ri
+        best_j, best_d2, best_t, best_rr, best_ri = nearest_of_four(
+            zr, zi, base, a_re, a_im, ab_re, ab_im, seg_len2)
         s[m] = seg_s0[best_j] + best_t * seg_len[best_j]
         # Im(conj(ab) r): the side of the segment.
         _, side = cmul(ab_re[best_j], -ab_im[best_j], best_rr, best_ri)

@@ -25,7 +25,8 @@ import math
 import numpy as np
 from numba import njit
 
-from dualad_cli.fp_kernels import cmul, svml_pow8
+from dualad_cli.fp_kernels import cmul, segment_distance, svml_pow8
+from dualad_cli.planners.parts.route_kernel import nearest_of_four
 
 
 @njit(cache=True, nogil=True)
@@ -267,25 +268,6 @@ def lead_update(gap, pos, pose_heading, speed, heading, num_objects, path_end, h
 LOCATE_BLOCK = 8
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _segment_distance(px, py, ax, ay, bx, by):
-    """GEOS's Distance::pointToSegment (m), as ``locate_on_path`` evaluates it."""
-    dax, day = px - ax, py - ay
-    d_a = np.sqrt(dax * dax + day * day)
-    if ax == bx and ay == by:
-        return d_a
-    dxb, dyb = bx - ax, by - ay
-    len2 = dxb * dxb + dyb * dyb
-    r = ((px - ax) * dxb + (py - ay) * dyb) / len2
-    if r <= 0.0:
-        return d_a
-    if r >= 1.0:
-        dbx, dby = px - bx, py - by
-        return np.sqrt(dbx * dbx + dby * dby)
-    s = ((ay - py) * dxb - (ax - px) * dyb) / len2
-    return np.abs(s) * np.sqrt(len2)
-
-
 @njit(cache=True, nogil=True)
 def locate_setup(line, box, start):
     """Per-path tables of ``locate_on_path``: ``box`` (B, 4) x_min, y_min, x_max, y_max of each
@@ -348,7 +330,7 @@ def locate_on_path(line, box, start, pts, out):
                 near_b, near_lb = b, lb[b]
         upper = np.inf
         for k in range(near_b * LOCATE_BLOCK, min((near_b + 1) * LOCATE_BLOCK, nseg)):
-            upper = min(upper, _segment_distance(px, py, line[k, 0], line[k, 1], line[k + 1, 0],
+            upper = min(upper, segment_distance(px, py, line[k, 0], line[k, 1], line[k + 1, 0],
                                                  line[k + 1, 1]))
         limit = upper + 1e-6 * (1.0 + upper)
         best, best_k = np.inf, -1
@@ -356,7 +338,7 @@ def locate_on_path(line, box, start, pts, out):
             if lb[b] > limit:
                 continue
             for k in range(b * LOCATE_BLOCK, min((b + 1) * LOCATE_BLOCK, nseg)):
-                d = _segment_distance(px, py, line[k, 0], line[k, 1], line[k + 1, 0], line[k + 1, 1])
+                d = segment_distance(px, py, line[k, 0], line[k, 1], line[k + 1, 0], line[k + 1, 1])
                 if d < best:
                     best, best_k = d, k
         if best_k < 0:
@@ -530,17 +512,8 @@ def corridor_near(z, grid, origin_x, origin_y, cell, max_ix, max_iy, a_re, a_im,
             iy = min(max(int((zi - origin_y) / cell), 0), max_iy)
             g = grid[ix, iy]
             base = max(g, 2)
-            best_j = -1
-            best_d2 = best_t = best_rr = best_ri = 0.0
-            for j in range(base - 2, base + 2):
-                apr, api = zr - a_re[j], zi - a_im[j]
-                dot, _ = cmul(apr, api, ab_re[j], -ab_im[j])  # (ap * conj(ab)).real
-                t = min(max(dot / seg_len2[j], 0.0), 1.0)
-                tr, ti = cmul(t, 0.0, ab_re[j], ab_im[j])  # t * ab, t cast to t + 0i
-                rr, ri = apr - tr, api - ti
-                d2 = rr * rr + ri * ri
-                if best_j < 0 or d2 < best_d2:
-                    best_j, best_d2, best_t, best_rr, best_ri = j, d2, t, rr, ri
+            best_j, best_d2, best_t, best_rr, best_ri = nearest_of_four(
+                zr, zi, base, a_re, a_im, ab_re, ab_im, seg_len2)
             sv = seg_s0[best_j] + best_t * seg_len[best_j]
             if abs(sv - 0.0) < 1e-9 or abs(sv - path_length) < 1e-9:
                 return False

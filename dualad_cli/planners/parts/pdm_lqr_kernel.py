@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from dualad_cli.fp_kernels import svml_tan8
+from dualad_cli.fp_kernels import pairwise_sum, svml_tan8
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -32,36 +32,6 @@ _TWO_PI = 2.0 * math.pi
 def _wrap(a):
     """``geometry.wrap_angle``: into [-pi, pi)."""
     return (a + _PI) % _TWO_PI - _PI
-
-
-@njit(cache=True, nogil=True)
-def _pairwise_sum(t, n):
-    """``np.sum`` of t[:n] as numpy's pairwise summation computes it (n < 8: in order; up to
-    128: eight interleaved partial sums, combined as a tree, then the remainder in order)."""
-    if n < 8:
-        r = 0.0
-        for i in range(n):
-            r += t[i]
-        return r
-    if n > 128:
-        raise ValueError("horizon longer than numpy's pairwise block")
-    r0, r1, r2, r3, r4, r5, r6, r7 = t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7]
-    i = 8
-    while i < n - (n % 8):
-        r0 += t[i]
-        r1 += t[i + 1]
-        r2 += t[i + 2]
-        r3 += t[i + 3]
-        r4 += t[i + 4]
-        r5 += t[i + 5]
-        r6 += t[i + 6]
-        r7 += t[i + 7]
-        i += 8
-    r = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < n:
-        r += t[i]
-        i += 1
-    return r
 
 
 @njit(cache=True, nogil=True)
@@ -108,11 +78,11 @@ def lqr_step(i, n, dt, wheelbase, q_lon, r_lon, q0, q1, q2, r_lat, stop_v, stop_
             t2[k] = qkdt
             t3[k] = pk[k] * (c_g - gk)  # p * g1_excl
             t4[k] = gk
-        a01, a12 = _pairwise_sum(pk, n), _pairwise_sum(qk, n)
-        a02 = _pairwise_sum(t0, n)
-        b0 = _pairwise_sum(t1, n)
-        b1 = _pairwise_sum(t2, n)
-        g0, g1 = _pairwise_sum(t3, n), _pairwise_sum(t4, n)
+        a01, a12 = pairwise_sum(pk, n), pairwise_sum(qk, n)
+        a02 = pairwise_sum(t0, n)
+        b0 = pairwise_sum(t1, n)
+        b1 = pairwise_sum(t2, n)
+        g0, g1 = pairwise_sum(t3, n), pairwise_sum(t4, n)
         e0 = e_lat + a01 * e_hd + a02 * delta[p] + g0
         e1 = _wrap(e_hd + a12 * delta[p] + g1)
         e2 = _wrap(delta[p])
