@@ -11,9 +11,10 @@ import time
 from pathlib import Path
 from typing import Mapping
 
-from dualad_cli.experiment import rollout_store, tables
+from dualad_cli.experiment import rollout_store
 from dualad_cli.experiment import sets as set_names
 from dualad_cli.experiment.config import NO_LLM, RunConfig
+from dualad_cli.experiment.failures import STATUS_FAILED, STATUS_OK  # not tables: no pandas in workers
 from dualad_cli.experiment.grid import Job
 from dualad_cli.experiment.loaded import loaded
 from dualad_cli.experiment.results import BASE_COLUMNS, LLM_COLUMNS, TAIL_COLUMNS
@@ -75,7 +76,7 @@ def run_job(job: Job, cfg: RunConfig, resources: WorkerResources) -> dict[str, s
     t0 = time.perf_counter()
     row: dict[str, object] = {
         "scenario_id": job.scenario_id, "scenario_type": job.scenario_type, "planner": job.planner,
-        "llm": job.llm, "encoder": job.encoder, "mode": job.mode.value, "status": tables.STATUS_OK,
+        "llm": job.llm, "encoder": job.encoder, "mode": job.mode.value, "status": STATUS_OK,
         "failure_reason": "", "score": None, "scenario_file": job.scenario_file,
         set_names.SETS_COLUMN: set_names.join_sets(job.sets),
     }
@@ -104,7 +105,7 @@ def run_job(job: Job, cfg: RunConfig, resources: WorkerResources) -> dict[str, s
         if job.rollout_file is not None:
             rollout_store.save_rollout(job.rollout_file, ro, planner, job_meta(job, row))
     except Exception as exc:  # noqa: BLE001  (a job failure is data, not a crash)
-        row["status"] = tables.STATUS_FAILED
+        row["status"] = STATUS_FAILED
         row["score"] = None
         row["failure_reason"] = _one_line(f"{type(exc).__name__}: {exc}")
         if job.rollout_file is not None:

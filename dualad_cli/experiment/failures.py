@@ -14,6 +14,8 @@ from typing import Iterable, Mapping
 #: A row status that is a success; every other status (failed, or one a later version adds)
 #: counts as not ok.
 STATUS_OK = "ok"
+#: The status of a job that raised (``execute.run_job``).
+STATUS_FAILED = "failed"
 
 _NUMBER = re.compile(r"\d+(?:\.\d+)?")
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Callable, Iterator, Mapping, Sequence
 
 from dualad_cli.errors import DualadError
-from dualad_cli.experiment import tables
+from dualad_cli.experiment.failures import STATUS_FAILED
 
 RESULTS_FILE = "results.csv"
 #: The identity of a job; resume skips rows with the same key.
@@ -115,7 +115,7 @@ class ResultsStore:
         return set(self.rows)
 
     def failed(self) -> set[Key]:
-        return {k for k, r in self.rows.items() if r.get("status") == tables.STATUS_FAILED}
+        return {k for k, r in self.rows.items() if r.get("status") == STATUS_FAILED}
 
     def drop(self, keys: set[Key]) -> None:
         """Forget rows (failed jobs to retry); the file is rewritten without them."""

@@ -23,11 +23,12 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
-
-import pandas as pd
+from typing import TYPE_CHECKING, Iterable, Mapping, Sequence
 
 from dualad_cli.errors import DualadError
+
+if TYPE_CHECKING:  # a run's workers use the names here, not the tables: no pandas import
+    import pandas as pd
 
 #: The results.csv column: the names of a job's sets, joined by SET_SEPARATOR.
 SETS_COLUMN = "sets"

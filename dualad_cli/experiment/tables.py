@@ -35,8 +35,8 @@ ALL_TYPES = "all"
 DECIMALS = 2
 #: The llm (and encoder) value of a bare planner's rows.
 NO_LLM = "none"
-STATUS_OK = "ok"
-STATUS_FAILED = "failed"
+# The row statuses live in ``failures`` (which a run's workers import: this module imports pandas).
+from dualad_cli.experiment.failures import STATUS_FAILED, STATUS_OK  # noqa: E402  (re-exported)
 VARIANT_KEYS = ("planner", "llm", "encoder")
 #: The scenario set of an expanded row (``experiment.sets.expand_sets``).
 SET_KEY = SET_COLUMN

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
 import warnings
 from functools import lru_cache
 
@@ -18,7 +19,6 @@ import numpy as np
 from scipy.linalg import lstsq
 from scipy.linalg.lapack import _compute_lwork, get_lapack_funcs
 from scipy.ndimage import convolve1d
-from scipy.signal import savgol_coeffs
 
 from dualad_cli.geometry import unwrap_angle
 from dualad_cli.metrics.config import ScoreConfig
@@ -29,6 +29,26 @@ NAME = "ego_is_comfortable"
 
 #: Signal names in nuPlan's order; ``comfort_failing_signal`` in the stats indexes this tuple.
 COMFORT_SIGNALS = ("lon_accel", "lat_accel", "jerk", "lon_jerk", "yaw_accel", "yaw_rate")
+
+
+def savgol_coeffs(window: int, poly: int, deriv: int = 0, delta: float = 1.0) -> np.ndarray:
+    """scipy's ``signal.savgol_coeffs(window, poly, deriv, delta)`` (pos None, use "conv"), the
+    same operations: the flipped Vandermonde matrix (poly + 1, window) of the offsets from the
+    window's centre, solved with ``scipy.linalg.lstsq`` at scipy's rcond (eps * max(shape)) for
+    deriv! / delta ** deriv at row ``deriv``. Kept here because importing ``scipy.signal`` costs
+    a worker ~1 CPU-s for this one function (tests compare it with scipy's)."""
+    if poly >= window:
+        raise ValueError("polyorder must be less than window_length.")
+    half, rem = divmod(window, 2)
+    pos = half - 0.5 if rem == 0 else half
+    if deriv > poly:
+        return np.zeros(window, dtype=np.float64)
+    x = np.flip(np.arange(-pos, window - pos, dtype=np.float64))
+    order = np.reshape(np.arange(poly + 1, dtype=np.float64), (-1, 1))
+    a = x ** order
+    y = np.zeros(poly + 1, dtype=np.float64)
+    y[deriv] = (float(math.factorial(deriv)) if deriv < 171 else np.inf) / (delta ** deriv)
+    return lstsq(a, y, cond=np.finfo(np.float64).eps * max(a.shape[-1], a.shape[-2]))[0]
 
 
 @lru_cache(maxsize=32)

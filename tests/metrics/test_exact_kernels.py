@@ -11,9 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import shapely
+from scipy.signal import savgol_coeffs as scipy_savgol_coeffs
 from scipy.signal import savgol_filter
 
-from dualad_cli.metrics.comfort import savgol_interp
+from dualad_cli.metrics.comfort import savgol_coeffs, savgol_interp
 from dualad_cli.metrics.locate import locate_on_line
 from dualad_cli.scenario.map_index import MapIndex
 from tests.factories import straight_road_scenario
@@ -63,6 +64,22 @@ def test_savgol_interp_is_scipys_savgol_filter_bit_for_bit(n, window, poly, deri
         x = np.cumsum(rng.normal(size=n)) * rng.uniform(0.1, 10.0)
         ref = savgol_filter(x, w, poly, deriv=deriv, delta=delta, mode="interp")
         assert np.array_equal(savgol_interp(x, w, poly, deriv, delta), ref)
+
+
+def test_savgol_coeffs_is_scipys_bit_for_bit():
+    """Every window, order and derivative up to 160 samples (the scores' and PDM's windows are
+    2 .. 150), at the spacings the scores use and odd ones, and the signed zeros of the result."""
+    for delta in (1.0, 0.1, 0.05, 0.3, 2.5):
+        for window in range(2, 161):
+            for poly in range(min(window, 5)):
+                for deriv in range(poly + 2):
+                    got = savgol_coeffs(window, poly, deriv, delta)
+                    ref = scipy_savgol_coeffs(window, poly, deriv=deriv, delta=delta)
+                    assert got.dtype == ref.dtype and got.shape == ref.shape
+                    assert np.array_equal(got, ref) and np.array_equal(np.signbit(got), np.signbit(ref)), \
+                        (window, poly, deriv, delta)
+    with pytest.raises(ValueError, match="polyorder"):
+        savgol_coeffs(3, 3)
 
 
 @pytest.mark.parametrize("scene", [straight_road_scenario(num_lanes=3), connector_road_scenario(None)])

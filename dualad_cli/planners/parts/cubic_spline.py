@@ -31,7 +31,6 @@ import math
 
 import numpy as np
 from numba import njit
-from scipy.interpolate import CubicSpline
 from scipy.linalg import LinAlgError
 from scipy.linalg.lapack import dgtsv
 
@@ -171,6 +170,8 @@ def spline_with_derivative(x: np.ndarray, y: np.ndarray, q: np.ndarray) -> tuple
     q = np.ascontiguousarray(q, dtype=np.float64)
     n = x.size
     if x.ndim != 1 or y.shape != (n, 2) or n < 4:
+        from scipy.interpolate import CubicSpline  # here: scipy.interpolate costs a worker ~0.4 s
+
         spline = CubicSpline(x, y, axis=0)
         return spline(q), spline(q, 1)
     status, dl, d, du, b = _system(x, y)

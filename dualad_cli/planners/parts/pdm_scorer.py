@@ -32,7 +32,6 @@ from functools import lru_cache
 
 import numpy as np
 import shapely
-from scipy.signal import savgol_filter
 from shapely import STRtree
 
 from dualad_cli.geometry import box_corners, ring_polygon, unwrap_angle
@@ -498,6 +497,8 @@ def comfort_tuplan(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
 
 def smooth_comfort(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
     """Our comfort check (P,): every signal fitted over the whole horizon (one window)."""
+    from scipy.signal import savgol_filter  # here: scipy.signal costs a worker ~1 s to import
+
     num_t = states.x.shape[1]
     dt = states.dt
     win = num_t if num_t % 2 == 1 else num_t - 1
