@@ -114,14 +114,36 @@ class LogReplayAgents:
         self._log = log = scenario.agents
         self._num_samples = num_samples
         self._views: dict[bytes, tuple] = {}
-        # x, y, heading, vx, vy side by side (T, 5, N): a step's view is one gather, not five.
+        # x, y, heading, vx, vy side by side (T, 5, N): a run's views are one gather, not five.
         self._dynamic = np.stack([log.x, log.y, log.heading, log.vx, log.vy], axis=1)
+        # The steps where the set of visible agents changes (a run of steps between two such
+        # starts sees the same columns): (R,) increasing, the first 0.
+        valid = log.valid
+        changes = np.flatnonzero((valid[1:] != valid[:-1]).any(1)) + 1 if valid.shape[0] else np.empty(0, np.int64)
+        self._run_starts = np.concatenate([[0], changes]).astype(np.int64)
+        self._run: tuple[int, int, np.ndarray, np.ndarray, tuple] | None = None
+
+    def _run_of(self, step: int) -> tuple[int, int, np.ndarray, np.ndarray, tuple]:
+        """(first step, end step, columns (M,), poses (end - first, 5, M), static fields) of the
+        run of steps with the visible columns of ``step``: one gather serves the whole run."""
+        starts = self._run_starts
+        r = int(np.searchsorted(starts, step, side="right")) - 1
+        first = int(starts[r])
+        end = int(starts[r + 1]) if r + 1 < starts.size else self._dynamic.shape[0]
+        idx = np.flatnonzero(self._log.valid[first])
+        block = self._dynamic[first:end][:, :, idx]
+        return first, end, idx, block, _static_fields(self._views, self._log, idx)
 
     def view(self, step: int) -> AgentsView:
-        log = self._log
-        idx = np.flatnonzero(log.valid[step])
-        x, y, heading, vx, vy = self._dynamic[step][:, idx]
-        return _agents_view(self._views, log, idx, x, y, heading, vx, vy)
+        run = self._run
+        if run is None or not run[0] <= step < run[1]:
+            if not 0 <= step < self._dynamic.shape[0]:
+                raise IndexError(f"step {step} outside the log's {self._dynamic.shape[0]} steps")
+            run = self._run = self._run_of(step)
+        first, _, idx, block, (ids, kind, length, width) = run
+        x, y, heading, vx, vy = block[step - first]
+        return AgentsView(index=idx, ids=ids, kind=kind, x=x, y=y, heading=heading, vx=vx, vy=vy,
+                          length=length, width=width)
 
     def advance(self, step: int, ego: EgoState, dt: float) -> None:
         """Nothing to do: the log already holds every future state."""
@@ -134,16 +156,22 @@ def _agents_view(cache: dict[bytes, tuple], log: Tracks, idx: np.ndarray, x, y, 
                  ) -> AgentsView:
     """An ``AgentsView`` of columns ``idx``; ids, kinds and sizes are built once per set of
     visible columns (it changes only when an agent appears or leaves), not at every step."""
+    ids, kind, length, width = _static_fields(cache, log, idx)
+    return AgentsView(index=idx, ids=ids, kind=kind, x=x, y=y, heading=heading, vx=vx, vy=vy,
+                      length=length, width=width)
+
+
+def _static_fields(cache: dict[bytes, tuple], log: Tracks, idx: np.ndarray) -> tuple:
+    """(ids, kind, length, width) of columns ``idx``, built once per set of columns (read-only
+    arrays: shared by every view with these columns)."""
     key = idx.tobytes()
     static = cache.get(key)
     if static is None:
         static = (tuple(log.ids[i] for i in idx.tolist()), log.kind[idx], log.length[idx], log.width[idx])
         for arr in static[1:]:
-            arr.setflags(write=False)  # shared by every view with these columns
+            arr.setflags(write=False)
         cache[key] = static
-    ids, kind, length, width = static
-    return AgentsView(index=idx, ids=ids, kind=kind, x=x, y=y, heading=heading, vx=vx, vy=vy,
-                      length=length, width=width)
+    return static
 
 
 # ----------------------------------------------------------------------------------- map cache

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -232,6 +234,46 @@ def test_views_list_the_visible_agents_of_each_step_for_both_models():
     assert v0.x[0] == pytest.approx(30.0) and v0.y[0] == pytest.approx(3.5)
     with pytest.raises(ValueError):
         v0.length[0] = 1.0  # sizes are shared between views, so they are read-only
+
+
+def _comings_and_goings():
+    """Agents that appear, leave for good, or leave and come back."""
+    specs = [AgentSpec("car", 30.0, 3.5, 5.0), AgentSpec("late", 60.0, valid_steps=(10, 41)),
+             AgentSpec("ped", 20.0, -3.0, kind=AgentKind.PEDESTRIAN, valid_steps=(0, 20)),
+             AgentSpec("blink", 40.0, 0.0, 2.0, valid_steps=(3, 4)),
+             AgentSpec("tail", 80.0, 3.5, 1.0, valid_steps=(35, 41))]
+    sc = straight_road_scenario(specs, num_steps=41)
+    valid = sc.agents.valid.copy()
+    valid[25:28, 0] = False  # "car" leaves for three steps and comes back
+    return replace(sc, agents=replace(sc.agents, valid=valid))
+
+
+@pytest.mark.parametrize("scene", ["comings_and_goings", "near_multiple_vehicles", "changing_lane"])
+def test_log_replay_views_are_the_logs_columns_at_every_step_in_any_order(scene):
+    """The views of a run of steps with the same visible agents are cut from one gather: every
+    step's view is the log's valid columns at that step, field for field, read in order (as a
+    rollout reads them), backwards and at random."""
+    from dualad_cli.scenario.synth import generate_scenario
+    from dualad_cli.sim.agents import LogReplayAgents
+    from dualad_cli.sim.state import AgentsView
+
+    if scene == "comings_and_goings":
+        sc = _comings_and_goings()
+        assert (sc.agents.valid[1:] != sc.agents.valid[:-1]).any(1).sum() >= 5
+    else:
+        sc = generate_scenario(scene, seed=0, index=0)
+    n = sc.num_steps
+    steps = list(range(n)) + list(range(n - 1, -1, -1))
+    steps += np.random.default_rng(3).integers(0, n, 200).tolist()
+    replay = LogReplayAgents(sc, n - 1)
+    for step in steps:
+        got, ref = replay.view(step), AgentsView.from_tracks(sc.agents, step)
+        assert got.ids == ref.ids, step
+        for f in ("index", "kind", "x", "y", "heading", "vx", "vy", "length", "width"):
+            g, r = getattr(got, f), getattr(ref, f)
+            assert g.dtype == r.dtype and np.array_equal(g, r), (step, f)
+    with pytest.raises(IndexError):
+        replay.view(n)
 
 
 # ------------------------------------------------------------------ the leader rule (spec C.5 step 3)
