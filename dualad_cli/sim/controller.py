@@ -389,6 +389,29 @@ class LQRController:
         step in numpy and plain floats, bit for bit (``tests/sim/test_controller_kernel.py``)."""
         cfg = self.cfg
         dt = cfg.discretization_time
+        # The usual case in one compiled call (``controller_kernel.lqr_step``: the same parts in
+        # the same order); the parts one by one below when the heading must be unwrapped, the
+        # trajectory is too short, or the solves are scipy's (``solve_flags``).
+        t = np.asarray(trajectory.t, dtype=float)
+        start_us, end_us = int(round(float(t[0]) * 1e6)), int(round(float(t[-1]) * 1e6))
+        step_us = int(round(dt * 1e6))
+        count = _sample_count(start_us, end_us, step_us)
+        global _solve_flags
+        if _solve_flags is _UNKNOWN:
+            _solve_flags = solve_flags()
+        if count >= 3 and _solve_flags is not None:
+            factor, _ = _fit_factors(count - 1, dt, cfg.jerk_penalty, cfg.curvature_rate_penalty)
+            q0, q1, q2 = cfg.q_lateral
+            done, accel, steering_rate = _ck.lqr_step(
+                t, np.asarray(trajectory.x, dtype=float), np.asarray(trajectory.y, dtype=float),
+                np.asarray(trajectory.heading, dtype=float), start_us, step_us, count, ego.t,
+                factor, dt, cfg.curvature_rate_penalty, cfg.initial_curvature_penalty,
+                *_solve_flags, ego.x, ego.y, ego.heading, ego.vx, ego.steering,
+                cfg.tracking_horizon, self.params.wheelbase, cfg.q_longitudinal,
+                cfg.r_longitudinal, q0, q1, q2, cfg.r_lateral, cfg.stopping_velocity,
+                cfg.stopping_proportional_gain)
+            if done:
+                return accel, steering_rate
         # The reference pose at t0 rides along as the last query of the resampling.
         count, times, xs, ys, hs = _resample(trajectory, dt, ego.t)
         if count < 3:

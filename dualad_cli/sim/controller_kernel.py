@@ -322,3 +322,25 @@ def lqr_commands(query, xs, ys, hs, count, velocity, curvature, t0, ego_x, ego_y
     steering_rate = -(b0 * q0 * e0 + b1 * q1 * e1 + b2 * q2 * e2) / (
         b0 * q0 * b0 + b1 * q1 * b1 + b2 * q2 * b2 + r_lat)
     return accel, steering_rate
+
+
+@njit(cache=True, nogil=True)
+def lqr_step(t, x, y, heading, start_us, step_us, count, t0, factor, dt, rate_penalty,
+             initial_penalty, pb_fused, gt_fused, ego_x, ego_y, ego_heading, v0, steering, n,
+             wheelbase, q_lon, r_lon, q0, q1, q2, r_lat, stopping_velocity, stopping_gain):
+    """The tracker's whole step in one call: ``resample`` (with the reference pose at ``t0`` as
+    the extra query), ``profiles`` and ``lqr_commands``, the same functions in the same order
+    (one dispatch instead of four: the step runs at every iteration of every rollout).
+
+    Returns (done, accel m/s^2, steering rate rad/s); ``done`` is False, and nothing is
+    computed, when the trajectory's heading jumps by more than pi (``needs_unwrap``): the
+    caller then unwraps with numpy and calls the parts (``LQRController.commands``)."""
+    if needs_unwrap(heading):
+        return False, 0.0, 0.0
+    query, xs, ys, hs = resample(t, x, y, heading, start_us, step_us, count, t0, True)
+    velocity, curvature = profiles(xs, ys, hs, count, dt, factor, rate_penalty, initial_penalty,
+                                   pb_fused, gt_fused)
+    accel, steering_rate = lqr_commands(query, xs, ys, hs, count, velocity, curvature, t0, ego_x,
+                                        ego_y, ego_heading, v0, steering, dt, n, wheelbase, q_lon,
+                                        r_lon, q0, q1, q2, r_lat, stopping_velocity, stopping_gain)
+    return True, accel, steering_rate
