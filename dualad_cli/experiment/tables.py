@@ -24,6 +24,9 @@ from typing import Mapping, Sequence
 import pandas as pd
 from rich.table import Table
 
+# The row statuses live in ``failures`` (a run's workers import it; this module imports pandas).
+from dualad_cli.experiment.failures import STATUS_FAILED as STATUS_FAILED
+from dualad_cli.experiment.failures import STATUS_OK as STATUS_OK
 from dualad_cli.experiment.sets import NO_SET, SET_COLUMN, SETS_COLUMN, expand_sets
 from dualad_cli.sim.state import Mode
 
@@ -35,8 +38,6 @@ ALL_TYPES = "all"
 DECIMALS = 2
 #: The llm (and encoder) value of a bare planner's rows.
 NO_LLM = "none"
-# The row statuses live in ``failures`` (which a run's workers import: this module imports pandas).
-from dualad_cli.experiment.failures import STATUS_FAILED, STATUS_OK  # noqa: E402  (re-exported)
 VARIANT_KEYS = ("planner", "llm", "encoder")
 #: The scenario set of an expanded row (``experiment.sets.expand_sets``).
 SET_KEY = SET_COLUMN
