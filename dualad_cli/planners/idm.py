@@ -38,6 +38,7 @@ from dualad_cli.geometry import Polyline, box_polygons, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
 from dualad_cli.planners.parts.idm_kernel import (
     corner_frenet,
+    corridor_boxes,
     idm_steps,
     obstacle_fields,
     strip_select,
@@ -245,6 +246,20 @@ def project_ego_and_agents(projector: PathProjector | ExactProjector, agents: Ag
     if not isinstance(projector, PathProjector):
         return _project_ego_and_agents_numpy(projector, agents, center, radius, half_width, out,
                                              keep_corners)
+    # The usual step in one compiled call (``corridor_boxes``: the three kernels below, chained
+    # the same way); the calls one by one when numpy must decide a radius or a path end.
+    (done, p0, m, s_lo, s_hi, speed, hdg, corners, world, fs, fd, fw, reach) = corridor_boxes(
+        center[0], center[1], radius, agents.x, agents.y, agents.heading, agents.length,
+        agents.width, *projector.kernel_args(), half_width, _IS_STATIC, agents.kind, agents.vx,
+        agents.vy, keep_corners)
+    if done:
+        if m >= 0:
+            out.store(s_lo, s_hi, speed, hdg, corners, world)
+            if keep_corners:
+                out.frenet, out.world_corners = (fs, fd), fw
+                if reach > -math.inf:
+                    out.reach = reach
+        return float(p0)
     n_agents = agents.x.size
     n = 4 * n_agents + 1
     pts = np.empty(n, complex)

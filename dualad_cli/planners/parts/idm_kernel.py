@@ -447,3 +447,52 @@ def idm_steps(p0, v0, s_lo_in, s_hi_in, spd_in, hdg_in, corners_in, world_in, fr
         progress[n + 1] = p
         speed[n + 1] = v
     return first_gap, first_speed
+
+
+@njit(cache=True, nogil=True)
+def corridor_boxes(zc_re, zc_im, radius, x, y, heading, length, width, grid, origin_x, origin_y,
+                   cell, max_ix, max_iy, a_re, a_im, ab_re, ab_im, seg_len, seg_len2, seg_s0,
+                   seg_heading, path_length, half_width, kind_static, kind, vx, vy, keep_corners):
+    """``corner_frenet``, ``strip_select`` and ``obstacle_fields`` in one call, as
+    ``idm.project_ego_and_agents`` chains them (the same functions in the same order, buffers
+    allocated here: one dispatch instead of three on the per-step path).
+
+    Returns (done, p0, m, s_lo (m,), s_hi (m,), speed (m,), heading (m,), corners (m,), world (m,),
+    frenet_s, frenet_d (m or 0, 4), world corners (m or 0, 4) complex, reach). ``done`` is False,
+    with nothing else meaningful, when a box centre lies within ``NEAR_MARGIN`` of the radius
+    (numpy's ``abs`` decides) or a projection lands on a path end (``extend_ends`` is numpy's):
+    the caller then takes the three calls one by one. ``m`` is -1 when no box straddles the
+    strip (nothing to record)."""
+    n_agents = x.size
+    n = 4 * n_agents + 1
+    pts = np.empty(n, np.complex128)
+    s, d, hd = np.empty(n), np.empty(n), np.empty(n)
+    far = np.empty(n, np.bool_)
+    near = np.empty(n_agents, np.int64)
+    k, at_end = corner_frenet(zc_re, zc_im, radius, False, near, x, y, heading, length, width,
+                              grid, origin_x, origin_y, cell, max_ix, max_iy, a_re, a_im, ab_re,
+                              ab_im, seg_len, seg_len2, seg_s0, seg_heading, path_length, pts, s,
+                              d, hd, far)
+    none_1 = np.empty(0)
+    none_i = np.empty(0, np.int64)
+    none_2 = np.empty((0, 4))
+    none_c = np.empty((0, 4), np.complex128)
+    if k < 0 or at_end:
+        return (False, 0.0, 0, none_1, none_1, none_1, none_1, none_i, none_i, none_2, none_2,
+                none_c, 0.0)
+    n = 4 * k + 1
+    pts, s, d, far = pts[:n], s[:n], d[:n], far[:n]
+    s_lo, s_hi = np.empty(k), np.empty(k)
+    sel = np.empty(k, np.int64)
+    m, straddle = strip_select(s, d, far, half_width, s_lo, s_hi, sel)
+    p0 = s[0]
+    if not straddle:
+        return (True, p0, -1, none_1, none_1, none_1, none_1, none_i, none_i, none_2, none_2,
+                none_c, 0.0)
+    speed, hdg = np.empty(m), np.empty(m)
+    corners, world = np.empty(m, np.int64), np.empty(m, np.int64)
+    rows = m if keep_corners else 0
+    fs, fd, fw = np.empty((rows, 4)), np.empty((rows, 4)), np.empty((rows, 4), np.complex128)
+    reach = obstacle_fields(m, sel, near, s, d, pts, s_lo, kind_static, kind, vx, vy, heading,
+                            keep_corners, speed, hdg, corners, world, fs, fd, fw)
+    return True, p0, m, s_lo[:m], s_hi[:m], speed, hdg, corners, world, fs, fd, fw, reach
