@@ -36,6 +36,7 @@ import shapely
 
 from dualad_cli.geometry import Polyline, box_polygons, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
+from dualad_cli.planners.parts.exact_project_kernel import project_ego_and_agents_exact
 from dualad_cli.planners.parts.idm_kernel import (
     corner_frenet,
     idm_steps,
@@ -286,34 +287,11 @@ def project_ego_and_agents(projector: PathProjector | ExactProjector, agents: Ag
 def _project_ego_and_agents_numpy(projector: ExactProjector, agents: AgentsView,
                                   center: tuple[float, float], radius: float, half_width: float,
                                   out: CorridorObstacles, keep_corners: bool = False) -> float:
-    """``project_ego_and_agents`` in numpy, for a projector without a raster (``ExactProjector``:
-    Lattice-IDM's paths, rebuilt every step)."""
-    zc = complex(center[0], center[1])
-    z = agents.x + 1j * agents.y
-    near = np.flatnonzero(np.abs(z - zc) < radius)
-    if near.size == 0:
-        return float(projector.project_complex(np.array([zc]))[0][0])
-    # Corners as complex numbers: centre + e^{i heading} (lon + i lat).
-    local = (agents.length[near, None] * (0.5 * _CORNER_LON)
-             + 1j * (agents.width[near, None] * (0.5 * _CORNER_LAT)))
-    corners = z[near, None] + np.exp(1j * agents.heading[near])[:, None] * local  # (K, 4)
-    pts = np.empty(4 * near.size + 1, complex)
-    pts[0] = zc
-    pts[1:] = corners.ravel()
-    s, d, _ = projector.project_complex(pts)
-    p0 = float(s[0])
-    s, d = s[1:].reshape(-1, 4), d[1:].reshape(-1, 4)
-    # Boxes with every corner on one side of the strip miss it (cheap test before clipping);
-    # d = inf (outside the band) is handled by strip_extent.
-    meets = (d.min(1) <= half_width) & (d.max(1) >= -half_width)
-    if not meets.any():
-        return p0
-    idx = near[meets]
-    s_lo, s_hi = strip_extent(s[meets], d[meets], half_width)
-    hit = np.isfinite(s_lo)
-    boxes = (s[meets][hit], d[meets][hit], corners[meets][hit]) if keep_corners else None
-    _record(out, agents, idx[hit], s_lo[hit], s_hi[hit], boxes)
-    return p0
+    """``project_ego_and_agents`` for a projector without a raster (``ExactProjector``:
+    Lattice-IDM's paths, rebuilt every step), compiled (``exact_project_kernel``: the numpy
+    code's arithmetic, bit for bit)."""
+    return project_ego_and_agents_exact(projector.path.xy, projector.path.s, agents, center, radius,
+                                        half_width, out, keep_corners, _IS_STATIC)
 
 
 def _record(out: CorridorObstacles, agents: AgentsView, idx: np.ndarray, s_lo: np.ndarray,

@@ -30,6 +30,7 @@ import shapely
 
 from dualad_cli.errors import DualadError
 from dualad_cli.geometry import Polyline, wrap_angle
+from dualad_cli.planners.parts.exact_project_kernel import project_on_path
 from dualad_cli.scenario.map_index import MapIndex
 
 
@@ -420,8 +421,11 @@ class ExactProjector:
         self.path = path
 
     def project_complex(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        s, d, k = self.path.project(np.column_stack([z.real, z.imag]))
-        extend_ends(self.path, z, s, d)
+        """s, d (M,) and the nearest segment's heading of the points ``z`` (M,) complex:
+        ``Polyline.project`` and ``extend_ends``, compiled (``exact_project_kernel``)."""
+        z = np.ascontiguousarray(z, complex)
+        s, d, k = np.empty(z.size), np.empty(z.size), np.empty(z.size, np.int64)
+        project_on_path(self.path.xy, self.path.s, z, s, d, k)
         return s, d, self.path.heading[k]
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,0 +1,184 @@
+"""Compiled Frenet projection on a path without a raster (``route.ExactProjector``: Lattice-IDM's
+IDM path, rebuilt every step), and the corners of the boxes near the ego projected on it.
+
+``project_on_path`` is ``Polyline.project`` (every segment, the clamped parameter, the first
+smallest squared distance wins) followed by ``route.extend_ends`` (points whose projection
+clamps to an end measured along that end segment's extension), for complex points.
+``corner_frenet_exact`` adds what ``idm.project_ego_and_agents`` computed around it in numpy: the
+boxes whose centre lies within the occupancy radius and their corners. The strip clipping and the
+recorded fields are ``idm_kernel.strip_select`` / ``obstacle_fields``, called by
+``project_ego_and_agents_exact`` (Python), which is what ``idm._project_ego_and_agents_numpy``
+runs. With ~50 near boxes and ~120 path segments a step is a few tens of microseconds, where the
+numpy code paid ~40 small array calls.
+
+Bit for bit the numpy code: each product and sum is the one numpy evaluates, in its order
+(no contraction: numba does not fuse without fastmath). Complex products go through
+``fp_kernels.cmul``, which rounds as numpy's array loop does; the unit direction of an end
+segment is Python's ``complex / float`` (``_Py_c_quot`` with a zero imaginary divisor: the
+real part is ``(re + im * 0.0) / h``). NaN follows numpy: ``np.maximum`` and ``np.clip`` keep
+it, ``np.argmin`` takes the first NaN, ``np.sign`` of NaN is NaN and of +-0 is +0.
+``tests/planners/test_exact_project_kernel.py`` checks all of it with ``==``.
+
+Compiled once per machine (``cache=True``); ``nogil=True`` as ``sim.agents_kernel``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from dualad_cli.fp_kernels import cmul
+from dualad_cli.planners.parts.idm_kernel import NEAR_MARGIN, obstacle_fields, strip_select
+
+#: Box corners FL, RL, RR, FR as multiples of (length/2, width/2) (``idm._CORNER_LON/_LAT``).
+_LON = (1.0, -1.0, -1.0, 1.0)
+_LAT = (1.0, 1.0, -1.0, -1.0)
+
+
+@njit(cache=True, nogil=True)
+def project_on_path(xy, path_s, pts, s, d, seg):
+    """Frenet coordinates of the points ``pts`` (M,) complex on the polyline with vertices
+    ``xy`` (P, 2) and arc lengths ``path_s`` (P,), P >= 2, written to ``s``, ``d`` (M,) m and
+    ``seg`` (M,) int64: ``Polyline.project`` of (re, im), then ``route.extend_ends`` (s within
+    1e-9 m of 0 or of the length: s and d along the end segment's straight extension).
+    ``seg`` is the nearest segment (before the extension, as ``ExactProjector``'s heading)."""
+    n_seg = xy.shape[0] - 1
+    for m in range(pts.size):
+        px, py = pts[m].real, pts[m].imag
+        best, best_k, best_t = math.inf, -1, 0.0
+        best_ex, best_ey, best_bx, best_by, best_len2 = 0.0, 0.0, 0.0, 0.0, 0.0
+        for k in range(n_seg):
+            ax, ay = xy[k, 0], xy[k, 1]
+            bx, by = xy[k + 1, 0] - ax, xy[k + 1, 1] - ay
+            len2 = bx * bx + by * by
+            if len2 < 1e-12:  # np.maximum(len2, 1e-12): NaN kept
+                len2 = 1e-12
+            dx, dy = px - ax, py - ay
+            t = (dx * bx + dy * by) / len2
+            if t < 0.0:  # np.clip(t, 0, 1): NaN kept
+                t = 0.0
+            elif t > 1.0:
+                t = 1.0
+            ex = dx - t * bx
+            ey = dy - t * by
+            dist2 = ex * ex + ey * ey
+            nan = dist2 != dist2
+            # np.argmin: the first smallest wins, or the first NaN.
+            if best_k < 0 or dist2 < best or nan:
+                best, best_k, best_t = dist2, k, t
+                best_ex, best_ey, best_bx, best_by, best_len2 = ex, ey, bx, by, len2
+                if nan:
+                    break
+        s[m] = path_s[best_k] + best_t * math.sqrt(best_len2)
+        cross = best_bx * best_ey - best_by * best_ex
+        # np.sign: +1, -1, +0 for +-0, NaN for NaN.
+        sign = 1.0 if cross > 0.0 else (-1.0 if cross < 0.0 else (0.0 if cross == 0.0 else cross))
+        d[m] = sign * math.sqrt(best)
+        seg[m] = best_k
+    length = path_s[-1]
+    for e in range(2):
+        end = 0.0 if e == 0 else length
+        j = 0 if e == 0 else n_seg - 1
+        # The origin of the extension: the end point, but the start point whenever the end
+        # segment is the first (``extend_ends`` picks ``xy[0 if seg == 0 else -1]``, so on a
+        # one-segment path the far end measures from the start too).
+        o = 0 if j == 0 else n_seg
+        ur, ui = xy[j + 1, 0] - xy[j, 0], xy[j + 1, 1] - xy[j, 1]
+        h = math.hypot(ur, ui)  # Python's abs(complex)
+        if not h > 0.0:
+            h = 1.0
+        ur, ui = (ur + ui * 0.0) / h, (ui - ur * 0.0) / h  # complex / float (_Py_c_quot)
+        for m in range(pts.size):
+            if abs(s[m] - end) < 1e-9:
+                rr, ri = cmul(pts[m].real - xy[o, 0], pts[m].imag - xy[o, 1], ur, -ui)
+                s[m], d[m] = end + rr, ri
+
+
+@njit(cache=True, nogil=True)
+def corner_frenet_exact(zc_re, zc_im, radius, given, near, x, y, heading, length, width, xy,
+                        path_s, pts, s, d, seg):
+    """The boxes near the ego, then the ego centre and their corners projected on the path
+    (``project_on_path``).
+
+    Inputs: ego centre (``zc_re``, ``zc_im``) m and the occupancy ``radius`` (m); the agents'
+    ``x``, ``y``, ``heading``, ``length``, ``width`` (N,) (m, rad); the path's ``xy`` (P, 2) and
+    ``path_s`` (P,). ``near``: with ``given`` the K indices of the near boxes (numpy's
+    ``abs(z - zc) < radius``), else a buffer (N,) filled here: a box is near when its centre's
+    distance is below the radius; a distance within ``idm_kernel.NEAR_MARGIN`` of it is left to
+    numpy's complex ``abs`` (it rounds differently): the kernel then returns -1 and writes
+    nothing else, and the caller passes numpy's ``near``.
+
+    Writes 1 + 4K entries of ``pts`` (complex), ``s``, ``d``, ``seg``: the ego centre, then FL,
+    RL, RR, FR of each near box, as numpy's centre + exp(i heading) (lon + i lat) (numpy's
+    exp(i h) is libm's (cos h, sin h); the product is ``cmul``, as ``idm_kernel.corner_frenet``).
+    Returns K.
+    """
+    if given:
+        k_near = near.size
+    else:
+        k_near = 0
+        lo, hi = radius * (1.0 - NEAR_MARGIN), radius * (1.0 + NEAR_MARGIN)
+        for a in range(x.size):
+            dx, dy = x[a] - zc_re, y[a] - zc_im
+            r = math.sqrt(dx * dx + dy * dy)
+            if r < lo:
+                near[k_near] = a
+                k_near += 1
+            elif r <= hi:
+                return -1
+    pts[0] = complex(zc_re, zc_im)
+    for k in range(k_near):
+        a = near[k]
+        c_h, s_h = math.cos(heading[a]), math.sin(heading[a])
+        for c in range(4):
+            lr, li = length[a] * (0.5 * _LON[c]), width[a] * (0.5 * _LAT[c])
+            er, ei = cmul(c_h, s_h, lr, li)
+            pts[1 + 4 * k + c] = complex(x[a] + er, y[a] + ei)
+    n = 1 + 4 * k_near
+    project_on_path(xy, path_s, pts[:n], s[:n], d[:n], seg[:n])
+    return k_near
+
+
+def project_ego_and_agents_exact(xy: np.ndarray, path_s: np.ndarray, agents, center: tuple[float, float],
+                                 radius: float, half_width: float, out, keep_corners: bool,
+                                 is_static: np.ndarray) -> float:
+    """``idm.project_ego_and_agents`` on the path with vertices ``xy`` (P, 2) and arc lengths
+    ``path_s`` (P,) projected exactly (``route.ExactProjector``), compiled: the ego's progress
+    (m), and the agent boxes (``AgentsView``) that meet the strip |d| <= ``half_width`` recorded
+    in ``out`` (``idm.CorridorObstacles``) as the numpy code recorded them. ``is_static``: by
+    AgentKind value, the kinds whose lead speed is 0."""
+    n_agents = agents.x.size
+    n = 4 * n_agents + 1
+    pts = np.empty(n, complex)
+    s, d = np.empty(n), np.empty(n)
+    seg = np.empty(n, np.int64)
+    near = np.empty(n_agents, np.int64)
+    args = (agents.x, agents.y, agents.heading, agents.length, agents.width, xy, path_s, pts, s, d, seg)
+    k = corner_frenet_exact(center[0], center[1], radius, False, near, *args)
+    if k < 0:  # a centre within NEAR_MARGIN of the radius: numpy's abs decides (as before)
+        z = agents.x + 1j * agents.y
+        near = np.flatnonzero(np.abs(z - complex(center[0], center[1])) < radius)
+        k = corner_frenet_exact(center[0], center[1], radius, True, near, *args)
+    n = 4 * k + 1
+    s_lo, s_hi = np.empty(k), np.empty(k)
+    sel = np.empty(k, np.int64)
+    # No point is outside a band here (the projection has none).
+    m, straddle = strip_select(s[:n], d[:n], np.zeros(n, np.bool_), half_width, s_lo, s_hi, sel)
+    p0 = float(s[0])
+    if not straddle:
+        return p0
+    speed, hdg = np.empty(m), np.empty(m)
+    corners, world = np.empty(m, np.int64), np.empty(m, np.int64)
+    shape = (m, 4) if keep_corners else (0, 4)
+    fs, fd, fw = np.empty(shape), np.empty(shape), np.empty(shape, complex)
+    reach = obstacle_fields(m, sel, near, s, d, pts, s_lo, is_static, agents.kind, agents.vx,
+                            agents.vy, agents.heading, keep_corners, speed, hdg, corners, world,
+                            fs, fd, fw)
+    out.store(s_lo[:m], s_hi[:m], speed, hdg, corners, world)
+    if keep_corners:
+        out.frenet, out.world_corners = (fs, fd), fw
+        if reach > -math.inf:
+            out.reach = reach
+    return p0
