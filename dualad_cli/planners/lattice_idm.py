@@ -52,7 +52,7 @@ import shapely
 
 from dualad_cli.geometry import Polyline, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
-from dualad_cli.planners.parts.bezier import cubic_beziers_from, discrete_curvature
+from dualad_cli.planners.parts.bezier import cubic_beziers_ragged, discrete_curvature
 from dualad_cli.planners.parts.cubic_spline import spline_with_derivative
 from dualad_cli.planners.parts.lattice_kernel import (
     agents_in_range,
@@ -301,14 +301,14 @@ class LatticeIDMPlanner:
                        key=lambda i: cuts[i][1])
         kept, cand_chain, cand_xy, cand_src = [], [], [], []
         i_cuts = [int(np.searchsorted(chains[i].line.s, cuts[i][0])) for i in order]
-        # The connectors to the j-th target of every kept chain, one batched call per j (the same
-        # arithmetic per connector as one call each).
+        # The connectors to the j-th target of every kept chain, all in one batched call (the
+        # same arithmetic per connector as one call each).
+        pairs = [(c, j) for j in cfg.target_samples for c, i in enumerate(order)
+                 if i_cuts[c] + j < len(chains[i].line.s) - 1]
         beziers = {}
-        for j in cfg.target_samples:
-            reach = [c for c, i in enumerate(order) if i_cuts[c] + j < len(chains[i].line.s) - 1]
-            if reach:
-                targets = np.array([chains[order[c]].poses[i_cuts[c] + j] for c in reach])
-                beziers.update(((c, j), b) for c, b in zip(reach, cubic_beziers_from(ego_pose, targets, j + 1)))
+        if pairs:
+            targets = np.array([chains[order[c]].poses[i_cuts[c] + j] for c, j in pairs])
+            beziers = dict(zip(pairs, cubic_beziers_ragged(ego_pose, targets, [j + 1 for _, j in pairs])))
         for i, i_cut in zip(order, i_cuts):
             ch, (s_cut, offset) = chains[i], cuts[i]
             c = len(kept)

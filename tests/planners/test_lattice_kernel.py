@@ -1,6 +1,6 @@
 """The compiled chain projection of Lattice-IDM (``lattice_kernel.project_point``) is bitwise
 ``Polyline.project``, the compiled Bezier weights leave ``cubic_bezier`` as it was, and the
-compiled connectors (``bezier.cubic_beziers_from``) are bitwise ``cubic_bezier``."""
+compiled connectors (``bezier.cubic_beziers_ragged``) are bitwise ``cubic_bezier``."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from dualad_cli.geometry import Polyline, resample_polyline
 from dualad_cli.planners import lattice_idm
 from dualad_cli.planners.lattice_idm import _IS_STATIC, LatticeIDMPlanner
-from dualad_cli.planners.parts.bezier import cubic_bezier, cubic_beziers_from, discrete_curvature
+from dualad_cli.planners.parts.bezier import cubic_bezier, cubic_beziers_ragged, discrete_curvature
 from dualad_cli.planners.parts import lattice_kernel
 from dualad_cli.planners.parts.lattice_kernel import project_point
 from dualad_cli.scenario.map_index import MapIndex
@@ -70,7 +70,17 @@ def test_compiled_beziers_equal_cubic_bezier_on_random_poses():
         ends = np.column_stack([start[0] + rng.normal(0, 20, 50), start[1] + rng.normal(0, 20, 50),
                                 rng.uniform(-4, 4, 50)])
         ends[0] = start  # zero chord
-        assert np.array_equal(cubic_beziers_from(start, ends, num), cubic_bezier(start, ends, num))
+        got = cubic_beziers_ragged(start, ends, [num] * len(ends))
+        assert np.array_equal(np.stack(got), cubic_bezier(start, ends, num))
+    # Mixed counts in any order, repeated counts, one end, none.
+    start = np.array([3.0, -7.0, 2.5])
+    ends = np.column_stack([rng.normal(0, 30, 40), rng.normal(0, 30, 40), rng.uniform(-4, 4, 40)])
+    for nums in ([81, 21, 41, 61] * 10, list(rng.choice([2, 21, 41, 61, 81, 7], 40)), [41]):
+        got = cubic_beziers_ragged(start, ends[:len(nums)], nums)
+        assert len(got) == len(nums)
+        for g, e, n in zip(got, ends, nums):
+            assert np.array_equal(g, cubic_bezier(start, e, n))
+    assert cubic_beziers_ragged(start, ends[:0], []) == []
 
 
 @pytest.mark.parametrize("scenario_type", ["changing_lane", "starting_left_turn", "near_multiple_vehicles"])
@@ -78,13 +88,14 @@ def test_compiled_beziers_equal_cubic_bezier_in_rollouts(scenario_type, monkeypa
     """Every lattice connector of a closed-loop rollout, against ``cubic_bezier``."""
     calls = []
 
-    def checked(start, ends, num):
-        got = cubic_beziers_from(start, ends, num)
-        assert np.array_equal(got, cubic_bezier(start, ends, num))
+    def checked(start, ends, nums):
+        got = cubic_beziers_ragged(start, ends, nums)
+        for g, e, n in zip(got, ends, nums, strict=True):
+            assert np.array_equal(g, cubic_bezier(start, e, n))
         calls.append(len(ends))
         return got
 
-    monkeypatch.setattr(lattice_idm, "cubic_beziers_from", checked)
+    monkeypatch.setattr(lattice_idm, "cubic_beziers_ragged", checked)
     sc = generate_scenario(scenario_type, seed=0, index=0)
     mi = MapIndex(sc.map)
     rollout(sc, LatticeIDMPlanner(sc, mi), mode=Mode.NON_REACTIVE, map_index=mi)

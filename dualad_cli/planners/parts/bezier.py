@@ -44,17 +44,36 @@ def cubic_bezier(start: np.ndarray, end: np.ndarray, num: int) -> np.ndarray:
             + b[3] * p3[..., None, :])
 
 
-def cubic_beziers_from(start: np.ndarray, ends: np.ndarray, num: int) -> np.ndarray:
-    """``cubic_bezier(start, ends, num)`` for one start pose (3,) and R end poses (R, 3):
-    points (R, num, 2), bitwise the same (compiled: ``lattice_kernel.bezier_points``)."""
+@lru_cache(maxsize=16)
+def _bernstein_table(nums: tuple[int, ...]) -> tuple[np.ndarray, dict[int, int]]:
+    """The weights of ``_bernstein(n)`` for the counts ``nums`` side by side, (4, sum nums)
+    (read-only), and each count's first column."""
+    cols, first, at = [], {}, 0
+    for n in nums:
+        first[n] = at
+        cols.append(np.vstack([w[:, 0] for w in _bernstein(n)]))
+        at += n
+    table = np.ascontiguousarray(np.hstack(cols))
+    table.flags.writeable = False
+    return table, first
+
+
+def cubic_beziers_ragged(start: np.ndarray, ends: np.ndarray, nums: list[int]) -> list[np.ndarray]:
+    """``cubic_bezier(start, ends[r], nums[r])`` for one start pose (3,) and R end poses (R, 3),
+    each with its own point count: R arrays (nums[r], 2), bitwise the same (one compiled call:
+    ``lattice_kernel.bezier_points_ragged``; the arrays are views of one buffer)."""
+    if not len(nums):
+        return []
     start, ends = np.asarray(start, float), np.asarray(ends, float)
-    b = _bernstein(num)
-    out = np.empty((len(ends), num, 2))
-    lattice_kernel.bezier_points(float(start[0]), float(start[1]), float(np.cos(start[2])),
-                                 float(np.sin(start[2])), ends[:, 0].copy(), ends[:, 1].copy(),
-                                 np.cos(ends[:, 2]), np.sin(ends[:, 2]), b[0][:, 0].copy(),
-                                 b[1][:, 0].copy(), b[2][:, 0].copy(), b[3][:, 0].copy(), out)
-    return out
+    table, first = _bernstein_table(tuple(sorted(set(nums))))
+    num = np.array(nums, np.int64)
+    stops = np.cumsum(num)
+    out = np.empty((int(stops[-1]), 2))
+    lattice_kernel.bezier_points_ragged(
+        float(start[0]), float(start[1]), float(np.cos(start[2])), float(np.sin(start[2])),
+        ends[:, 0].copy(), ends[:, 1].copy(), np.cos(ends[:, 2]), np.sin(ends[:, 2]), table,
+        np.array([first[n] for n in nums], np.int64), num, stops - num, out)
+    return [out[b - n:b] for n, b in zip(nums, stops.tolist())]
 
 
 def discrete_curvature(xy: np.ndarray) -> np.ndarray:

@@ -46,21 +46,24 @@ def project_point(xy, s, px, py):
 
 
 @njit(cache=True, nogil=True)
-def bezier_points(sx, sy, s_cos, s_sin, ex, ey, e_cos, e_sin, b0, b1, b2, b3, out):
-    """Points of R cubic Beziers from one start pose to R end poses, written to ``out``
-    (R, num, 2) (``bezier.cubic_bezier``: the same operations in the same order).
+def bezier_points_ragged(sx, sy, s_cos, s_sin, ex, ey, e_cos, e_sin, w, w_start, num, out_start, out):
+    """Points of R cubic Beziers from one start pose to R end poses (``bezier.cubic_bezier``:
+    the same operations in the same order), Bezier r with ``num[r]`` points, written to
+    ``out[out_start[r]:out_start[r] + num[r]]`` (``out``: (sum num, 2)).
 
     ``sx``, ``sy``, ``s_cos``, ``s_sin``: the start point and numpy's cosine and sine of its
-    heading; ``ex``, ``ey``, ``e_cos``, ``e_sin`` (R,) the same of the end poses; ``b0`` ..
-    ``b3`` (num,) the Bernstein weights. Inner control points one third of the chord along
-    each heading."""
+    heading; ``ex``, ``ey``, ``e_cos``, ``e_sin`` (R,) the same of the end poses; ``w`` (4, W)
+    the Bernstein weights, Bezier r's in columns ``w_start[r]:w_start[r] + num[r]``. Inner
+    control points one third of the chord along each heading."""
     for r in range(ex.size):
         c = math.hypot(ex[r] - sx, ey[r] - sy) / 3.0
         p1x, p1y = sx + c * s_cos, sy + c * s_sin
         p2x, p2y = ex[r] - c * e_cos[r], ey[r] - c * e_sin[r]
-        for i in range(b0.size):
-            out[r, i, 0] = b0[i] * sx + b1[i] * p1x + b2[i] * p2x + b3[i] * ex[r]
-            out[r, i, 1] = b0[i] * sy + b1[i] * p1y + b2[i] * p2y + b3[i] * ey[r]
+        o, b = out_start[r], w_start[r]
+        for i in range(num[r]):
+            b0, b1, b2, b3 = w[0, b + i], w[1, b + i], w[2, b + i], w[3, b + i]
+            out[o + i, 0] = b0 * sx + b1 * p1x + b2 * p2x + b3 * ex[r]
+            out[o + i, 1] = b0 * sy + b1 * p1y + b2 * p2y + b3 * ey[r]
 
 
 @njit(cache=True, nogil=True)
