@@ -54,6 +54,7 @@ from dualad_cli.geometry import Polyline, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
 from dualad_cli.planners.parts.bezier import cubic_beziers_ragged, discrete_curvature
 from dualad_cli.planners.parts.cubic_spline import spline_with_derivative
+from dualad_cli.planners.parts.drivable_cells import DrivableCells
 from dualad_cli.planners.parts.lattice_kernel import (
     agents_in_range,
     head_curvature,
@@ -198,6 +199,8 @@ class LatticeIDMPlanner:
         self._rb_polys = np.array([map_index.roadblock_polygons[rb] for rb in self._route_rbs],
                                   dtype=object)
         self._chains: dict[int, list[LaneChain]] = {}
+        #: ``map_index.in_drivable_area`` for the connectors' check points (a raster of cells).
+        self._cells = DrivableCells(map_index.drivable_area)
         #: Bounding boxes (minx, miny, maxx, maxy) of the lane polygons, by lane index.
         self._lane_bounds = shapely.bounds(map_index.lane_polygons).tolist()
         self._path_poses: np.ndarray | None = None
@@ -408,7 +411,7 @@ class LatticeIDMPlanner:
         point past a candidate's ``head`` points is its chain's point ``offset + k step - head``
         and takes the chain's cached flag; the rest are tested here."""
         if sources is None:
-            return self._map.in_drivable_area(pts)
+            return self._cells.contains(pts)
         ok = np.empty(len(pts), bool)
         heads = []
         for a, n_i, src in zip(starts.tolist(), sizes, sources):
@@ -424,7 +427,7 @@ class LatticeIDMPlanner:
                 ok[a + k0:a + n_i] = ch.drivable[first:first + (n_i - k0) * step:step]
         if heads:
             runs = [pts[a:b] for a, b in heads]
-            flags = self._map.in_drivable_area(np.concatenate(runs) if len(runs) > 1 else runs[0])
+            flags = self._cells.contains(np.concatenate(runs) if len(runs) > 1 else runs[0])
             i = 0
             for a, b in heads:
                 ok[a:b] = flags[i:i + b - a]
