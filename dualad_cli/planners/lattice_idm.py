@@ -199,7 +199,8 @@ class LatticeIDMPlanner:
         self._rb_polys = np.array([map_index.roadblock_polygons[rb] for rb in self._route_rbs],
                                   dtype=object)
         self._chains: dict[int, list[LaneChain]] = {}
-        #: ``map_index.in_drivable_area`` for the connectors' check points (a raster of cells).
+        #: ``map_index.in_drivable_area`` for the chains' points and the connectors' check points
+        #: (bitwise, with a raster of cells classified as met).
         self._cells = DrivableCells(map_index.drivable_area)
         #: Bounding boxes (minx, miny, maxx, maxy) of the lane polygons, by lane index.
         self._lane_bounds = shapely.bounds(map_index.lane_polygons).tolist()
@@ -248,7 +249,7 @@ class LatticeIDMPlanner:
                 # chain reaches 120 m beyond the start lane wherever the ego is on it.
                 xy = np.vstack([self._map.lanes[l].centerline for l in lanes])
                 line = Polyline.from_xy(resample_polyline(xy, self.cfg.sample_spacing))
-                drivable = self._map.in_drivable_area(line.xy)
+                drivable = self._cells.contains(line.xy)
                 poses = np.column_stack([line.xy, line.heading])
                 drivable.flags.writeable = poses.flags.writeable = False
                 out.append(LaneChain(lanes, line, drivable, poses))
