@@ -161,6 +161,12 @@ def random_paths():
            Polyline.from_xy(np.array([[0.0, 0.0], [0.0, 1e-7], [5.0, 5.0], [5.0, -5.0]]))]
     for n in (3, 20, 130):
         out.append(Polyline.from_xy(np.cumsum(rng.normal(0.0, 1.5, (n, 2)), 0)))
+    # A U-turn: points between the legs are equally near both (the first segment wins).
+    out.append(Polyline.from_xy(np.concatenate([np.column_stack([np.arange(0.0, 60.0), np.zeros(60)]),
+                                                np.column_stack([np.arange(59.0, -1.0, -1.0), np.full(60, 2.0)])])))
+    # A long spiral (pruned blocks on every side).
+    a = np.linspace(0.0, 6 * np.pi, 700)
+    out.append(Polyline.from_xy(np.column_stack([(5 + 2 * a) * np.cos(a), (5 + 2 * a) * np.sin(a)])))
     # A curved path at 1 m as Lattice's IDM path, far from the origin.
     a = np.linspace(0.0, 2.0, 121)
     out.append(Polyline.from_xy(np.column_stack([664400.0 + 60 * np.cos(a), 3997000.0 + 60 * np.sin(a)])))
@@ -178,10 +184,11 @@ def test_project_on_path_is_polyline_project_and_extend_ends(path):
         u = path.xy[a] - path.xy[b]
         xy.append(path.xy[a] + np.outer([0.0, 1e-10, 0.5, 3.0, 40.0], u))
         xy.append(path.xy[a] + np.outer([0.5, 3.0], u) + [[0.0, 1.0], [-1.0, 0.0]])
-    xy.append(np.array([[np.nan, 0.0], [0.0, np.nan], [np.inf, 0.0]]))
+    xy.append(np.array([[np.nan, 0.0], [0.0, np.nan], [np.inf, 0.0], [1e300, -1e300]]))
+    xy.append(np.column_stack([rng.uniform(-1.0, 61.0, 200), np.full(200, 1.0)]))  # the U's middle
     pts = np.concatenate(xy)
     z = pts[:, 0] + 1j * pts[:, 1]
-    with np.errstate(invalid="ignore"):
+    with np.errstate(all="ignore"):
         want = numpy_project_complex(path, z.copy())
     got = ExactProjector(path).project_complex(z)
     for g, w in zip(got, want):

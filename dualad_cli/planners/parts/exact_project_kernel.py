@@ -37,6 +37,34 @@ _LON = (1.0, -1.0, -1.0, 1.0)
 _LAT = (1.0, 1.0, -1.0, -1.0)
 
 
+#: Segments per block of ``project_on_path``'s pruning, and its margins: a block is skipped when
+#: the squared distance to its box exceeds the bound by PRUNE_REL relatively plus PRUNE_ABS m^2,
+#: far above the rounding of either (~1e-12 m^2 at a few hundred metres).
+BLOCK = 8
+PRUNE_REL = 1e-6
+PRUNE_ABS = 1e-6
+
+
+@njit(cache=True, nogil=True)
+def _segment_dist2(xy, k, px, py):
+    """The squared distance of (``px``, ``py``) to segment ``k`` of ``xy``, as
+    ``project_on_path`` computes it."""
+    ax, ay = xy[k, 0], xy[k, 1]
+    bx, by = xy[k + 1, 0] - ax, xy[k + 1, 1] - ay
+    len2 = bx * bx + by * by
+    if len2 < 1e-12:
+        len2 = 1e-12
+    dx, dy = px - ax, py - ay
+    t = (dx * bx + dy * by) / len2
+    if t < 0.0:
+        t = 0.0
+    elif t > 1.0:
+        t = 1.0
+    ex = dx - t * bx
+    ey = dy - t * by
+    return ex * ex + ey * ey
+
+
 @njit(cache=True, nogil=True)
 def project_on_path(xy, path_s, pts, s, d, seg):
     """Frenet coordinates of the points ``pts`` (M,) complex on the polyline with vertices
@@ -45,32 +73,59 @@ def project_on_path(xy, path_s, pts, s, d, seg):
     1e-9 m of 0 or of the length: s and d along the end segment's straight extension).
     ``seg`` is the nearest segment (before the extension, as ``ExactProjector``'s heading)."""
     n_seg = xy.shape[0] - 1
+    # Blocks of BLOCK segments with the bounding box of their vertices: a block whose box lies
+    # farther (by a margin far above rounding) than a segment already measured cannot hold the
+    # first nearest segment, and is skipped whole.
+    n_blk = (n_seg + BLOCK - 1) // BLOCK
+    box = np.empty((n_blk, 4))
+    for b in range(n_blk):
+        lo, hi = b * BLOCK, min((b + 1) * BLOCK, n_seg)
+        box[b, 0], box[b, 1], box[b, 2], box[b, 3] = xy[lo, 0], xy[lo, 1], xy[lo, 0], xy[lo, 1]
+        for v in range(lo + 1, hi + 1):
+            box[b, 0] = min(box[b, 0], xy[v, 0])
+            box[b, 1] = min(box[b, 1], xy[v, 1])
+            box[b, 2] = max(box[b, 2], xy[v, 0])
+            box[b, 3] = max(box[b, 3], xy[v, 1])
+    seed = 0
     for m in range(pts.size):
         px, py = pts[m].real, pts[m].imag
+        # An upper bound of the smallest distance: the segment nearest the previous point.
+        bound = _segment_dist2(xy, seed, px, py)
         best, best_k, best_t = math.inf, -1, 0.0
         best_ex, best_ey, best_bx, best_by, best_len2 = 0.0, 0.0, 0.0, 0.0, 0.0
-        for k in range(n_seg):
-            ax, ay = xy[k, 0], xy[k, 1]
-            bx, by = xy[k + 1, 0] - ax, xy[k + 1, 1] - ay
-            len2 = bx * bx + by * by
-            if len2 < 1e-12:  # np.maximum(len2, 1e-12): NaN kept
-                len2 = 1e-12
-            dx, dy = px - ax, py - ay
-            t = (dx * bx + dy * by) / len2
-            if t < 0.0:  # np.clip(t, 0, 1): NaN kept
-                t = 0.0
-            elif t > 1.0:
-                t = 1.0
-            ex = dx - t * bx
-            ey = dy - t * by
-            dist2 = ex * ex + ey * ey
-            nan = dist2 != dist2
-            # np.argmin: the first smallest wins, or the first NaN.
-            if best_k < 0 or dist2 < best or nan:
-                best, best_k, best_t = dist2, k, t
-                best_ex, best_ey, best_bx, best_by, best_len2 = ex, ey, bx, by, len2
-                if nan:
-                    break
+        done = False
+        for b in range(n_blk):
+            ox = max(box[b, 0] - px, 0.0, px - box[b, 2])
+            oy = max(box[b, 1] - py, 0.0, py - box[b, 3])
+            if ox * ox + oy * oy > bound * (1.0 + PRUNE_REL) + PRUNE_ABS:
+                continue  # every segment of the block is farther than the bound (NaN: never)
+            for k in range(b * BLOCK, min((b + 1) * BLOCK, n_seg)):
+                ax, ay = xy[k, 0], xy[k, 1]
+                bx, by = xy[k + 1, 0] - ax, xy[k + 1, 1] - ay
+                len2 = bx * bx + by * by
+                if len2 < 1e-12:  # np.maximum(len2, 1e-12): NaN kept
+                    len2 = 1e-12
+                dx, dy = px - ax, py - ay
+                t = (dx * bx + dy * by) / len2
+                if t < 0.0:  # np.clip(t, 0, 1): NaN kept
+                    t = 0.0
+                elif t > 1.0:
+                    t = 1.0
+                ex = dx - t * bx
+                ey = dy - t * by
+                dist2 = ex * ex + ey * ey
+                nan = dist2 != dist2
+                # np.argmin: the first smallest wins, or the first NaN.
+                if best_k < 0 or dist2 < best or nan:
+                    best, best_k, best_t = dist2, k, t
+                    best_ex, best_ey, best_bx, best_by, best_len2 = ex, ey, bx, by, len2
+                    if nan:
+                        done = True
+                        break
+            if done:
+                break
+            bound = min(bound, best)
+        seed = best_k
         s[m] = path_s[best_k] + best_t * math.sqrt(best_len2)
         cross = best_bx * best_ey - best_by * best_ex
         # np.sign: +1, -1, +0 for +-0, NaN for NaN.
