@@ -411,7 +411,8 @@ class PathProjector:
 
 
 class ExactProjector:
-    """``PathProjector``'s interface over ``Polyline.project`` (every segment, no set-up cost).
+    """``PathProjector``'s interface over an exact projection: ``Polyline.project`` (every
+    segment) and ``extend_ends``, compiled (``exact_project_kernel``); no set-up cost.
 
     For paths rebuilt at every step (the lattice planner's), where a raster would cost more to
     build than it saves; fine for paths of ~100 segments.
