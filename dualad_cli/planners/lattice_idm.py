@@ -52,8 +52,9 @@ import shapely
 
 from dualad_cli.geometry import Polyline, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
-from dualad_cli.planners.parts.bezier import cubic_beziers_from, discrete_curvature
+from dualad_cli.planners.parts.bezier import cubic_beziers_ragged, discrete_curvature
 from dualad_cli.planners.parts.cubic_spline import spline_with_derivative
+from dualad_cli.planners.parts.drivable_cells import DrivableCells
 from dualad_cli.planners.parts.lattice_kernel import (
     agents_in_range,
     head_curvature,
@@ -198,6 +199,9 @@ class LatticeIDMPlanner:
         self._rb_polys = np.array([map_index.roadblock_polygons[rb] for rb in self._route_rbs],
                                   dtype=object)
         self._chains: dict[int, list[LaneChain]] = {}
+        #: ``map_index.in_drivable_area`` for the chains' points and the connectors' check points
+        #: (bitwise, with a raster of cells classified as met).
+        self._cells = DrivableCells(map_index.drivable_area)
         #: Bounding boxes (minx, miny, maxx, maxy) of the lane polygons, by lane index.
         self._lane_bounds = shapely.bounds(map_index.lane_polygons).tolist()
         self._path_poses: np.ndarray | None = None
@@ -245,7 +249,7 @@ class LatticeIDMPlanner:
                 # chain reaches 120 m beyond the start lane wherever the ego is on it.
                 xy = np.vstack([self._map.lanes[l].centerline for l in lanes])
                 line = Polyline.from_xy(resample_polyline(xy, self.cfg.sample_spacing))
-                drivable = self._map.in_drivable_area(line.xy)
+                drivable = self._cells.contains(line.xy)
                 poses = np.column_stack([line.xy, line.heading])
                 drivable.flags.writeable = poses.flags.writeable = False
                 out.append(LaneChain(lanes, line, drivable, poses))
@@ -301,14 +305,14 @@ class LatticeIDMPlanner:
                        key=lambda i: cuts[i][1])
         kept, cand_chain, cand_xy, cand_src = [], [], [], []
         i_cuts = [int(np.searchsorted(chains[i].line.s, cuts[i][0])) for i in order]
-        # The connectors to the j-th target of every kept chain, one batched call per j (the same
-        # arithmetic per connector as one call each).
+        # The connectors to the j-th target of every kept chain, all in one batched call (the
+        # same arithmetic per connector as one call each).
+        pairs = [(c, j) for j in cfg.target_samples for c, i in enumerate(order)
+                 if i_cuts[c] + j < len(chains[i].line.s) - 1]
         beziers = {}
-        for j in cfg.target_samples:
-            reach = [c for c, i in enumerate(order) if i_cuts[c] + j < len(chains[i].line.s) - 1]
-            if reach:
-                targets = np.array([chains[order[c]].poses[i_cuts[c] + j] for c in reach])
-                beziers.update(((c, j), b) for c, b in zip(reach, cubic_beziers_from(ego_pose, targets, j + 1)))
+        if pairs:
+            targets = np.array([chains[order[c]].poses[i_cuts[c] + j] for c, j in pairs])
+            beziers = dict(zip(pairs, cubic_beziers_ragged(ego_pose, targets, [j + 1 for _, j in pairs])))
         for i, i_cut in zip(order, i_cuts):
             ch, (s_cut, offset) = chains[i], cuts[i]
             c = len(kept)
@@ -408,7 +412,7 @@ class LatticeIDMPlanner:
         point past a candidate's ``head`` points is its chain's point ``offset + k step - head``
         and takes the chain's cached flag; the rest are tested here."""
         if sources is None:
-            return self._map.in_drivable_area(pts)
+            return self._cells.contains(pts)
         ok = np.empty(len(pts), bool)
         heads = []
         for a, n_i, src in zip(starts.tolist(), sizes, sources):
@@ -424,7 +428,7 @@ class LatticeIDMPlanner:
                 ok[a + k0:a + n_i] = ch.drivable[first:first + (n_i - k0) * step:step]
         if heads:
             runs = [pts[a:b] for a, b in heads]
-            flags = self._map.in_drivable_area(np.concatenate(runs) if len(runs) > 1 else runs[0])
+            flags = self._cells.contains(np.concatenate(runs) if len(runs) > 1 else runs[0])
             i = 0
             for a, b in heads:
                 ok[a:b] = flags[i:i + b - a]
