@@ -196,9 +196,6 @@ class CorridorObstacles:
 
 
 _NEXT_CORNER = np.array([1, 2, 3, 0])  # ring successor of each box corner
-#: Box corners FL, RL, RR, FR (geometry.box_corners' order) as multiples of (length/2, width/2).
-_CORNER_LON = np.array([1.0, -1.0, -1.0, 1.0])
-_CORNER_LAT = np.array([1.0, 1.0, -1.0, -1.0])
 
 
 def strip_extent(s: np.ndarray, d: np.ndarray, half_width: float) -> tuple[np.ndarray, np.ndarray]:
@@ -307,27 +304,6 @@ def _project_ego_and_agents_numpy(projector: ExactProjector, agents: AgentsView,
     code's arithmetic, bit for bit)."""
     return project_ego_and_agents_exact(projector.path.xy, projector.path.s, agents, center, radius,
                                         half_width, out, keep_corners, _IS_STATIC)
-
-
-def _record(out: CorridorObstacles, agents: AgentsView, idx: np.ndarray, s_lo: np.ndarray,
-            s_hi: np.ndarray, boxes: tuple[np.ndarray, np.ndarray, np.ndarray] | None) -> None:
-    """Record the boxes ``idx`` (K,) of ``agents`` that meet the strip, with their extent along it
-    ``s_lo``, ``s_hi`` (K,) m. ``boxes``: their Frenet corners s, d (K, 4) and world corners
-    (K, 4) complex, kept for the boxes whose polygon distance can differ from the corridor gap
-    (a box whose strip entry s_lo lies beyond its lowest corner s); None keeps no corners."""
-    speed = np.where(_IS_STATIC[agents.kind[idx]], 0.0, np.hypot(agents.vx[idx], agents.vy[idx]))
-    rows = np.arange(len(idx))
-    if boxes is None:
-        none = np.full(len(idx), -1, np.int64)
-        out.store(s_lo, s_hi, speed, agents.heading[idx], none, none)
-        return
-    sm, dm, world = boxes
-    ext = s_lo - sm.min(1)
-    tilted = ext > 1e-9
-    out.store(s_lo, s_hi, speed, agents.heading[idx], np.where(tilted, rows, -1), rows)
-    out.frenet, out.world_corners = (sm, dm), world
-    if tilted.any():
-        out.reach = float(ext[tilted].max())
 
 
 #: Heading change (rad) of the path between the ego and its lead above which the gap is the

@@ -30,11 +30,8 @@ import numpy as np
 from numba import njit
 
 from dualad_cli.fp_kernels import cmul
-from dualad_cli.planners.parts.idm_kernel import NEAR_MARGIN, obstacle_fields, strip_select
-
-#: Box corners FL, RL, RR, FR as multiples of (length/2, width/2) (``idm._CORNER_LON/_LAT``).
-_LON = (1.0, -1.0, -1.0, 1.0)
-_LAT = (1.0, 1.0, -1.0, -1.0)
+# _LON, _LAT: the box corners FL, RL, RR, FR as multiples of (length/2, width/2).
+from dualad_cli.planners.parts.idm_kernel import _LAT, _LON, NEAR_MARGIN, obstacle_fields, strip_select
 
 
 #: Segments per block of ``project_on_path``'s pruning, and its margins: a block is skipped when

@@ -29,7 +29,7 @@ from dualad_cli.fp_kernels import cmul
 from dualad_cli.planners.parts.route_kernel import nearest_of_four
 
 
-#: Box corners FL, RL, RR, FR as multiples of (length/2, width/2) (``idm._CORNER_LON/_LAT``).
+#: Box corners FL, RL, RR, FR as multiples of (length/2, width/2) (``geometry.box_corners``' order).
 _LON = (1.0, -1.0, -1.0, 1.0)
 _LAT = (1.0, 1.0, -1.0, -1.0)
 
