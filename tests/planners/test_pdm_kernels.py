@@ -320,6 +320,23 @@ def checked_rollouts():
         counts["ttc"] += int((want < 1.0).sum())
         return got
 
+    # The compiled comfort (LAPACK's own fits) against the numpy chain, signal by signal.
+    from dualad_cli.planners.parts import pdm_scorer as scorer_module
+
+    comfort = PDMScorer._comfort
+    counts["comfort"] = 0
+
+    def check_comfort(self, states):
+        got = comfort(self, states)
+        fast = scorer_module.comfort_compiled(states, self.cfg)
+        assert fast is not None
+        for g, w in zip(fast[1], scorer_module.comfort_signals(states)):
+            assert np.array_equal(g, w)
+        assert np.array_equal(got, ReferenceScorer._comfort(self, states))
+        counts["comfort"] += 1
+        return got
+
+    mp.setattr(PDMScorer, "_comfort", check_comfort)
     # The whole-loop kernels (numpy's own SVML pow / tan inside) against the per-step loops.
     import dualad_cli.planners.pdm_closed as pdm_module
 
@@ -484,6 +501,52 @@ def test_comfort_is_the_references_bit_for_bit():
         assert np.array_equal(comfort_tuplan(states, cfg), want)
         seen.append(want)
     assert 0.0 in np.concatenate(seen) and 1.0 in np.concatenate(seen)
+
+
+def test_comfort_kernel_is_the_numpy_chain_on_rollouts(checked_rollouts):
+    # Every call's six signals were compared; these suite scenes' proposals are all comfortable,
+    # the random test below has both outcomes.
+    assert checked_rollouts["comfort"] > 300
+
+
+def test_comfort_kernel_signals_are_the_numpy_chain_bit_for_bit():
+    """``comfort_compiled`` (one kernel, scipy's LAPACK gelsd called from it) against the numpy
+    chain of ``_savgol`` calls, signal by signal, for proposal counts, horizons and steps other
+    than the planner's, magnitudes from 1e-3 to 1e3, zero rows and rounded rows; non-finite
+    input goes the numpy way (lstsq raises)."""
+    from dualad_cli.planners.parts.pdm_scorer import (PDMScorerConfig, ProposalStates, comfort_compiled,
+                                                      comfort_signals, comfort_tuplan, comfort_tuplan_numpy)
+
+    cfg = PDMScorerConfig()
+    rng = np.random.default_rng(31)
+    seen = []
+    for it in range(400):
+        num_p = int(rng.choice([15, 15, 1, 3, 7]))
+        num_t = int(rng.choice([41, 41, 5, 6, 9, 12, 40]))
+        ax = np.cumsum(rng.normal(size=(num_p, num_t)), 1) * rng.uniform(0.01, 0.4)
+        if it % 5 == 0:
+            ax *= 10.0 ** rng.uniform(-3.0, 3.0)
+        if it % 7 == 0:
+            ax[0] = 0.0
+        if it % 11 == 0:
+            ax = np.round(ax, 1)
+        heading = np.pi - 0.05 + np.cumsum(rng.normal(size=(num_p, num_t)) * rng.uniform(0.001, 0.05), 1)
+        heading = (heading + np.pi) % (2 * np.pi) - np.pi
+        states = ProposalStates(x=np.zeros((num_p, num_t)), y=np.zeros((num_p, num_t)), heading=heading,
+                                v=np.ones((num_p, num_t)), ax=ax, dt=float(rng.choice([0.1, 0.1, 0.05, 0.2])),
+                                ay0=float(rng.normal()) if it % 3 else 0.0)
+        got = comfort_compiled(states, cfg)
+        assert got is not None
+        for g, w in zip(got[1], comfort_signals(states)):
+            assert np.array_equal(g, w)
+        assert np.array_equal(got[0], comfort_tuplan_numpy(states, cfg))
+        seen.append(got[0])
+    assert 0.0 in np.concatenate(seen) and 1.0 in np.concatenate(seen)
+    bad = ProposalStates(x=np.zeros((3, 41)), y=np.zeros((3, 41)), heading=np.zeros((3, 41)),
+                         v=np.ones((3, 41)), ax=np.where(np.arange(41) == 7, np.nan, 1.0) * np.ones((3, 1)), dt=0.1)
+    assert comfort_compiled(bad, cfg) is None
+    with pytest.raises(ValueError):
+        comfort_tuplan(bad, cfg)
 
 
 def test_box_bounds_are_numpys_min_and_max():

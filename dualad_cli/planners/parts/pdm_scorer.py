@@ -36,10 +36,10 @@ from scipy.signal import savgol_filter
 from shapely import STRtree
 
 from dualad_cli.geometry import box_corners, ring_polygon, unwrap_angle
-from dualad_cli.metrics.comfort import _coefficients, _edge_poly
+from dualad_cli.metrics.comfort import _coefficients, _edge_design, _edge_poly, _gelsd
 from dualad_cli.planners.parts.pdm_area_kernel import AreaTable, contains_any, corner_flags
 from dualad_cli.planners.parts.pdm_kernels import boxes_meet_pairs, first_hits
-from dualad_cli.planners.parts.pdm_savgol_kernel import correlate_plan, correlate_rows, edge_values
+from dualad_cli.planners.parts.pdm_savgol_kernel import comfort_rows, correlate_plan, correlate_rows, edge_values
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
 
@@ -465,18 +465,68 @@ def _unwrap_rows(a: np.ndarray) -> np.ndarray:
     return np.concatenate([a[..., :1], a[..., 1:] + corr], -1)
 
 
-def comfort_tuplan(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
-    """tuplan's ``ego_is_comfortable`` as its code runs it (pdm_comfort_metrics.py), (P,).
+@lru_cache(maxsize=8)
+def _comfort_plan(num_t: int, num_p: int, dt: float) -> tuple:
+    """``pdm_savgol_kernel.comfort_rows``' plans for T states, P proposals and step ``dt``: the
+    Savitzky-Golay filters of ``comfort_tuplan`` (whole-horizon acceleration, 8-sample
+    acceleration, jerk, yaw rate, yaw acceleration) as ``_savgol`` builds them: window, order,
+    derivative, the convolution plan, the edge scale delta ** deriv, the edge fits' design and
+    column scales (``metrics.comfort._edge_design``) and the gelsd workspace sizes
+    (``metrics.comfort._gelsd``) and rcond of ``_edge_poly``."""
+    specs = ((num_t, 2, 0, 1.0), (min(8, num_t), 2, 0, 1.0), (num_t, 2, 1, dt), (min(5, num_t), 2, 1, dt),
+             (min(5, num_t), 3, 2, dt))
+    fws, origins, syms, designs, colscales, lworks, liworks, rconds = [], [], [], [], [], [], [], []
+    for window, order, deriv, delta in specs:
+        fw, origin, symmetric = _correlate_plan(window, order, deriv, float(delta))
+        fws.append(fw)
+        origins.append(origin)
+        syms.append(symmetric)
+        lhs, scale = _edge_design(window, order)
+        designs.append(lhs.ravel())
+        colscales.append(np.pad(scale, (0, 4 - len(scale))))
+        cond = window * np.finfo(float).eps
+        _, lwork, liwork = _gelsd(window, order + 1, num_p, cond)
+        lworks.append(lwork)
+        liworks.append(liwork)
+        rconds.append(cond)
+    i64 = lambda v: np.array(v, np.int64)  # noqa: E731
+    off = lambda parts: i64(np.concatenate([[0], np.cumsum([len(q) for q in parts])]))  # noqa: E731
+    return (i64([s[0] for s in specs]), i64([s[1] for s in specs]), i64([s[2] for s in specs]),
+            i64(origins), i64(syms), np.array([float(s[3]) ** s[2] for s in specs]),
+            np.concatenate(fws), off(fws), np.concatenate(designs), off(designs), np.array(colscales),
+            i64(lworks), i64(liworks), np.array(rconds, dtype=float))
 
-    Savitzky-Golay over the T states, values rounded to 8 decimals, strict bounds at every state:
-    longitudinal and lateral acceleration over the whole horizon (order 2); the jerks are the
-    whole-horizon derivative (order 2) of the acceleration smoothed over 8 samples, because
-    ``_extract_ego_jerk`` calls ``_extract_ego_acceleration`` without its window; yaw rate
-    (order 2) and yaw acceleration (order 3) over 5 samples, because ``_extract_ego_yaw_rate``
-    does not forward its window to ``_approximate_derivatives`` (nuPlan's own quirk, spec F.3).
-    The short yaw windows see the LQR's steering transients that a 41-sample fit smooths away,
-    so fast proposals onto the offset paths are uncomfortable in tuplan.
-    """
+
+def comfort_tuplan(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
+    """tuplan's ``ego_is_comfortable`` as its code runs it (pdm_comfort_metrics.py), (P,):
+    ``comfort_compiled``, else (fewer than 5 states, non-finite or rank-deficient fits)
+    ``comfort_tuplan_numpy``."""
+    got = comfort_compiled(states, cfg)
+    return comfort_tuplan_numpy(states, cfg) if got is None else got[0]
+
+
+def comfort_compiled(states: ProposalStates, cfg: PDMScorerConfig) -> tuple[np.ndarray, np.ndarray] | None:
+    """``comfort_tuplan_numpy`` in one kernel (``pdm_savgol_kernel.comfort_rows``, LAPACK's own
+    fits): the comfort (P,) and the six rounded signals (6, P, T) in ``comfort_signals``' order;
+    None where the kernel does not take the plain path."""
+    num_p, num_t = states.x.shape
+    if num_t < 5 or num_p == 0:
+        return None
+    ax = np.ascontiguousarray(states.ax, dtype=float)
+    ay = np.zeros_like(ax)
+    ay[:, 0] = states.ay0
+    bounds = np.array([cfg.min_lon_accel, cfg.max_lon_accel, cfg.max_abs_lat_accel, cfg.max_abs_jerk,
+                       cfg.max_abs_lon_jerk, cfg.max_abs_yaw_accel, cfg.max_abs_yaw_rate], dtype=float)
+    out, sig = np.empty(num_p), np.empty((6, num_p, num_t))
+    if comfort_rows(ax, float(states.ay0), np.hypot(ax, ay), np.ascontiguousarray(states.heading, dtype=float),
+                    bounds, *_comfort_plan(num_t, num_p, float(states.dt)), sig, out):
+        return None
+    return out, sig
+
+
+def comfort_signals(states: ProposalStates) -> tuple[np.ndarray, ...]:
+    """The six signals of tuplan's comfort (P, T) each, numpy: Savitzky-Golay over the T
+    states, rounded to 8 decimals: lon accel, lat accel, jerk, lon jerk, yaw rate, yaw accel."""
     num_t = states.x.shape[1]
     dt = states.dt
     ay = np.zeros_like(states.ax)
@@ -489,6 +539,22 @@ def comfort_tuplan(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
     hd = _unwrap_rows(states.heading)
     yaw_rate = r(_savgol(hd, 5, 2, 1, dt))
     yaw_acc = r(_savgol(hd, 5, 3, 2, dt))
+    return lon, lat, jerk_mag, jerk_lon, yaw_rate, yaw_acc
+
+
+def comfort_tuplan_numpy(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
+    """tuplan's ``ego_is_comfortable`` as its code runs it (pdm_comfort_metrics.py), (P,).
+
+    Savitzky-Golay over the T states, values rounded to 8 decimals, strict bounds at every state:
+    longitudinal and lateral acceleration over the whole horizon (order 2); the jerks are the
+    whole-horizon derivative (order 2) of the acceleration smoothed over 8 samples, because
+    ``_extract_ego_jerk`` calls ``_extract_ego_acceleration`` without its window; yaw rate
+    (order 2) and yaw acceleration (order 3) over 5 samples, because ``_extract_ego_yaw_rate``
+    does not forward its window to ``_approximate_derivatives`` (nuPlan's own quirk, spec F.3).
+    The short yaw windows see the LQR's steering transients that a 41-sample fit smooths away,
+    so fast proposals onto the offset paths are uncomfortable in tuplan.
+    """
+    lon, lat, jerk_mag, jerk_lon, yaw_rate, yaw_acc = comfort_signals(states)
     ok = ((lon > cfg.min_lon_accel) & (lon < cfg.max_lon_accel)
           & (np.abs(lat) < cfg.max_abs_lat_accel)
           & (np.abs(jerk_mag) < cfg.max_abs_jerk) & (np.abs(jerk_lon) < cfg.max_abs_lon_jerk)
