@@ -80,6 +80,28 @@ def test_orientation_is_the_exact_sign():
         assert _orientation(*p1, *p2, *qq) == (det > 0) - (det < 0)
 
 
+def test_candidates_are_the_numpy_bounding_box_test():
+    """``AreaTable.candidates`` (compiled bounds) against numpy's ``pts.min(0)`` / ``max(0)`` and
+    the four comparisons: points touching box edges, a NaN point (no candidate), infinite
+    points, the empty geometry's infinite box."""
+    rng = np.random.default_rng(3)
+    table = AreaTable(_geometries(rng))
+    ids = np.arange(len(table.bbox))
+    for t in range(300):
+        pts = np.round(rng.uniform(-8.0, 14.0, (int(rng.integers(1, 40)), 2)))
+        if t % 10 == 1:
+            pts[int(rng.integers(len(pts))), int(rng.integers(2))] = np.nan
+        if t % 10 == 2:
+            pts[0, 0] = -np.inf
+        sub = rng.permutation(ids)[:int(rng.integers(1, len(ids) + 1))]
+        lo, hi = pts.min(0), pts.max(0)
+        b = table.bbox[sub]
+        want = sub[(b[:, 0] <= hi[0]) & (b[:, 2] >= lo[0]) & (b[:, 1] <= hi[1]) & (b[:, 3] >= lo[1])]
+        assert np.array_equal(table.candidates(sub, pts), want)
+        if t % 10 == 1:
+            assert want.size == 0
+
+
 def test_a_table_with_a_line_part_is_not_polygonal():
     """A collection's line part has interior points of its own (GEOS contains a point on it):
     such a table is flagged, and the scorer then asks shapely."""

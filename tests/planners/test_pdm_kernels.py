@@ -549,6 +549,32 @@ def test_comfort_kernel_signals_are_the_numpy_chain_bit_for_bit():
         comfort_tuplan(bad, cfg)
 
 
+def test_ego_boxes_kernel_is_box_corners_bit_for_bit():
+    """``PDMScorer.ego_boxes`` (``pdm_score_kernel.ego_boxes``) against the numpy centres,
+    ``box_corners`` and stacks it replaces, on proposals far from the origin, at headings on
+    the axes and the diagonals, and with a degenerate box."""
+    from dualad_cli.planners.parts.pdm_scorer import PDMScorer, ProposalStates
+    from dualad_cli.scenario.model import VehicleParams
+
+    rng = np.random.default_rng(37)
+    for t in range(40):
+        shape = (int(rng.integers(1, 16)), int(rng.integers(1, 42)))
+        x, y = rng.uniform(-1e4, 1e4, shape) * (t % 2), rng.uniform(-50.0, 50.0, shape)
+        heading = rng.uniform(-4.0, 4.0, shape)
+        if t % 4 == 1:
+            heading = rng.integers(-8, 9, shape) * (np.pi / 4.0)
+        states = ProposalStates(x=x, y=y, heading=heading, v=np.ones(shape), ax=np.zeros(shape), dt=0.1)
+        params = VehicleParams() if t % 10 else VehicleParams(width=0.0, front_length=0.0, rear_length=0.0, rear_axle_to_center=0.0)
+        scorer = object.__new__(PDMScorer)
+        scorer.params = params
+        center, corners, rear = scorer.ego_boxes(states)
+        cx = x + params.rear_axle_to_center * np.cos(heading)
+        cy = y + params.rear_axle_to_center * np.sin(heading)
+        assert np.array_equal(center, np.stack([cx, cy], -1))
+        assert np.array_equal(corners, box_corners(cx, cy, heading, params.length, params.width))
+        assert np.array_equal(rear, np.stack([x, y], -1))
+
+
 def test_box_bounds_are_numpys_min_and_max():
     from dualad_cli.planners.parts.pdm_kernels import box_bounds
 

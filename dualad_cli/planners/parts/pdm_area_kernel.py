@@ -225,9 +225,29 @@ class AreaTable:
         """The geometries of ``ids`` whose bounding box meets the points' (M, 2) one."""
         if len(pts) == 0 or len(ids) == 0:
             return ids[:0]
-        lo, hi = pts.min(0), pts.max(0)
-        b = self.bbox[ids]
-        return ids[(b[:, 0] <= hi[0]) & (b[:, 2] >= lo[0]) & (b[:, 1] <= hi[1]) & (b[:, 3] >= lo[1])]
+        keep = np.empty(len(ids), np.bool_)
+        boxes_meet_bounds(np.ascontiguousarray(ids, dtype=np.int64), np.ascontiguousarray(pts, dtype=float),
+                          self.bbox, keep)
+        return ids[keep]
+
+
+@njit(cache=True, nogil=True)
+def boxes_meet_bounds(ids, pts, bbox, keep):
+    """``keep`` (K,): whether the box ``bbox[ids[k]]`` meets the bounding box of ``pts`` (M, 2),
+    M > 0, as numpy's ``lo, hi = pts.min(0), pts.max(0)`` and ``(b[:, 0] <= hi[0]) & (b[:, 2] >=
+    lo[0]) & (b[:, 1] <= hi[1]) & (b[:, 3] >= lo[1])`` decide it (a NaN point makes a bound NaN:
+    no box meets)."""
+    x0, x1, y0, y1 = pts[0, 0], pts[0, 0], pts[0, 1], pts[0, 1]
+    nan = False
+    for i in range(pts.shape[0]):
+        x, y = pts[i, 0], pts[i, 1]
+        if np.isnan(x) or np.isnan(y):
+            nan = True
+            break
+        x0, x1, y0, y1 = min(x0, x), max(x1, x), min(y0, y), max(y1, y)
+    for k in range(ids.size):
+        b = bbox[ids[k]]
+        keep[k] = not nan and b[0] <= x1 and b[2] >= x0 and b[1] <= y1 and b[3] >= y0
 
 
 @njit(cache=True, nogil=True)

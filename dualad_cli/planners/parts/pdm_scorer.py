@@ -35,11 +35,12 @@ import shapely
 from scipy.signal import savgol_filter
 from shapely import STRtree
 
-from dualad_cli.geometry import box_corners, ring_polygon, unwrap_angle
+from dualad_cli.geometry import ring_polygon, unwrap_angle
 from dualad_cli.metrics.comfort import _coefficients, _edge_design, _edge_poly, _gelsd
 from dualad_cli.planners.parts.pdm_area_kernel import AreaTable, contains_any, corner_flags
 from dualad_cli.planners.parts.pdm_kernels import boxes_meet_pairs, first_hits
 from dualad_cli.planners.parts.pdm_savgol_kernel import comfort_rows, correlate_plan, correlate_rows, edge_values
+from dualad_cli.planners.parts.pdm_score_kernel import ego_boxes
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
 
@@ -306,13 +307,9 @@ class PDMScorer:
     def score(self, states: ProposalStates, forecast: Forecast, centerline_progress) -> ScoreResult:
         """Score P proposals. ``centerline_progress(points (K, 2)) -> s (K,)`` projects centres on
         the centreline (progress is always measured there)."""
-        cfg, p = self.cfg, self.params
+        cfg = self.cfg
         num_p, num_t = states.x.shape
-        cx = states.x + p.rear_axle_to_center * np.cos(states.heading)
-        cy = states.y + p.rear_axle_to_center * np.sin(states.heading)
-        center = np.stack([cx, cy], -1)
-        corners = box_corners(cx, cy, states.heading, p.length, p.width)
-        rear = np.stack([states.x, states.y], -1)
+        center, corners, rear = self.ego_boxes(states)
         multi, non_drv, oncoming, in_inter = self.area_flags(corners, center, rear)
 
         collision, coll_step = self._collisions(states, corners, center, forecast, multi | non_drv)
@@ -332,6 +329,18 @@ class PDMScorer:
             cfg.weight_progress + cfg.weight_ttc + cfg.weight_comfort)
         return ScoreResult(multiplier * weighted, collision, drivable, direction, progress, ttc,
                            comfort, coll_step)
+
+    def ego_boxes(self, states: ProposalStates) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Box centres (P, T, 2), corners (P, T, 4, 2) and rear axles (P, T, 2) of the proposals'
+        states (``pdm_score_kernel.ego_boxes``: ``box_corners``' operations)."""
+        p = self.params
+        shape = states.x.shape
+        c = np.ascontiguousarray
+        center, corners, rear = np.empty(shape + (2,)), np.empty(shape + (4, 2)), np.empty(shape + (2,))
+        ego_boxes(c(states.x, dtype=float), c(states.y, dtype=float), np.cos(states.heading),
+                  np.sin(states.heading), float(p.rear_axle_to_center), float(p.length), float(p.width),
+                  center, corners, rear)
+        return center, corners, rear
 
     def _collisions(self, states: ProposalStates, corners, center, fc: Forecast, loose: np.ndarray):
         """At-fault collision multiplier (P,), first at-fault step (P,). A harmless first contact with a token ignores it afterwards (first contacts only).

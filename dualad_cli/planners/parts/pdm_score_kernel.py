@@ -1,0 +1,34 @@
+"""Compiled array glue of the PDM scorer (``pdm_scorer.PDMScorer.score``).
+
+``score`` starts from the proposals' rear-axle poses (P, T) and needs the box centres, the four
+corners of every box and the rear axles as (P, T, 2) / (P, T, 4, 2) arrays: in numpy that is a
+dozen broadcast products, sums and stacks per call. ``ego_boxes`` writes all three in one pass
+with the same float operations in the same order (``geometry.box_corners``: corner = centre +
+lon * cos - lat * sin, centre + lon * sin + lat * cos; centre = rear axle + d * cos, + d * sin),
+from numpy's cos and sin of the headings. ``tests/planners/test_pdm_kernels.py`` compares it with
+``==``.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def ego_boxes(x, y, c, s, d, length, width, center, corners, rear):
+    """Rear axles ``x``, ``y`` (P, T) (m), cos and sin of the headings ``c``, ``s`` (P, T), rear
+    axle to centre ``d``, box ``length`` x ``width`` (m): ``center`` (P, T, 2) x + d c, y + d s;
+    ``corners`` (P, T, 4, 2) FL, RL, RR, FR (``geometry.box_corners``); ``rear`` (P, T, 2)."""
+    hl, hw = length / 2.0, width / 2.0
+    lon = (hl, -hl, -hl, hl)
+    lat = (hw, hw, -hw, -hw)
+    for p in range(x.shape[0]):
+        for t in range(x.shape[1]):
+            cs, sn = c[p, t], s[p, t]
+            cx = x[p, t] + d * cs
+            cy = y[p, t] + d * sn
+            center[p, t, 0], center[p, t, 1] = cx, cy
+            rear[p, t, 0], rear[p, t, 1] = x[p, t], y[p, t]
+            for k in range(4):
+                corners[p, t, k, 0] = cx + lon[k] * cs - lat[k] * sn
+                corners[p, t, k, 1] = cy + lon[k] * sn + lat[k] * cs
