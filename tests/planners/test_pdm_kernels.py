@@ -575,6 +575,31 @@ def test_ego_boxes_kernel_is_box_corners_bit_for_bit():
         assert np.array_equal(rear, np.stack([x, y], -1))
 
 
+def test_ttc_centres_kernel_is_the_numpy_projection_bit_for_bit():
+    """``pdm_score_kernel.ttc_centres`` against ``_ttc``'s broadcast numpy projection of the
+    rear axles by tau v along the heading, then to the box centre."""
+    from dualad_cli.planners.parts.pdm_score_kernel import ttc_centres
+
+    rng = np.random.default_rng(41)
+    for t in range(30):
+        shape = (int(rng.integers(1, 16)), int(rng.integers(1, 42)))
+        x, y = rng.uniform(-1e4, 1e4, shape), rng.uniform(-50.0, 50.0, shape)
+        v = rng.uniform(-1.0, 20.0, shape)
+        heading = rng.uniform(-4.0, 4.0, shape) if t % 3 else rng.integers(-8, 9, shape) * (np.pi / 4.0)
+        dt = float(rng.choice([0.1, 0.05, 0.2]))
+        tau = np.rint(np.array([0.0, 0.3, 0.6, 0.9]) / dt).astype(int) * dt
+        d = 1.461
+        c, s = np.cos(heading), np.sin(heading)
+        px = x[..., None] + tau * v[..., None] * c[..., None]
+        py = y[..., None] + tau * v[..., None] * s[..., None]
+        hd = np.broadcast_to(heading[..., None], px.shape)
+        want = px + d * np.cos(hd), py + d * np.sin(hd), hd
+        got = np.empty((3, shape[0], shape[1] * len(tau)))
+        ttc_centres(x, y, v, c, s, tau, d, heading, got[0], got[1], got[2])
+        for g, w in zip(got, want):
+            assert np.array_equal(g, w.reshape(shape[0], -1))
+
+
 def test_box_bounds_are_numpys_min_and_max():
     from dualad_cli.planners.parts.pdm_kernels import box_bounds
 

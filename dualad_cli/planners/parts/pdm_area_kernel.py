@@ -288,8 +288,9 @@ def corner_flags(corners, cand, seg, seg_off, bbox, band_off, band_start, band_s
                     covered[c] = True
             if inside > 0:
                 touched += 1
-            if inside == 4:
+            if inside == 4:  # every corner covered, one polygon holds all: both flags are decided
                 all_four = True
+                break
         multiple[n] = touched > 1 and not all_four
         off_area[n] = not (covered[0] and covered[1] and covered[2] and covered[3])
 

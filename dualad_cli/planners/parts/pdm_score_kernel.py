@@ -32,3 +32,22 @@ def ego_boxes(x, y, c, s, d, length, width, center, corners, rear):
             for k in range(4):
                 corners[p, t, k, 0] = cx + lon[k] * cs - lat[k] * sn
                 corners[p, t, k, 1] = cy + lon[k] * sn + lat[k] * cs
+
+
+@njit(cache=True, nogil=True)
+def ttc_centres(x, y, v, c, s, tau, d, heading, cx, cy, hd):
+    """The time-to-collision check's projected boxes: for every state (p, t) of the rear axles
+    ``x``, ``y``, speeds ``v``, cos and sin ``c``, ``s`` and ``heading`` (P, T), and every
+    look-ahead ``tau[k]`` (K,) (s), column t K + k of ``cx``, ``cy`` (P, T K) the box centre
+    (x + (tau v) c) + d c, (y + (tau v) s) + d s and of ``hd`` the heading (``_ttc``'s
+    broadcast operations, in their order)."""
+    num_k = tau.size
+    for p in range(x.shape[0]):
+        for t in range(x.shape[1]):
+            cs, sn = c[p, t], s[p, t]
+            for k in range(num_k):
+                tv = tau[k] * v[p, t]
+                j = t * num_k + k
+                cx[p, j] = (x[p, t] + tv * cs) + d * cs
+                cy[p, j] = (y[p, t] + tv * sn) + d * sn
+                hd[p, j] = heading[p, t]

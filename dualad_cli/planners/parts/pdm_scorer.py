@@ -40,7 +40,7 @@ from dualad_cli.metrics.comfort import _coefficients, _edge_design, _edge_poly, 
 from dualad_cli.planners.parts.pdm_area_kernel import AreaTable, contains_any, corner_flags
 from dualad_cli.planners.parts.pdm_kernels import boxes_meet_pairs, first_hits
 from dualad_cli.planners.parts.pdm_savgol_kernel import comfort_rows, correlate_plan, correlate_rows, edge_values
-from dualad_cli.planners.parts.pdm_score_kernel import ego_boxes
+from dualad_cli.planners.parts.pdm_score_kernel import ego_boxes, ttc_centres
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
 
@@ -373,7 +373,12 @@ class PDMScorer:
         rel = _relative_angle(states.x[pi, ti], states.y[pi, ti], states.heading[pi, ti],
                               obj_c[:, 0], obj_c[:, 1])
         behind = rel > cfg.behind_angle
-        front = segment_intersects_box(corners[pi, ti, 0], corners[pi, ti, 3], fc.corners[ti, mi])
+        # The front-edge test decides only contacts of a moving ego with a moving track ahead
+        # while in its lane: without such a contact it is not asked.
+        if (~ego_stopped & ~track_stopped & ~behind & ~loose[pi, ti]).any():
+            front = segment_intersects_box(corners[pi, ti, 0], corners[pi, ti, 3], fc.corners[ti, mi])
+        else:
+            front = np.zeros(pi.size, bool)
         at_fault = ~ego_stopped & (track_stopped | (~behind & (front | loose[pi, ti])))
         value = np.where(fc.is_agent[mi], 0.0, cfg.object_collision_score)
         np.minimum.at(score, pi[at_fault], value[at_fault])
@@ -402,13 +407,14 @@ class PDMScorer:
             return out
         offsets = np.rint(np.asarray(cfg.ttc_offsets_s) / states.dt).astype(int)  # steps
         tau = offsets * states.dt
-        c, s = np.cos(states.heading), np.sin(states.heading)
-        # Projected rear axles (P, T, K) and their boxes; objects at step t + offset.
-        px = states.x[..., None] + tau * states.v[..., None] * c[..., None]
-        py = states.y[..., None] + tau * states.v[..., None] * s[..., None]
-        hd = np.broadcast_to(states.heading[..., None], px.shape)
-        d = p.rear_axle_to_center
-        cx, cy = px + d * np.cos(hd), py + d * np.sin(hd)
+        # Projected rear axles (P, T, K) and their boxes (centres and headings as (P, T K) rows,
+        # pdm_score_kernel.ttc_centres); objects at step t + offset.
+        cx, cy, hd = np.empty((3, num_p, num_t * len(offsets)))
+        c = np.ascontiguousarray
+        heading = c(states.heading, dtype=float)
+        ttc_centres(c(states.x, dtype=float), c(states.y, dtype=float), c(states.v, dtype=float),
+                    np.cos(heading), np.sin(heading), c(tau, dtype=float), float(p.rear_axle_to_center),
+                    heading, cx, cy, hd)
         t_obj = np.minimum(np.arange(num_t)[:, None] + offsets[None], fc.center.shape[0] - 1)  # (T, K)
         ego_r = 0.5 * float(np.hypot(p.length, p.width))
         obj_r = 0.5 * np.hypot(*(fc.corners[0, :, 0] - fc.corners[0, :, 2]).T)
@@ -417,8 +423,7 @@ class PDMScorer:
         moving = np.repeat(states.v >= cfg.ttc_stopped_speed, len(offsets), 1)  # (P, T*K)
         # Only the first hit of each (proposal, object) counts; a harmless one ignores the token
         # (the circle prefilter, the separating-axis test, the least step: pdm_kernels.first_hits).
-        c = np.ascontiguousarray
-        pi, tk, mi = first_hits(cx.reshape(num_p, -1), cy.reshape(num_p, -1), c(hd.reshape(num_p, -1)),
+        pi, tk, mi = first_hits(cx, cy, hd,
                                 p.length, p.width, ego_r, c(fc.center, dtype=float),
                                 np.asarray(obj_r, dtype=float), c(fc.corners, dtype=float),
                                 t_obj.ravel(), moving)
