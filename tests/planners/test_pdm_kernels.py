@@ -337,6 +337,16 @@ def checked_rollouts():
         return got
 
     mp.setattr(PDMScorer, "_comfort", check_comfort)
+    direction = PDMScorer._direction
+    counts["direction"] = 0
+
+    def check_direction(self, center, oncoming):
+        got = direction(self, center, oncoming)
+        assert np.array_equal(got, ReferenceScorer._direction(self, center, oncoming))
+        counts["direction"] += 1
+        return got
+
+    mp.setattr(PDMScorer, "_direction", check_direction)
     # The whole-loop kernels (numpy's own SVML pow / tan inside) against the per-step loops.
     import dualad_cli.planners.pdm_closed as pdm_module
 
@@ -506,7 +516,7 @@ def test_comfort_is_the_references_bit_for_bit():
 def test_comfort_kernel_is_the_numpy_chain_on_rollouts(checked_rollouts):
     # Every call's six signals were compared; these suite scenes' proposals are all comfortable,
     # the random test below has both outcomes.
-    assert checked_rollouts["comfort"] > 300
+    assert checked_rollouts["comfort"] > 300 and checked_rollouts["direction"] > 300
 
 
 def test_comfort_kernel_signals_are_the_numpy_chain_bit_for_bit():
@@ -598,6 +608,39 @@ def test_ttc_centres_kernel_is_the_numpy_projection_bit_for_bit():
         ttc_centres(x, y, v, c, s, tau, d, heading, got[0], got[1], got[2])
         for g, w in zip(got, want):
             assert np.array_equal(g, w.reshape(shape[0], -1))
+
+
+def test_direction_kernel_is_the_numpy_runs_bit_for_bit():
+    """``PDMScorer._direction`` (``pdm_score_kernel.oncoming_runs``) against the reference's
+    numpy runs: random flags, long runs across the thresholds, a NaN centre, one state."""
+    from tests.planners.reference.pdm_scorer_v1 import PDMScorer as ReferenceScorer
+
+    from dualad_cli.planners.parts.pdm_scorer import PDMScorer, PDMScorerConfig
+    from dualad_cli.planners.parts.pdm_score_kernel import oncoming_runs
+
+    scorer = object.__new__(PDMScorer)
+    scorer.cfg = PDMScorerConfig()
+    rng = np.random.default_rng(43)
+    seen = []
+    for t in range(300):
+        shape = (int(rng.integers(1, 16)), int(rng.choice([1, 2, 5, 41, 41])))
+        center = np.cumsum(rng.normal(size=shape + (2,)) * rng.uniform(0.05, 1.5), 1)
+        if t % 3 == 0:
+            center = np.round(center, 1)
+        on = rng.uniform(size=shape) < rng.uniform(0.0, 1.0)
+        if t % 17 == 0:
+            center[0, min(3, shape[1] - 1), 1] = np.nan
+        want = ReferenceScorer._direction(scorer, center, on)
+        assert np.array_equal(scorer._direction(center, on), want)
+        step = np.hypot(*np.moveaxis(np.diff(center, axis=1), -1, 0))
+        cs = np.cumsum(np.where(on[:, 1:], step, 0.0), 1)
+        base = np.maximum.accumulate(np.where(on[:, 1:], 0.0, cs), 1)
+        longest = np.empty(shape[0])
+        oncoming_runs(center, on, longest)
+        assert np.array_equal(longest, (cs - base).max(1) if cs.shape[1] else np.zeros(shape[0]), equal_nan=True)
+        seen.append(want)
+    seen = np.concatenate(seen)
+    assert (seen == 0.0).any() and (seen == 0.5).any() and (seen == 1.0).any()
 
 
 def test_box_bounds_are_numpys_min_and_max():

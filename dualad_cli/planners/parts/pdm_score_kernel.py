@@ -11,6 +11,7 @@ from numpy's cos and sin of the headings. ``tests/planners/test_pdm_kernels.py``
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 
@@ -51,3 +52,33 @@ def ttc_centres(x, y, v, c, s, tau, d, heading, cx, cy, hd):
                 cx[p, j] = (x[p, t] + tv * cs) + d * cs
                 cy[p, j] = (y[p, t] + tv * sn) + d * sn
                 hd[p, j] = heading[p, t]
+
+
+@njit(cache=True, nogil=True)
+def oncoming_runs(center, oncoming, out):
+    """``PDMScorer._direction``'s longest run of oncoming progress (m) per proposal into ``out``
+    (P,): box centres ``center`` (P, T, 2), flags ``oncoming`` (P, T). The numpy operations in
+    their order: step lengths hypot(diff) (libm's hypot, numpy's too), the running sum of the
+    flagged steps from the second state on, the running maximum of its value at unflagged
+    steps, the largest difference; NaN propagates as numpy's cumsum, maximum and max do; 0
+    with fewer than two states."""
+    for p in range(center.shape[0]):
+        total = 0.0
+        base = -np.inf
+        best = -np.inf
+        nan = False
+        for t in range(1, center.shape[1]):
+            on = oncoming[p, t]
+            if on:
+                total += np.hypot(center[p, t, 0] - center[p, t - 1, 0], center[p, t, 1] - center[p, t - 1, 1])
+            b = 0.0 if on else total
+            if np.isnan(b) or np.isnan(base):
+                base = np.nan
+            elif t == 1 or b > base:
+                base = b
+            run = total - base
+            if np.isnan(run):
+                nan = True
+            elif run > best:
+                best = run
+        out[p] = np.nan if nan else (best if center.shape[1] > 1 else 0.0)

@@ -40,7 +40,7 @@ from dualad_cli.metrics.comfort import _coefficients, _edge_design, _edge_poly, 
 from dualad_cli.planners.parts.pdm_area_kernel import AreaTable, contains_any, corner_flags
 from dualad_cli.planners.parts.pdm_kernels import boxes_meet_pairs, first_hits
 from dualad_cli.planners.parts.pdm_savgol_kernel import comfort_rows, correlate_plan, correlate_rows, edge_values
-from dualad_cli.planners.parts.pdm_score_kernel import ego_boxes, ttc_centres
+from dualad_cli.planners.parts.pdm_score_kernel import ego_boxes, oncoming_runs, ttc_centres
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
 
@@ -388,12 +388,10 @@ class PDMScorer:
     def _direction(self, center: np.ndarray, oncoming: np.ndarray) -> np.ndarray:
         """Driving-direction multiplier (P,) from the longest run of oncoming progress (m)."""
         cfg = self.cfg
-        step = np.hypot(*np.moveaxis(np.diff(center, axis=1), -1, 0))  # (P, T-1)
-        on = oncoming[:, 1:]
-        cs = np.cumsum(np.where(on, step, 0.0), 1)
-        # Runs restart where the flag is off: subtract the running total reached at the last off.
-        base = np.maximum.accumulate(np.where(on, 0.0, cs), 1)
-        longest = (cs - base).max(1) if cs.shape[1] else np.zeros(len(center))
+        # The running total of oncoming step lengths; runs restart where the flag is off: the
+        # total reached at the last off is subtracted (pdm_score_kernel.oncoming_runs).
+        longest = np.empty(len(center))
+        oncoming_runs(np.ascontiguousarray(center, dtype=float), np.ascontiguousarray(oncoming, dtype=bool), longest)
         return np.where(longest < cfg.direction_compliance_m, 1.0,
                         np.where(longest < cfg.direction_violation_m, 0.5, 0.0))
 
