@@ -16,8 +16,16 @@ small numpy operations of the edge evaluation dominate. Here:
 * ``edge_values`` is scipy's ``_fit_edge`` evaluation: Horner from v = 0 (``polyval``), then
   / delta ** deriv.
 
-The fit itself stays with LAPACK (``metrics.comfort._edge_poly``). ``tests/planners/
-test_pdm_kernels.py`` compares the result with scipy's ``savgol_filter`` with ``==``.
+* ``comfort_rows`` is the whole of ``pdm_scorer.comfort_tuplan`` in one call: the unwrap, the
+  eight filters, the 8-decimal roundings and the bounds, with each edge fit the very LAPACK
+  call ``metrics.comfort._edge_poly`` makes (``_dgelsd``: scipy's ``cython_lapack.dgelsd``, the
+  same matrices, column layout, workspace sizes and rcond). The fits are not batched across
+  signals: OpenBLAS's result for a column depends on the other columns of the call (measured:
+  window 41, 2,946 of 24,000 columns differ between 15- and 60-column calls), not on the
+  arrays' alignment (0 of 4,200 with 8-byte offsets).
+
+``tests/planners/test_pdm_kernels.py`` compares the results with scipy's ``savgol_filter`` and
+the numpy comfort chain with ``==``.
 """
 
 from __future__ import annotations
