@@ -320,6 +320,33 @@ def checked_rollouts():
         counts["ttc"] += int((want < 1.0).sum())
         return got
 
+    # The compiled comfort (LAPACK's own fits) against the numpy chain, signal by signal.
+    from dualad_cli.planners.parts import pdm_scorer as scorer_module
+
+    comfort = PDMScorer._comfort
+    counts["comfort"] = 0
+
+    def check_comfort(self, states):
+        got = comfort(self, states)
+        fast = scorer_module.comfort_compiled(states, self.cfg)
+        assert fast is not None
+        for g, w in zip(fast[1], scorer_module.comfort_signals(states)):
+            assert np.array_equal(g, w)
+        assert np.array_equal(got, ReferenceScorer._comfort(self, states))
+        counts["comfort"] += 1
+        return got
+
+    mp.setattr(PDMScorer, "_comfort", check_comfort)
+    direction = PDMScorer._direction
+    counts["direction"] = 0
+
+    def check_direction(self, center, oncoming):
+        got = direction(self, center, oncoming)
+        assert np.array_equal(got, ReferenceScorer._direction(self, center, oncoming))
+        counts["direction"] += 1
+        return got
+
+    mp.setattr(PDMScorer, "_direction", check_direction)
     # The whole-loop kernels (numpy's own SVML pow / tan inside) against the per-step loops.
     import dualad_cli.planners.pdm_closed as pdm_module
 
@@ -484,6 +511,136 @@ def test_comfort_is_the_references_bit_for_bit():
         assert np.array_equal(comfort_tuplan(states, cfg), want)
         seen.append(want)
     assert 0.0 in np.concatenate(seen) and 1.0 in np.concatenate(seen)
+
+
+def test_comfort_kernel_is_the_numpy_chain_on_rollouts(checked_rollouts):
+    # Every call's six signals were compared; these suite scenes' proposals are all comfortable,
+    # the random test below has both outcomes.
+    assert checked_rollouts["comfort"] > 300 and checked_rollouts["direction"] > 300
+
+
+def test_comfort_kernel_signals_are_the_numpy_chain_bit_for_bit():
+    """``comfort_compiled`` (one kernel, scipy's LAPACK gelsd called from it) against the numpy
+    chain of ``_savgol`` calls, signal by signal, for proposal counts, horizons and steps other
+    than the planner's, magnitudes from 1e-3 to 1e3, zero rows and rounded rows; non-finite
+    input goes the numpy way (lstsq raises)."""
+    from dualad_cli.planners.parts.pdm_scorer import (PDMScorerConfig, ProposalStates, comfort_compiled,
+                                                      comfort_signals, comfort_tuplan, comfort_tuplan_numpy)
+
+    cfg = PDMScorerConfig()
+    rng = np.random.default_rng(31)
+    seen = []
+    for it in range(400):
+        num_p = int(rng.choice([15, 15, 1, 3, 7]))
+        num_t = int(rng.choice([41, 41, 5, 6, 9, 12, 40]))
+        ax = np.cumsum(rng.normal(size=(num_p, num_t)), 1) * rng.uniform(0.01, 0.4)
+        if it % 5 == 0:
+            ax *= 10.0 ** rng.uniform(-3.0, 3.0)
+        if it % 7 == 0:
+            ax[0] = 0.0
+        if it % 11 == 0:
+            ax = np.round(ax, 1)
+        heading = np.pi - 0.05 + np.cumsum(rng.normal(size=(num_p, num_t)) * rng.uniform(0.001, 0.05), 1)
+        heading = (heading + np.pi) % (2 * np.pi) - np.pi
+        states = ProposalStates(x=np.zeros((num_p, num_t)), y=np.zeros((num_p, num_t)), heading=heading,
+                                v=np.ones((num_p, num_t)), ax=ax, dt=float(rng.choice([0.1, 0.1, 0.05, 0.2])),
+                                ay0=float(rng.normal()) if it % 3 else 0.0)
+        got = comfort_compiled(states, cfg)
+        assert got is not None
+        for g, w in zip(got[1], comfort_signals(states)):
+            assert np.array_equal(g, w)
+        assert np.array_equal(got[0], comfort_tuplan_numpy(states, cfg))
+        seen.append(got[0])
+    assert 0.0 in np.concatenate(seen) and 1.0 in np.concatenate(seen)
+    bad = ProposalStates(x=np.zeros((3, 41)), y=np.zeros((3, 41)), heading=np.zeros((3, 41)),
+                         v=np.ones((3, 41)), ax=np.where(np.arange(41) == 7, np.nan, 1.0) * np.ones((3, 1)), dt=0.1)
+    assert comfort_compiled(bad, cfg) is None
+    with pytest.raises(ValueError):
+        comfort_tuplan(bad, cfg)
+
+
+def test_ego_boxes_kernel_is_box_corners_bit_for_bit():
+    """``PDMScorer.ego_boxes`` (``pdm_score_kernel.ego_boxes``) against the numpy centres,
+    ``box_corners`` and stacks it replaces, on proposals far from the origin, at headings on
+    the axes and the diagonals, and with a degenerate box."""
+    from dualad_cli.planners.parts.pdm_scorer import PDMScorer, ProposalStates
+    from dualad_cli.scenario.model import VehicleParams
+
+    rng = np.random.default_rng(37)
+    for t in range(40):
+        shape = (int(rng.integers(1, 16)), int(rng.integers(1, 42)))
+        x, y = rng.uniform(-1e4, 1e4, shape) * (t % 2), rng.uniform(-50.0, 50.0, shape)
+        heading = rng.uniform(-4.0, 4.0, shape)
+        if t % 4 == 1:
+            heading = rng.integers(-8, 9, shape) * (np.pi / 4.0)
+        states = ProposalStates(x=x, y=y, heading=heading, v=np.ones(shape), ax=np.zeros(shape), dt=0.1)
+        params = VehicleParams() if t % 10 else VehicleParams(width=0.0, front_length=0.0, rear_length=0.0, rear_axle_to_center=0.0)
+        scorer = object.__new__(PDMScorer)
+        scorer.params = params
+        center, corners, rear = scorer.ego_boxes(states)
+        cx = x + params.rear_axle_to_center * np.cos(heading)
+        cy = y + params.rear_axle_to_center * np.sin(heading)
+        assert np.array_equal(center, np.stack([cx, cy], -1))
+        assert np.array_equal(corners, box_corners(cx, cy, heading, params.length, params.width))
+        assert np.array_equal(rear, np.stack([x, y], -1))
+
+
+def test_ttc_centres_kernel_is_the_numpy_projection_bit_for_bit():
+    """``pdm_score_kernel.ttc_centres`` against ``_ttc``'s broadcast numpy projection of the
+    rear axles by tau v along the heading, then to the box centre."""
+    from dualad_cli.planners.parts.pdm_score_kernel import ttc_centres
+
+    rng = np.random.default_rng(41)
+    for t in range(30):
+        shape = (int(rng.integers(1, 16)), int(rng.integers(1, 42)))
+        x, y = rng.uniform(-1e4, 1e4, shape), rng.uniform(-50.0, 50.0, shape)
+        v = rng.uniform(-1.0, 20.0, shape)
+        heading = rng.uniform(-4.0, 4.0, shape) if t % 3 else rng.integers(-8, 9, shape) * (np.pi / 4.0)
+        dt = float(rng.choice([0.1, 0.05, 0.2]))
+        tau = np.rint(np.array([0.0, 0.3, 0.6, 0.9]) / dt).astype(int) * dt
+        d = 1.461
+        c, s = np.cos(heading), np.sin(heading)
+        px = x[..., None] + tau * v[..., None] * c[..., None]
+        py = y[..., None] + tau * v[..., None] * s[..., None]
+        hd = np.broadcast_to(heading[..., None], px.shape)
+        want = px + d * np.cos(hd), py + d * np.sin(hd), hd
+        got = np.empty((3, shape[0], shape[1] * len(tau)))
+        ttc_centres(x, y, v, c, s, tau, d, heading, got[0], got[1], got[2])
+        for g, w in zip(got, want):
+            assert np.array_equal(g, w.reshape(shape[0], -1))
+
+
+def test_direction_kernel_is_the_numpy_runs_bit_for_bit():
+    """``PDMScorer._direction`` (``pdm_score_kernel.oncoming_runs``) against the reference's
+    numpy runs: random flags, long runs across the thresholds, a NaN centre, one state."""
+    from tests.planners.reference.pdm_scorer_v1 import PDMScorer as ReferenceScorer
+
+    from dualad_cli.planners.parts.pdm_scorer import PDMScorer, PDMScorerConfig
+    from dualad_cli.planners.parts.pdm_score_kernel import oncoming_runs
+
+    scorer = object.__new__(PDMScorer)
+    scorer.cfg = PDMScorerConfig()
+    rng = np.random.default_rng(43)
+    seen = []
+    for t in range(300):
+        shape = (int(rng.integers(1, 16)), int(rng.choice([1, 2, 5, 41, 41])))
+        center = np.cumsum(rng.normal(size=shape + (2,)) * rng.uniform(0.05, 1.5), 1)
+        if t % 3 == 0:
+            center = np.round(center, 1)
+        on = rng.uniform(size=shape) < rng.uniform(0.0, 1.0)
+        if t % 17 == 0:
+            center[0, min(3, shape[1] - 1), 1] = np.nan
+        want = ReferenceScorer._direction(scorer, center, on)
+        assert np.array_equal(scorer._direction(center, on), want)
+        step = np.hypot(*np.moveaxis(np.diff(center, axis=1), -1, 0))
+        cs = np.cumsum(np.where(on[:, 1:], step, 0.0), 1)
+        base = np.maximum.accumulate(np.where(on[:, 1:], 0.0, cs), 1)
+        longest = np.empty(shape[0])
+        oncoming_runs(center, on, longest)
+        assert np.array_equal(longest, (cs - base).max(1) if cs.shape[1] else np.zeros(shape[0]), equal_nan=True)
+        seen.append(want)
+    seen = np.concatenate(seen)
+    assert (seen == 0.0).any() and (seen == 0.5).any() and (seen == 1.0).any()
 
 
 def test_box_bounds_are_numpys_min_and_max():

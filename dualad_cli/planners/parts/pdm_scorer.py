@@ -34,11 +34,12 @@ import numpy as np
 import shapely
 from shapely import STRtree
 
-from dualad_cli.geometry import box_corners, ring_polygon, unwrap_angle
-from dualad_cli.metrics.comfort import _coefficients, _edge_poly
+from dualad_cli.geometry import ring_polygon, unwrap_angle
+from dualad_cli.metrics.comfort import _coefficients, _edge_design, _edge_poly, _gelsd
 from dualad_cli.planners.parts.pdm_area_kernel import AreaTable, contains_any, corner_flags
 from dualad_cli.planners.parts.pdm_kernels import boxes_meet_pairs, first_hits
-from dualad_cli.planners.parts.pdm_savgol_kernel import correlate_plan, correlate_rows, edge_values
+from dualad_cli.planners.parts.pdm_savgol_kernel import comfort_rows, correlate_plan, correlate_rows, edge_values
+from dualad_cli.planners.parts.pdm_score_kernel import ego_boxes, oncoming_runs, ttc_centres
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import VehicleParams
 
@@ -305,13 +306,9 @@ class PDMScorer:
     def score(self, states: ProposalStates, forecast: Forecast, centerline_progress) -> ScoreResult:
         """Score P proposals. ``centerline_progress(points (K, 2)) -> s (K,)`` projects centres on
         the centreline (progress is always measured there)."""
-        cfg, p = self.cfg, self.params
+        cfg = self.cfg
         num_p, num_t = states.x.shape
-        cx = states.x + p.rear_axle_to_center * np.cos(states.heading)
-        cy = states.y + p.rear_axle_to_center * np.sin(states.heading)
-        center = np.stack([cx, cy], -1)
-        corners = box_corners(cx, cy, states.heading, p.length, p.width)
-        rear = np.stack([states.x, states.y], -1)
+        center, corners, rear = self.ego_boxes(states)
         multi, non_drv, oncoming, in_inter = self.area_flags(corners, center, rear)
 
         collision, coll_step = self._collisions(states, corners, center, forecast, multi | non_drv)
@@ -331,6 +328,18 @@ class PDMScorer:
             cfg.weight_progress + cfg.weight_ttc + cfg.weight_comfort)
         return ScoreResult(multiplier * weighted, collision, drivable, direction, progress, ttc,
                            comfort, coll_step)
+
+    def ego_boxes(self, states: ProposalStates) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Box centres (P, T, 2), corners (P, T, 4, 2) and rear axles (P, T, 2) of the proposals'
+        states (``pdm_score_kernel.ego_boxes``: ``box_corners``' operations)."""
+        p = self.params
+        shape = states.x.shape
+        c = np.ascontiguousarray
+        center, corners, rear = np.empty(shape + (2,)), np.empty(shape + (4, 2)), np.empty(shape + (2,))
+        ego_boxes(c(states.x, dtype=float), c(states.y, dtype=float), np.cos(states.heading),
+                  np.sin(states.heading), float(p.rear_axle_to_center), float(p.length), float(p.width),
+                  center, corners, rear)
+        return center, corners, rear
 
     def _collisions(self, states: ProposalStates, corners, center, fc: Forecast, loose: np.ndarray):
         """At-fault collision multiplier (P,), first at-fault step (P,). A harmless first contact with a token ignores it afterwards (first contacts only).
@@ -363,7 +372,12 @@ class PDMScorer:
         rel = _relative_angle(states.x[pi, ti], states.y[pi, ti], states.heading[pi, ti],
                               obj_c[:, 0], obj_c[:, 1])
         behind = rel > cfg.behind_angle
-        front = segment_intersects_box(corners[pi, ti, 0], corners[pi, ti, 3], fc.corners[ti, mi])
+        # The front-edge test decides only contacts of a moving ego with a moving track ahead
+        # while in its lane: without such a contact it is not asked.
+        if (~ego_stopped & ~track_stopped & ~behind & ~loose[pi, ti]).any():
+            front = segment_intersects_box(corners[pi, ti, 0], corners[pi, ti, 3], fc.corners[ti, mi])
+        else:
+            front = np.zeros(pi.size, bool)
         at_fault = ~ego_stopped & (track_stopped | (~behind & (front | loose[pi, ti])))
         value = np.where(fc.is_agent[mi], 0.0, cfg.object_collision_score)
         np.minimum.at(score, pi[at_fault], value[at_fault])
@@ -373,12 +387,10 @@ class PDMScorer:
     def _direction(self, center: np.ndarray, oncoming: np.ndarray) -> np.ndarray:
         """Driving-direction multiplier (P,) from the longest run of oncoming progress (m)."""
         cfg = self.cfg
-        step = np.hypot(*np.moveaxis(np.diff(center, axis=1), -1, 0))  # (P, T-1)
-        on = oncoming[:, 1:]
-        cs = np.cumsum(np.where(on, step, 0.0), 1)
-        # Runs restart where the flag is off: subtract the running total reached at the last off.
-        base = np.maximum.accumulate(np.where(on, 0.0, cs), 1)
-        longest = (cs - base).max(1) if cs.shape[1] else np.zeros(len(center))
+        # The running total of oncoming step lengths; runs restart where the flag is off: the
+        # total reached at the last off is subtracted (pdm_score_kernel.oncoming_runs).
+        longest = np.empty(len(center))
+        oncoming_runs(np.ascontiguousarray(center, dtype=float), np.ascontiguousarray(oncoming, dtype=bool), longest)
         return np.where(longest < cfg.direction_compliance_m, 1.0,
                         np.where(longest < cfg.direction_violation_m, 0.5, 0.0))
 
@@ -392,13 +404,14 @@ class PDMScorer:
             return out
         offsets = np.rint(np.asarray(cfg.ttc_offsets_s) / states.dt).astype(int)  # steps
         tau = offsets * states.dt
-        c, s = np.cos(states.heading), np.sin(states.heading)
-        # Projected rear axles (P, T, K) and their boxes; objects at step t + offset.
-        px = states.x[..., None] + tau * states.v[..., None] * c[..., None]
-        py = states.y[..., None] + tau * states.v[..., None] * s[..., None]
-        hd = np.broadcast_to(states.heading[..., None], px.shape)
-        d = p.rear_axle_to_center
-        cx, cy = px + d * np.cos(hd), py + d * np.sin(hd)
+        # Projected rear axles (P, T, K) and their boxes (centres and headings as (P, T K) rows,
+        # pdm_score_kernel.ttc_centres); objects at step t + offset.
+        cx, cy, hd = np.empty((3, num_p, num_t * len(offsets)))
+        c = np.ascontiguousarray
+        heading = c(states.heading, dtype=float)
+        ttc_centres(c(states.x, dtype=float), c(states.y, dtype=float), c(states.v, dtype=float),
+                    np.cos(heading), np.sin(heading), c(tau, dtype=float), float(p.rear_axle_to_center),
+                    heading, cx, cy, hd)
         t_obj = np.minimum(np.arange(num_t)[:, None] + offsets[None], fc.center.shape[0] - 1)  # (T, K)
         ego_r = 0.5 * float(np.hypot(p.length, p.width))
         obj_r = 0.5 * np.hypot(*(fc.corners[0, :, 0] - fc.corners[0, :, 2]).T)
@@ -407,8 +420,7 @@ class PDMScorer:
         moving = np.repeat(states.v >= cfg.ttc_stopped_speed, len(offsets), 1)  # (P, T*K)
         # Only the first hit of each (proposal, object) counts; a harmless one ignores the token
         # (the circle prefilter, the separating-axis test, the least step: pdm_kernels.first_hits).
-        c = np.ascontiguousarray
-        pi, tk, mi = first_hits(cx.reshape(num_p, -1), cy.reshape(num_p, -1), c(hd.reshape(num_p, -1)),
+        pi, tk, mi = first_hits(cx, cy, hd,
                                 p.length, p.width, ego_r, c(fc.center, dtype=float),
                                 np.asarray(obj_r, dtype=float), c(fc.corners, dtype=float),
                                 t_obj.ravel(), moving)
@@ -464,18 +476,68 @@ def _unwrap_rows(a: np.ndarray) -> np.ndarray:
     return np.concatenate([a[..., :1], a[..., 1:] + corr], -1)
 
 
-def comfort_tuplan(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
-    """tuplan's ``ego_is_comfortable`` as its code runs it (pdm_comfort_metrics.py), (P,).
+@lru_cache(maxsize=8)
+def _comfort_plan(num_t: int, num_p: int, dt: float) -> tuple:
+    """``pdm_savgol_kernel.comfort_rows``' plans for T states, P proposals and step ``dt``: the
+    Savitzky-Golay filters of ``comfort_tuplan`` (whole-horizon acceleration, 8-sample
+    acceleration, jerk, yaw rate, yaw acceleration) as ``_savgol`` builds them: window, order,
+    derivative, the convolution plan, the edge scale delta ** deriv, the edge fits' design and
+    column scales (``metrics.comfort._edge_design``) and the gelsd workspace sizes
+    (``metrics.comfort._gelsd``) and rcond of ``_edge_poly``."""
+    specs = ((num_t, 2, 0, 1.0), (min(8, num_t), 2, 0, 1.0), (num_t, 2, 1, dt), (min(5, num_t), 2, 1, dt),
+             (min(5, num_t), 3, 2, dt))
+    fws, origins, syms, designs, colscales, lworks, liworks, rconds = [], [], [], [], [], [], [], []
+    for window, order, deriv, delta in specs:
+        fw, origin, symmetric = _correlate_plan(window, order, deriv, float(delta))
+        fws.append(fw)
+        origins.append(origin)
+        syms.append(symmetric)
+        lhs, scale = _edge_design(window, order)
+        designs.append(lhs.ravel())
+        colscales.append(np.pad(scale, (0, 4 - len(scale))))
+        cond = window * np.finfo(float).eps
+        _, lwork, liwork = _gelsd(window, order + 1, num_p, cond)
+        lworks.append(lwork)
+        liworks.append(liwork)
+        rconds.append(cond)
+    i64 = lambda v: np.array(v, np.int64)  # noqa: E731
+    off = lambda parts: i64(np.concatenate([[0], np.cumsum([len(q) for q in parts])]))  # noqa: E731
+    return (i64([s[0] for s in specs]), i64([s[1] for s in specs]), i64([s[2] for s in specs]),
+            i64(origins), i64(syms), np.array([float(s[3]) ** s[2] for s in specs]),
+            np.concatenate(fws), off(fws), np.concatenate(designs), off(designs), np.array(colscales),
+            i64(lworks), i64(liworks), np.array(rconds, dtype=float))
 
-    Savitzky-Golay over the T states, values rounded to 8 decimals, strict bounds at every state:
-    longitudinal and lateral acceleration over the whole horizon (order 2); the jerks are the
-    whole-horizon derivative (order 2) of the acceleration smoothed over 8 samples, because
-    ``_extract_ego_jerk`` calls ``_extract_ego_acceleration`` without its window; yaw rate
-    (order 2) and yaw acceleration (order 3) over 5 samples, because ``_extract_ego_yaw_rate``
-    does not forward its window to ``_approximate_derivatives`` (nuPlan's own quirk, spec F.3).
-    The short yaw windows see the LQR's steering transients that a 41-sample fit smooths away,
-    so fast proposals onto the offset paths are uncomfortable in tuplan.
-    """
+
+def comfort_tuplan(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
+    """tuplan's ``ego_is_comfortable`` as its code runs it (pdm_comfort_metrics.py), (P,):
+    ``comfort_compiled``, else (fewer than 5 states, non-finite or rank-deficient fits)
+    ``comfort_tuplan_numpy``."""
+    got = comfort_compiled(states, cfg)
+    return comfort_tuplan_numpy(states, cfg) if got is None else got[0]
+
+
+def comfort_compiled(states: ProposalStates, cfg: PDMScorerConfig) -> tuple[np.ndarray, np.ndarray] | None:
+    """``comfort_tuplan_numpy`` in one kernel (``pdm_savgol_kernel.comfort_rows``, LAPACK's own
+    fits): the comfort (P,) and the six rounded signals (6, P, T) in ``comfort_signals``' order;
+    None where the kernel does not take the plain path."""
+    num_p, num_t = states.x.shape
+    if num_t < 5 or num_p == 0:
+        return None
+    ax = np.ascontiguousarray(states.ax, dtype=float)
+    ay = np.zeros_like(ax)
+    ay[:, 0] = states.ay0
+    bounds = np.array([cfg.min_lon_accel, cfg.max_lon_accel, cfg.max_abs_lat_accel, cfg.max_abs_jerk,
+                       cfg.max_abs_lon_jerk, cfg.max_abs_yaw_accel, cfg.max_abs_yaw_rate], dtype=float)
+    out, sig = np.empty(num_p), np.empty((6, num_p, num_t))
+    if comfort_rows(ax, float(states.ay0), np.hypot(ax, ay), np.ascontiguousarray(states.heading, dtype=float),
+                    bounds, *_comfort_plan(num_t, num_p, float(states.dt)), sig, out):
+        return None
+    return out, sig
+
+
+def comfort_signals(states: ProposalStates) -> tuple[np.ndarray, ...]:
+    """The six signals of tuplan's comfort (P, T) each, numpy: Savitzky-Golay over the T
+    states, rounded to 8 decimals: lon accel, lat accel, jerk, lon jerk, yaw rate, yaw accel."""
     num_t = states.x.shape[1]
     dt = states.dt
     ay = np.zeros_like(states.ax)
@@ -488,6 +550,22 @@ def comfort_tuplan(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
     hd = _unwrap_rows(states.heading)
     yaw_rate = r(_savgol(hd, 5, 2, 1, dt))
     yaw_acc = r(_savgol(hd, 5, 3, 2, dt))
+    return lon, lat, jerk_mag, jerk_lon, yaw_rate, yaw_acc
+
+
+def comfort_tuplan_numpy(states: ProposalStates, cfg: PDMScorerConfig) -> np.ndarray:
+    """tuplan's ``ego_is_comfortable`` as its code runs it (pdm_comfort_metrics.py), (P,).
+
+    Savitzky-Golay over the T states, values rounded to 8 decimals, strict bounds at every state:
+    longitudinal and lateral acceleration over the whole horizon (order 2); the jerks are the
+    whole-horizon derivative (order 2) of the acceleration smoothed over 8 samples, because
+    ``_extract_ego_jerk`` calls ``_extract_ego_acceleration`` without its window; yaw rate
+    (order 2) and yaw acceleration (order 3) over 5 samples, because ``_extract_ego_yaw_rate``
+    does not forward its window to ``_approximate_derivatives`` (nuPlan's own quirk, spec F.3).
+    The short yaw windows see the LQR's steering transients that a 41-sample fit smooths away,
+    so fast proposals onto the offset paths are uncomfortable in tuplan.
+    """
+    lon, lat, jerk_mag, jerk_lon, yaw_rate, yaw_acc = comfort_signals(states)
     ok = ((lon > cfg.min_lon_accel) & (lon < cfg.max_lon_accel)
           & (np.abs(lat) < cfg.max_abs_lat_accel)
           & (np.abs(jerk_mag) < cfg.max_abs_jerk) & (np.abs(jerk_lon) < cfg.max_abs_lon_jerk)
