@@ -221,6 +221,8 @@ class FrenetixPlanner:
         self._poses = np.column_stack([self._path.xy, self._path.heading])
         self._frame_xy = np.ascontiguousarray(self._path.xy.T, float)
         self._unwrapped = np.ascontiguousarray(self._unwrapped, float)
+        self._unwrapped_rows = self._unwrapped[None]
+        self._tau = c.dt * np.arange(int(round(c.output_horizon / c.dt)) + 1)
 
     def _project(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s, d, _ = self._projector.project(pts)
@@ -337,36 +339,38 @@ class FrenetixPlanner:
         # so its road check cannot change the result (and most samples are infeasible).
         ks = np.arange(c.road_check_stride, s.shape[1], c.road_check_stride)
         cand = cand_l[ok_l]
-        bad = np.ones((n, len(ks)), bool)
-        n_off = n_wrong = 0.0
         if cand.size:
             off_road, wrong_way = self._road.bad_steps(np.flatnonzero(ok_l), px, py, speed, heading,
                                                        s, rows, d, drows, ks)
-            bad[cand] = off_road | wrong_way
-            # Which check rejects the feasible samples (diagnostics in rollout.planner_info).
-            n_off, n_wrong = float(off_road.any(1).sum()), float(wrong_way.any(1).sum())
-        on_road = ~bad.any(1)
-
+        else:
+            off_road = wrong_way = np.zeros((0, len(ks)), bool)
         ext = predicted_boxes(obs.agents, obs.ego.center(p), s, d, t, self._project_boxes,
-                              self._red_extents(s[:, 0].min(), t.shape[0]), c, p)
+                              self._red_extents(s[:, 0].min()), c, p)
         collide, unsafe, risk = prediction(s, ds, d, lon, t, ext, feasible, c, p)
         cost = sample_cost(s, ds, d, lon, lat, risk, v_des, c)
+        # A sample's checked steps are bad where it is off the road or in an oncoming lane (all
+        # of them for the unchecked ones); the recovery order (used only when no sample is
+        # valid) is the first bad step, later is better, then fewer bad steps; the counts of
+        # checked samples ever off the road / in an oncoming lane are diagnostics
+        # (rollout.planner_info). Compiled: ``frenetix_eval_kernel.road_outcome``.
+        on_road, fallback = np.empty(n, bool), np.empty(n)
+        n_off, n_wrong = eval_kernel.road_outcome(cand, off_road, wrong_way, feasible, collide,
+                                                  on_road, fallback)
         valid = feasible & on_road & ~collide
         # Terminal curve speed: the end state can still slow to the curves ahead.
         v_curve = np.interp(s[:, -1], self._path.s, self._curve_speed,
                             right=float(self._curve_speed[-1]))
         safe = ~unsafe & (ds[:, -1] <= v_curve + 1e-6)[lon]
-        # Recovery order (used only when no sample is valid): the first bad step, later is better.
-        first_bad = np.where(bad.any(1), np.argmax(bad, 1), bad.shape[1]).astype(float)
-        fallback = np.where(feasible & ~collide, -first_bad - bad.sum(1) / (bad.shape[1] + 1.0), np.inf)
         info = {"frenetix_feasible": float(feasible.sum()), "frenetix_on_road": float(on_road.sum()),
                 "frenetix_collision_free": float((~collide).sum()),
                 "frenetix_off_road": n_off, "frenetix_wrong_way": n_wrong}
         return valid, safe, cost, info, fallback
 
-    def _red_extents(self, s_ego: float, num_t: int):
-        """RED route connectors as standing walls across the road over their arc-length extent
-        on the path, (K, R) each; a connector the ego's front has entered no longer stops it."""
+    def _red_extents(self, s_ego: float) -> np.ndarray:
+        """RED route connectors as standing walls across the road: their arc-length intervals
+        [s_lo, s_hi] (W, 2) on the path (``predicted_boxes`` stands them across the road for
+        every step), the end of the mapped road last; a connector the ego's front has entered
+        no longer stops it."""
         red = []
         for cid in self._obs_red:
             iv = self._red.get(cid)
@@ -378,10 +382,7 @@ class FrenetixPlanner:
             red.append(iv)
         # The end of the mapped road: a wall the samples may not cross.
         red.append((self._path.length, self._path.length + self.cfg.extent_reach))
-        iv = np.array(red)
-        wall = np.full((num_t, len(red)), self.cfg.extent_reach)
-        return (np.broadcast_to(iv[:, 0], wall.shape).copy(), np.broadcast_to(iv[:, 1], wall.shape).copy(),
-                -wall, wall)
+        return np.array(red, float)
 
     def _stopping(self, s0: float, v0: float, d0: float, t: np.ndarray):
         """Emergency mode "stopping": the physical braking limit to a halt at the current offset."""
@@ -419,25 +420,27 @@ class FrenetixPlanner:
 
     def _to_trajectory(self, t0: float, s: np.ndarray, d: np.ndarray, v: np.ndarray,
                        cap: float) -> Trajectory:
-        """The chosen samples extended to 8 s along the path at the end speed and offset."""
-        c = self.cfg
-        n_out = int(round(c.output_horizon / c.dt))
-        tau = c.dt * np.arange(n_out + 1)
-        extra = tau[len(s):] - tau[len(s) - 1]
+        """The chosen samples extended to 8 s along the path at the end speed and offset.
+
+        Each point takes the heading of the step leaving it (the path's where standing, the
+        last point the last moving step's), unwrapped. Compiled
+        (``frenetix_eval_kernel.trajectory_points`` and ``trajectory_headings``, around
+        numpy's arctan2)."""
+        tau = self._tau
         v_end = min(max(float(v[-1]), 0.0), cap)
-        s_all = np.concatenate([s, s[-1] + v_end * extra])
-        d_all = np.concatenate([d, np.full(extra.shape, d[-1])])
-        v_all = np.clip(np.concatenate([v, np.full(extra.shape, v_end)]), 0.0, cap)
-        xy = self._frenet_to_xy(s_all, d_all)
-        step = np.diff(xy, axis=0)
-        moving = np.hypot(step[:, 0], step[:, 1]) > 1e-6
-        hd_path = np.interp(np.clip(s_all, 0.0, self._path.length), self._path.s, self._unwrapped)
-        hd = np.concatenate([np.where(moving, np.arctan2(step[:, 1], step[:, 0]), hd_path[:-1]),
-                             hd_path[-1:]])
-        # Headings of standing samples follow the path rather than a zero-length step.
-        if moving.any():
-            hd[-1] = hd[np.flatnonzero(moving)[-1]] if not moving[-1] else hd[-2]
-        return Trajectory(t=t0 + tau, x=xy[:, 0], y=xy[:, 1], heading=np.unwrap(hd), v=v_all)
+        n_out = tau.size
+        xy, step = np.empty((n_out, 2)), np.empty((n_out - 1, 2))
+        moving, hd_path, v_all = np.empty(n_out - 1, bool), np.empty(n_out), np.empty(n_out)
+        e = self._end_dir
+        eval_kernel.trajectory_points(np.ascontiguousarray(s, float), np.ascontiguousarray(d, float),
+                                      np.ascontiguousarray(v, float), tau, v_end, float(cap),
+                                      self._path.s, self._frame_xy[0], self._frame_xy[1],
+                                      self._unwrapped, e[0, 0], e[0, 1], e[1, 0], e[1, 1],
+                                      float(self._path.length), self._unwrapped_rows, xy, step,
+                                      moving, hd_path, v_all)
+        hd = np.empty(n_out)
+        eval_kernel.trajectory_headings(np.arctan2(step[:, 1], step[:, 0]), moving, hd_path, hd)
+        return Trajectory(t=t0 + tau, x=xy[:, 0], y=xy[:, 1], heading=hd, v=v_all)
 
     def reference_path(self) -> np.ndarray | None:
         """The route path (P, 3) x, y, heading."""

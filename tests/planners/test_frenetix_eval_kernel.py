@@ -118,7 +118,7 @@ class Checked:
             want = numpy_sample_cost(ss, ds, dd, pl._lon, lat, np.ones(pl._lon.size), v_des, c)
             assert np.array_equal(got, want)
         ext = predicted_boxes(obs.agents, obs.ego.center(p), s, d, t, pl._project_boxes,
-                              pl._red_extents(s[:, 0].min(), t.shape[0]), c, p)
+                              pl._red_extents(s[:, 0].min()), c, p)
         if ext is not None and d.shape[0] != pl._lon.size:
             for dd in (d, d + jitter):
                 feasible = np.ones(pl._lon.size, bool)

@@ -35,42 +35,43 @@ _IS_AGENT[[int(k) for k in AGENT_KINDS]] = True
 
 def predicted_boxes(agents: AgentsView, center: tuple[float, float], s: np.ndarray, d: np.ndarray,
                     t: np.ndarray, project_boxes: Callable[..., tuple[np.ndarray, np.ndarray]],
-                    walls: Extents | None, cfg: "FrenetixConfig", params: VehicleParams
+                    walls: np.ndarray | None, cfg: "FrenetixConfig", params: VehicleParams
                     ) -> Extents | None:
     """Predicted agents as Frenet boxes per time step, (K, M) each, followed by the ``walls``
-    (red connectors, end of road); only agents that come within reach of some sample are kept
-    (None if nothing is left).
+    (red connectors, end of road: (W, 2) arc-length intervals, standing across the road,
+    d in [-extent_reach, extent_reach]); only agents that come within reach of some sample are
+    kept (None if nothing is left).
 
     Constant velocity: each box is translated by its velocity (static objects stand); its
     corners (K, M, 4) are projected onto the path with ``project_boxes`` (centres x, y (M,),
     velocities vx, vy (M,), heading, length, width (M,), times t (K,) -> s, d (K, M, 4) of the
-    corners FL, RL, RR, FR, d infinite outside the projector's band) and bounded in (s, d)."""
+    corners FL, RL, RR, FR, d infinite outside the projector's band) and bounded in (s, d).
+    Boxes outside the projector's band are far from every sample (dropped at that step); the
+    samples' Frenet envelope is widened by three spreads: agents that never enter it add
+    neither collisions nor risk. The bounds, the envelope and the walls in one kernel
+    (``frenetix_eval_kernel.box_extents``)."""
     c, p, a = cfg, params, agents
     cx, cy = center
     near = np.flatnonzero(np.hypot(a.x - cx, a.y - cy) < c.agent_radius) if len(a) else np.zeros(0, int)
-    if near.size == 0:
-        return walls
-    kind = a.kind[near].astype(int)
-    vx = np.where(_IS_AGENT[kind], a.vx[near], 0.0)
-    vy = np.where(_IS_AGENT[kind], a.vy[near], 0.0)
-    cs, cd = project_boxes(a.x[near], a.y[near], vx, vy, a.heading[near], a.length[near],
-                           a.width[near], t)  # (K, M, 4)
-    # Boxes outside the projector's band are far from every sample: drop them.
-    far = ~np.isfinite(cd).all(-1)
-    s_lo, s_hi = cs.min(-1), cs.max(-1)
-    d_lo, d_hi = cd.min(-1), cd.max(-1)
-    s_lo[far], s_hi[far] = np.inf, np.inf
-    # The samples' Frenet envelope widened by three spreads: agents that never enter it add
-    # neither collisions nor risk.
+    if near.size == 0 and walls is None:
+        return None
+    num_k = t.shape[0]
+    if near.size:
+        kind = a.kind[near].astype(int)
+        vx = np.where(_IS_AGENT[kind], a.vx[near], 0.0)
+        vy = np.where(_IS_AGENT[kind], a.vy[near], 0.0)
+        cs, cd = project_boxes(a.x[near], a.y[near], vx, vy, a.heading[near], a.length[near],
+                               a.width[near], t)  # (K, M, 4)
+    else:
+        cs = cd = np.zeros((num_k, 0, 4))
     reach_s = 3.0 * (c.risk_sigma_s + c.risk_sigma_s_rate * t[-1])
     reach_d = 3.0 * (c.risk_sigma_d + c.risk_sigma_d_rate * t[-1])
-    env_s = (s.min() - p.rear_length - reach_s, s.max() + p.front_length + reach_s)
-    env_d = (d.min() - p.width / 2.0 - reach_d, d.max() + p.width / 2.0 + reach_d)
-    keep = np.any((s_hi >= env_s[0]) & (s_lo <= env_s[1]) & (d_hi >= env_d[0])
-                  & (d_lo <= env_d[1]), 0)
-    ext = (s_lo[:, keep], s_hi[:, keep], d_lo[:, keep], d_hi[:, keep])
-    if walls is not None:
-        ext = tuple(np.concatenate([e, r], 1) for e, r in zip(ext, walls))
+    w = np.zeros((0, 2)) if walls is None else np.ascontiguousarray(walls, float)
+    f64 = np.ascontiguousarray
+    ext = eval_kernel.box_extents(f64(cs, float), f64(cd, float), f64(s, float), f64(d, float),
+                                  float(p.rear_length), float(p.front_length), float(reach_s),
+                                  float(p.width / 2.0), float(reach_d), w[:, 0].copy(),
+                                  w[:, 1].copy(), float(c.extent_reach))
     return ext if ext[0].shape[1] else None
 
 

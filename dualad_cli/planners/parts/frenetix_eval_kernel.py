@@ -330,3 +330,179 @@ def longitudinal_ok(ds, dds, a_max, physical_a_max, v_switch, a_min, out):
                 ok = False
                 break
         out[r] = ok
+
+
+@njit(cache=True, nogil=True)
+def box_extents(cs, cd, s, d, rear, front, reach_s, half_w, reach_d, wall_lo, wall_hi,
+                wall_reach):
+    """The agents' Frenet boxes per step, the ones that enter the samples' envelope, followed by
+    the standing walls (``frenetix_cost.predicted_boxes``, which documents them).
+
+    ``cs``, ``cd`` (K, M, 4): arc length and offset of the agents' corners (``cd`` not finite
+    outside the projector's band: such a box is dropped at that step, s_lo = s_hi = inf);
+    ``s`` (R, K), ``d`` (Q, K): the samples' profiles, their envelope widened by the ego's
+    ``rear``, ``front``, ``half_w`` and the spreads' reach ``reach_s``, ``reach_d``;
+    ``wall_lo``, ``wall_hi`` (W,): the walls' arc-length intervals, across d in
+    [-wall_reach, wall_reach]. Returns s_lo, s_hi, d_lo, d_hi (K, M_kept + W): min and max
+    over the corners with NaN propagating (``ndarray.min`` / ``max``), kept agents in order."""
+    num_k, num_m = cs.shape[0], cs.shape[1]
+    s_min, s_max = s[0, 0], s[0, 0]
+    for r in range(s.shape[0]):
+        for k in range(s.shape[1]):
+            s_min, s_max = _minimum(s_min, s[r, k]), _maximum(s_max, s[r, k])
+    d_min, d_max = d[0, 0], d[0, 0]
+    for r in range(d.shape[0]):
+        for k in range(d.shape[1]):
+            d_min, d_max = _minimum(d_min, d[r, k]), _maximum(d_max, d[r, k])
+    env_s0, env_s1 = s_min - rear - reach_s, s_max + front + reach_s
+    env_d0, env_d1 = d_min - half_w - reach_d, d_max + half_w + reach_d
+    ext = np.empty((4, num_k, num_m))
+    keep = np.zeros(num_m, np.bool_)
+    for k in range(num_k):
+        for m in range(num_m):
+            s_lo, s_hi = cs[k, m, 0], cs[k, m, 0]
+            d_lo, d_hi = cd[k, m, 0], cd[k, m, 0]
+            far = not math.isfinite(cd[k, m, 0])
+            for c in range(1, 4):
+                s_lo, s_hi = _minimum(s_lo, cs[k, m, c]), _maximum(s_hi, cs[k, m, c])
+                d_lo, d_hi = _minimum(d_lo, cd[k, m, c]), _maximum(d_hi, cd[k, m, c])
+                far = far or not math.isfinite(cd[k, m, c])
+            if far:
+                s_lo, s_hi = np.inf, np.inf
+            ext[0, k, m], ext[1, k, m], ext[2, k, m], ext[3, k, m] = s_lo, s_hi, d_lo, d_hi
+            if s_hi >= env_s0 and s_lo <= env_s1 and d_hi >= env_d0 and d_lo <= env_d1:
+                keep[m] = True
+    num_w = wall_lo.size
+    width = int(keep.sum()) + num_w
+    out = np.empty((4, num_k, width))
+    j = 0
+    for m in range(num_m):
+        if keep[m]:
+            for k in range(num_k):
+                for e in range(4):
+                    out[e, k, j] = ext[e, k, m]
+            j += 1
+    for w in range(num_w):
+        for k in range(num_k):
+            out[0, k, j] = wall_lo[w]
+            out[1, k, j] = wall_hi[w]
+            out[2, k, j] = -wall_reach
+            out[3, k, j] = wall_reach
+        j += 1
+    return out[0], out[1], out[2], out[3]
+
+
+@njit(cache=True, nogil=True)
+def road_outcome(cand, off_road, wrong_way, feasible, collide, on_road, fallback):
+    """On-road flags and recovery order of N samples (``FrenetixPlanner._evaluate``), written
+    to ``on_road`` (N,) and ``fallback`` (N,); returns how many of the checked samples are
+    ever off the road and ever in an oncoming lane.
+
+    ``cand`` (F,): the checked samples (increasing), ``off_road``, ``wrong_way`` (F, k) their
+    flags at the checked steps; every other sample counts as bad at all k steps. A sample's
+    steps are bad where either flag is set: on road when none is; fallback, for the feasible
+    (``feasible`` (N,)) collision-free (not ``collide`` (N,)) ones, -first bad step (k when
+    none) - bad steps / (k + 1), else inf."""
+    num_n = on_road.size
+    num_c, num_k = off_road.shape
+    n_off = n_wrong = 0
+    f = 0
+    for i in range(num_n):
+        if f < num_c and cand[f] == i:
+            first, count, any_off, any_wrong = num_k, 0, False, False
+            for j in range(num_k):
+                bad = off_road[f, j] or wrong_way[f, j]
+                any_off = any_off or off_road[f, j]
+                any_wrong = any_wrong or wrong_way[f, j]
+                if bad:
+                    count += 1
+                    if first == num_k:
+                        first = j
+            n_off += any_off
+            n_wrong += any_wrong
+            f += 1
+        else:
+            first, count = 0, num_k
+        on_road[i] = count == 0
+        if feasible[i] and not collide[i]:
+            fallback[i] = -float(first) - float(count) / (num_k + 1.0)
+        else:
+            fallback[i] = np.inf
+    return float(n_off), float(n_wrong)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _clip(x, lo, hi):
+    """np.clip of a float: np.maximum, then np.minimum (NaN stays; np.clip(-0.0, 0.0, hi) is
+    -0.0, as np.maximum's)."""
+    return _minimum(_maximum(x, lo), hi)
+
+
+@njit(cache=True, nogil=True)
+def trajectory_points(s, d, v, tau, v_end, cap, ps, px, py, hd, start_dir_x, start_dir_y,
+                      end_dir_x, end_dir_y, length, hd_rows, xy, step, moving, hd_path, v_all):
+    """The chosen sample extended to the output horizon, its points and steps
+    (``FrenetixPlanner._to_trajectory``), written in place.
+
+    ``s``, ``d``, ``v`` (n,): the sample; ``tau`` (K,) the output times from now (K >= n);
+    past the sample it drives on at ``v_end`` at its end offset. The path: stations ``ps``,
+    vertices ``px``, ``py``, unwrapped heading ``hd`` (P,) (also as ``hd_rows`` (1, P)), end
+    directions and ``length``. Out: ``xy`` (K, 2) the points at offset d along the normal
+    (``path_frame``), ``step`` (K-1, 2) their differences, ``moving`` (K-1,) steps longer
+    than 1e-6 m (hypot), ``hd_path`` (K,) the path heading at s clipped to [0, length]
+    (``interp``), ``v_all`` (K,) the speeds clipped to [0, cap]."""
+    n, num_k = s.size, tau.size
+    s_all, d_all = np.empty(num_k), np.empty(num_k)
+    for i in range(n):
+        s_all[i], d_all[i], v_all[i] = s[i], d[i], _clip(v[i], 0.0, cap)
+    for i in range(n, num_k):
+        s_all[i] = s[n - 1] + v_end * (tau[i] - tau[n - 1])
+        d_all[i], v_all[i] = d[n - 1], _clip(v_end, 0.0, cap)
+    x, y, sin, cos = np.empty(num_k), np.empty(num_k), np.empty(num_k), np.empty(num_k)
+    path_frame(s_all, ps, px, py, hd, start_dir_x, start_dir_y, end_dir_x, end_dir_y, x, y,
+               sin, cos)
+    for i in range(num_k):
+        xy[i, 0] = x[i] - d_all[i] * sin[i]
+        xy[i, 1] = y[i] + d_all[i] * cos[i]
+    for i in range(num_k - 1):
+        step[i, 0] = xy[i + 1, 0] - xy[i, 0]
+        step[i, 1] = xy[i + 1, 1] - xy[i, 1]
+        moving[i] = math.hypot(step[i, 0], step[i, 1]) > 1e-6
+    clipped = np.empty(num_k)
+    for i in range(num_k):
+        clipped[i] = _clip(s_all[i], 0.0, length)
+    interp(clipped, ps, hd_rows, hd_path.reshape(1, num_k))
+
+
+@njit(cache=True, nogil=True)
+def trajectory_headings(step_heading, moving, hd_path, out):
+    """Output headings (K,) into ``out`` (``FrenetixPlanner._to_trajectory``): each point the
+    heading of the step leaving it (``step_heading`` (K-1,), numpy's arctan2) where that step
+    moves, else the path's ``hd_path`` (K,); the last point that of the last moving step; then
+    ``np.unwrap``'s corrections (period 2 pi, numpy's mod, the +pi boundary, the cumulative
+    sum in order)."""
+    num_k = hd_path.size
+    last = -1
+    for i in range(num_k - 1):
+        out[i] = step_heading[i] if moving[i] else hd_path[i]
+        if moving[i]:
+            last = i
+    out[num_k - 1] = hd_path[num_k - 1]
+    if last >= 0:
+        out[num_k - 1] = out[last]
+    period = 2.0 * math.pi
+    high = period / 2.0
+    low = -high
+    acc = 0.0
+    prev = out[0]
+    for i in range(1, num_k):
+        dd = out[i] - prev
+        prev = out[i]
+        ddmod = (dd - low) % period + low
+        if ddmod == low and dd > 0.0:
+            ddmod = high
+        ph = ddmod - dd
+        if abs(dd) < high:
+            ph = 0.0
+        acc = ph if i == 1 else acc + ph
+        out[i] = out[i] + acc
