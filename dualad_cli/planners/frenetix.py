@@ -222,6 +222,7 @@ class FrenetixPlanner:
         self._frame_xy = np.ascontiguousarray(self._path.xy.T, float)
         self._unwrapped = np.ascontiguousarray(self._unwrapped, float)
         self._unwrapped_rows = self._unwrapped[None]
+        self._zero1 = np.zeros(1)
         self._tau = c.dt * np.arange(int(round(c.output_horizon / c.dt)) + 1)
 
     def _project(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -231,6 +232,13 @@ class FrenetixPlanner:
             s2, d2, _ = self._path.project(pts[far])
             s[far], d[far] = s2, d2
         return s, d
+
+    def _project_point(self, x: float, y: float) -> tuple[float, float]:
+        """``_project`` of one point, bitwise: a box of zero size standing at (x, y) at t = 0
+        (``_project_boxes``, one kernel call instead of the projector's numpy steps)."""
+        z = self._zero1
+        s, d = self._project_boxes(np.array([x], float), np.array([y], float), z, z, z, z, z, z)
+        return float(s[0, 0, 0]), float(d[0, 0, 0])
 
     def _project_boxes(self, x, y, vx, vy, heading, length, width, t):
         """Arc length and offset (K, M, 4) of the corners FL, RL, RR, FR of M boxes (centres
@@ -273,7 +281,7 @@ class FrenetixPlanner:
         v_des = min(self._speed_limit(ego), cap)
         self._obs_red = obs.red_connectors
         # Frenet start state of the rear axle (the trajectory's reference point).
-        (s0,), (d0,) = self._project(np.array([[ego.x, ego.y]]))
+        s0, d0 = self._project_point(ego.x, ego.y)
         # Stop comfortably at the end of the mapped road: v^2 = 2 b (distance left).
         left = self._path.length - s0 - p.front_length
         v_des = min(v_des, math.sqrt(2.0 * c.end_of_road_decel * max(left, 0.0)))

@@ -1,7 +1,7 @@
 """The compiled per-step glue of the Frenetix-style sampler (``frenetix_eval_kernel``:
-``box_extents``, ``road_outcome``, ``trajectory_points`` and ``trajectory_headings``) gives
-bitwise the same predicted boxes, on-road flags, recovery order and output trajectories as the
-numpy code it replaced.
+``box_extents``, ``road_outcome``, ``trajectory_points`` and ``trajectory_headings``; the ego's
+projection by ``_project_point``) gives bitwise the same predicted boxes, on-road flags, recovery
+order, output trajectories and Frenet start state as the numpy code it replaced.
 
 The numpy versions below are the replaced code, verbatim. Every planning call of closed-loop
 rollouts (a busy road, turns, a standing queue in the low-velocity mode, a braking lead, a red
@@ -115,6 +115,7 @@ class Checked:
         self.planner, self.rng = planner, rng
         self.calls = self.boxes = self.walls = self.dropped = 0
         self.outcomes = self.fallbacks = self.trajectories = self.standing = 0
+        self.far = self.beyond = 0
         self._evaluate, self._to_trajectory = planner._evaluate, planner._to_trajectory
         planner._evaluate, planner._to_trajectory = self.evaluate, self.to_trajectory
         self._road_outcome = eval_kernel.road_outcome
@@ -132,6 +133,15 @@ class Checked:
             assert all(same_bits(g, w) for g, w in zip(got, want))
             self.boxes += 1
             self.walls += int(len(intervals) > 1)
+        # The ego's projection, at the ego, near it, far from the path and past its ends.
+        ends = pl._path.xy[[0, -1]] + np.array([[-1.0], [1.0]]) * 3.0 * pl._end_dir
+        pts = np.vstack([[obs.ego.x, obs.ego.y], [obs.ego.x, obs.ego.y] + self.rng.normal(0.0, 3.0, (3, 2)),
+                         [obs.ego.x, obs.ego.y] + self.rng.normal(0.0, 80.0, (2, 2)), ends])
+        for x, y in pts:
+            want = pl._project(np.array([[x, y]]))
+            assert same_bits(np.array(pl._project_point(x, y)), np.array([want[0][0], want[1][0]]))
+            self.far += int(not np.isfinite(pl._projector.project(np.array([[x, y]]))[0][0]))
+            self.beyond += int(not 0.0 <= want[0][0] <= pl._path.length)
         near = np.hypot(obs.agents.x - obs.ego.x, obs.agents.y - obs.ego.y) < c.agent_radius
         self.dropped += int(got is not None and got[0].shape[1] < near.sum() + len(intervals))
         self.calls += 1
@@ -183,7 +193,7 @@ def test_compiled_glue_equals_the_numpy_one(scenario_type, monkeypatch):
     checked = Checked(FrenetixPlanner(sc, mi), np.random.default_rng(3), monkeypatch)
     rollout(sc, checked.planner, mode=Mode.NON_REACTIVE, map_index=mi)
     assert checked.calls == checked.outcomes == checked.trajectories == sc.num_steps - 1
-    assert checked.boxes > 0
+    assert checked.boxes > 0 and checked.far > 0 and checked.beyond > 0
     if scenario_type == "near_multiple_vehicles":
         assert checked.dropped > 0
     if scenario_type.startswith("starting_straight_traffic_light"):

@@ -73,6 +73,39 @@ def quintic(x0: float, dx0: float, ddx0: float, x_end: np.ndarray, length: np.nd
     return out
 
 
+class QuinticGrid:
+    """``quintic`` on one fixed parameter grid: lengths U (R,) and ``u`` (K,) or (R, K), as
+    ``quintic(..., length, u)`` takes them. The clamped parameter, its powers and those of U
+    (numpy's ``**``, most of the work) are taken once; ``evaluate`` gives bitwise
+    ``quintic(x0, dx0, ddx0, x_end, length, u)``, the polynomial summed in
+    ``frenetix_kernel.quintic_rows``. The time-parametrised lateral profiles use one per job:
+    their horizons and time grid never change."""
+
+    def __init__(self, length: np.ndarray, u: np.ndarray):
+        U = np.maximum(length, 1e-9)[:, None]
+        uu = np.minimum(np.broadcast_to(u, np.broadcast_shapes(np.shape(u), U.shape)), U)
+        self.length, self.u = np.array(length, float), np.array(u, float)
+        self._U, self._U2, self._U3, self._U4, self._U5 = U, U**2, U**3, U**4, U**5
+        self._uu = np.ascontiguousarray(uu)
+        self._powers = tuple(np.ascontiguousarray(uu**k) for k in (2, 3, 4, 5))
+        self._rows = np.arange(U.shape[0])
+
+    def evaluate(self, x0: float, dx0: float, ddx0: float, x_end: np.ndarray) -> np.ndarray:
+        """x(u) (R, K) of the quintics from (x0, dx0, ddx0) to ``x_end`` (R,)."""
+        U, U2 = self._U, self._U2
+        c0, c1, c2 = x0, dx0, 0.5 * ddx0
+        r0 = x_end[:, None] - (c0 + c1 * U + c2 * U2)
+        r1 = -(c1 + 2.0 * c2 * U)
+        r2 = -2.0 * c2
+        c3 = (10.0 * r0 - 4.0 * r1 * U + 0.5 * r2 * U2) / self._U3
+        c4 = (-15.0 * r0 + 7.0 * r1 * U - r2 * U2) / self._U4
+        c5 = (6.0 * r0 - 3.0 * r1 * U + 0.5 * r2 * U2) / self._U5
+        out = np.empty(self._uu.shape)
+        kernel.quintic_rows(float(c0), float(c1), float(c2), c3[:, 0].copy(), c4[:, 0].copy(),
+                            c5[:, 0].copy(), self._uu, *self._powers, self._rows, out)
+        return out
+
+
 def sample_grid(d_end: np.ndarray, v_end: np.ndarray, horizons: np.ndarray) -> tuple[np.ndarray, ...]:
     """All combinations (N = Nd x Nv x Nt) of end offsets, end velocities and horizons, flat."""
     d, v, h = np.meshgrid(d_end, v_end, horizons, indexing="ij")
@@ -100,6 +133,9 @@ class SampleLayout:
         self.lon = n % (nv * nt)
         self.lat = (n // (nv * nt)) * nt + n % nt
         self.d_end = d_samples[n // (nv * nt)]
+        #: The time-parametrised lateral quintics' grid (horizons x the time grid of the last
+        #: call), made on the first call.
+        self._lateral_grid: QuinticGrid | None = None
 
     def profiles(self, s0: float, v0: float, a0: float, d0: float, theta: float, v_des: float,
                  t: np.ndarray, low_velocity: bool):
@@ -119,7 +155,11 @@ class SampleLayout:
             d = np.where(sigma[self.lon, -1:] > 1e-3, d, d0)
             lat = np.arange(self.lon.size)
         else:
-            d = quintic(d0, v0 * math.sin(theta), a0 * math.sin(theta),
-                        np.repeat(self.d_samples, nt), np.tile(self.horizons, self.d_samples.size), t)
+            grid = self._lateral_grid
+            if grid is None or not np.array_equal(grid.u, t):
+                grid = self._lateral_grid = QuinticGrid(
+                    np.tile(self.horizons, self.d_samples.size), t)
+            d = grid.evaluate(d0, v0 * math.sin(theta), a0 * math.sin(theta),
+                              np.repeat(self.d_samples, nt))
             lat = self.lat
         return s, ds, dds, d, lat

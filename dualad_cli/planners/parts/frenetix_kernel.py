@@ -61,8 +61,12 @@ def cartesian_ok(speed, heading, dt, kappa_max, max_yaw_rate):
         for k in range(num_s - 1):
             if not (speed[i, k + 1] > 0.5 and speed[i, k] > 0.5):
                 continue
-            # Python's float % is numpy's remainder (fmod, then the sign fix).
-            yaw = (heading[i, k + 1] - heading[i, k] + math.pi) % two_pi - math.pi
+            # Python's float % is numpy's remainder (fmod, then the sign fix); on [0, 2 pi)
+            # it is the identity (fmod returns such a dividend unchanged, no sign fix).
+            a = heading[i, k + 1] - heading[i, k] + math.pi
+            if not (a >= 0.0 and a < two_pi):
+                a = a % two_pi
+            yaw = a - math.pi
             yaw = yaw / dt
             kappa = yaw / max(speed[i, k + 1], 1e-3)
             if not (abs(kappa) <= kappa_max) or not (abs(yaw) <= max_yaw_rate):
