@@ -1,7 +1,9 @@
 """The compiled per-step glue of the Frenetix-style sampler (``frenetix_eval_kernel``:
 ``box_extents``, ``road_outcome``, ``trajectory_points`` and ``trajectory_headings``; the ego's
 projection by ``_project_point``) gives bitwise the same predicted boxes, on-road flags, recovery
-order, output trajectories and Frenet start state as the numpy code it replaced.
+order, output trajectories and Frenet start state as the numpy code it replaced; so do the
+low-velocity branch of ``prediction`` (``lowvel_gaps``, ``risk_sums``): collisions, terminal
+safety and risk.
 
 The numpy versions below are the replaced code, verbatim. Every planning call of closed-loop
 rollouts (a busy road, turns, a standing queue in the low-velocity mode, a braking lead, a red
@@ -20,7 +22,15 @@ import pytest
 from dualad_cli.planners import frenetix as frenetix_module
 from dualad_cli.planners.frenetix import FrenetixPlanner
 from dualad_cli.planners.parts import frenetix_eval_kernel as eval_kernel
-from dualad_cli.planners.parts.frenetix_cost import _IS_AGENT, predicted_boxes
+from dualad_cli.planners.parts.frenetix_cost import (
+    _IS_AGENT,
+    _sigma_d,
+    _sigma_s,
+    axis_gaps,
+    predicted_boxes,
+    prediction,
+    short_of_stopping,
+)
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.synth import generate_scenario
 from dualad_cli.sim.engine import rollout
@@ -71,6 +81,27 @@ def numpy_predicted_boxes(agents, center, s, d, t, project_boxes, walls, cfg, pa
     return ext if ext[0].shape[1] else None
 
 
+def numpy_lowvel_prediction(s, ds, d, lon, t, ext, feasible, cfg, params):
+    """The replaced low-velocity branch of ``prediction``, verbatim."""
+    c, p = cfg, params
+    n = lon.size
+    over_s, rs = axis_gaps(s, ext[0], ext[1], p.front_length, p.rear_length, _sigma_s(t, c))
+    f = np.flatnonzero(feasible)
+    half = p.width / 2.0
+    k_i, m_i = np.nonzero(over_s.any(0))  # (P,) pairs
+    d_k = d[:, k_i]  # (N, P)
+    over_d = (ext[2][k_i, m_i] <= d_k + half) & (d_k - half <= ext[3][k_i, m_i])
+    collide = np.any(over_s[:, k_i, m_i][lon] & over_d, 1)
+    d_end = d[:, -1:]
+    over_end = (ext[2][-1] <= d_end + half) & (d_end - half <= ext[3][-1])  # (N, M)
+    unsafe = np.any(over_end & short_of_stopping(s, ds, ext, c, p)[lon], 1)
+    risk = np.zeros(n)
+    if f.size:
+        _, rd = axis_gaps(d[f], ext[2], ext[3], p.width / 2.0, p.width / 2.0, _sigma_d(t, c))
+        risk[f] = (rs[lon[f]] * rd).sum((1, 2)) * c.dt
+    return collide, unsafe, risk
+
+
 def numpy_road_outcome(n, num_k, cand, off_road, wrong_way, feasible, collide):
     bad = np.ones((n, num_k), bool)
     n_off = n_wrong = 0.0
@@ -115,7 +146,7 @@ class Checked:
         self.planner, self.rng = planner, rng
         self.calls = self.boxes = self.walls = self.dropped = 0
         self.outcomes = self.fallbacks = self.trajectories = self.standing = 0
-        self.far = self.beyond = 0
+        self.far = self.beyond = self.low = self.low_collisions = self.low_unsafe = 0
         self._evaluate, self._to_trajectory = planner._evaluate, planner._to_trajectory
         planner._evaluate, planner._to_trajectory = self.evaluate, self.to_trajectory
         self._road_outcome = eval_kernel.road_outcome
@@ -133,6 +164,17 @@ class Checked:
             assert all(same_bits(g, w) for g, w in zip(got, want))
             self.boxes += 1
             self.walls += int(len(intervals) > 1)
+            if d.shape[0] == pl._lon.size:
+                jitter = self.rng.normal(0.0, 0.3, d.shape) * np.linspace(0.0, 1.0, d.shape[1])
+                for dd, feasible in ((d, self.rng.random(d.shape[0]) < 0.5),
+                                     (d + jitter, np.ones(d.shape[0], bool)),
+                                     (d, np.zeros(d.shape[0], bool))):
+                    g = prediction(s, ds, dd, pl._lon, t, got, feasible, c, p)
+                    w = numpy_lowvel_prediction(s, ds, dd, pl._lon, t, got, feasible, c, p)
+                    assert all(same_bits(a, b) for a, b in zip(g, w))
+                    self.low_collisions += int(g[0].sum())
+                    self.low_unsafe += int(g[1].sum())
+                self.low += 1
         # The ego's projection, at the ego, near it, far from the path and past its ends.
         ends = pl._path.xy[[0, -1]] + np.array([[-1.0], [1.0]]) * 3.0 * pl._end_dir
         pts = np.vstack([[obs.ego.x, obs.ego.y], [obs.ego.x, obs.ego.y] + self.rng.normal(0.0, 3.0, (3, 2)),
@@ -194,6 +236,8 @@ def test_compiled_glue_equals_the_numpy_one(scenario_type, monkeypatch):
     rollout(sc, checked.planner, mode=Mode.NON_REACTIVE, map_index=mi)
     assert checked.calls == checked.outcomes == checked.trajectories == sc.num_steps - 1
     assert checked.boxes > 0 and checked.far > 0 and checked.beyond > 0
+    if scenario_type == "stationary_in_traffic":
+        assert checked.low > 0 and checked.low_collisions > 0 and checked.low_unsafe > 0
     if scenario_type == "near_multiple_vehicles":
         assert checked.dropped > 0
     if scenario_type.startswith("starting_straight_traffic_light"):

@@ -139,25 +139,28 @@ def prediction(s, ds, d, lon: np.ndarray, t, ext: Extents | None, feasible: np.n
     if ext is None:
         return np.zeros(n, bool), np.zeros(n, bool), np.zeros(n)
     nd, nv, nt = c.num_d, c.num_v, c.num_t
+    f64 = np.ascontiguousarray
     if d.shape[0] == n:
-        over_s, rs = axis_gaps(s, ext[0], ext[1], p.front_length, p.rear_length, _sigma_s(t, c))
+        # Lateral overlap flags of all samples (d_lo <= d + w/2 and d - w/2 <= d_hi): for the
+        # collisions at the (time step, agent) pairs its longitudinal profile overlaps, for the
+        # terminal safety at the last step; the risk factors of feasible samples only. In one
+        # kernel (``frenetix_eval_kernel.lowvel_gaps``); the exponentials here, the risk's sums
+        # in ``risk_sums`` (numpy's pairwise order).
         f = np.flatnonzero(feasible)
-        # Lateral overlap flags of all samples (gap <= 0: both differences are <= 0): for the
-        # collisions only at the (time step, agent) pairs that some longitudinal profile
-        # overlaps, for the terminal safety at the last step; the risk factors of feasible
-        # samples only.
-        half = p.width / 2.0
-        k_i, m_i = np.nonzero(over_s.any(0))  # (P,) pairs
-        d_k = d[:, k_i]  # (N, P)
-        over_d = (ext[2][k_i, m_i] <= d_k + half) & (d_k - half <= ext[3][k_i, m_i])
-        collide = np.any(over_s[:, k_i, m_i][lon] & over_d, 1)
-        d_end = d[:, -1:]
-        over_end = (ext[2][-1] <= d_end + half) & (d_end - half <= ext[3][-1])  # (N, M)
-        unsafe = np.any(over_end & short_of_stopping(s, ds, ext, c, p)[lon], 1)
+        num_k, num_m = ext[0].shape
+        arg_s = np.empty((s.shape[0], num_k, num_m))
+        arg_d = np.empty((f.size, num_k, num_m))
+        collide, unsafe = np.empty(n, bool), np.empty(n, bool)
+        eval_kernel.lowvel_gaps(f64(s, float), f64(ds, float), f64(d, float), lon, f,
+                                *(f64(e, float) for e in ext), float(p.front_length),
+                                float(p.rear_length), float(p.width / 2.0),
+                                f64(_sigma_s(t, c)[:, 0]), f64(_sigma_d(t, c)[:, 0]), float(c.dt),
+                                float(-c.a_min), float(c.min_gap), arg_s, arg_d, collide, unsafe)
         risk = np.zeros(n)
         if f.size:
-            _, rd = axis_gaps(d[f], ext[2], ext[3], p.width / 2.0, p.width / 2.0, _sigma_d(t, c))
-            risk[f] = (rs[lon[f]] * rd).sum((1, 2)) * c.dt
+            risk_f = np.empty(f.size)
+            eval_kernel.risk_sums(np.exp(arg_s), np.exp(arg_d), lon[f], float(c.dt), risk_f)
+            risk[f] = risk_f
         return collide, unsafe, risk
     # The gap terms, the collision and terminal-safety flags in one kernel (the Boolean
     # matrix products of the overlaps are its any-loops); the exponentials and the risk's
@@ -167,7 +170,6 @@ def prediction(s, ds, d, lon: np.ndarray, t, ext: Extents | None, feasible: np.n
     arg_d = np.empty((nd * nt, num_k, num_m))
     collide = np.empty((nd, nv, nt), bool)
     unsafe = np.empty((nd, nv, nt), bool)
-    f64 = np.ascontiguousarray
     eval_kernel.separable_gaps(f64(s, float), f64(ds, float), f64(d, float),
                                *(f64(e, float) for e in ext), float(p.front_length),
                                float(p.rear_length), float(p.width / 2.0),

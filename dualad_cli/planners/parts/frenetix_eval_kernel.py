@@ -506,3 +506,178 @@ def trajectory_headings(step_heading, moving, hd_path, out):
             ph = 0.0
         acc = ph if i == 1 else acc + ph
         out[i] = out[i] + acc
+
+
+@njit(cache=True, nogil=True)
+def lowvel_gaps(s, ds, d, lon, feas, s_lo, s_hi, d_lo, d_hi, front, rear, half_w, sig_s, sig_d,
+                dt, brake, min_gap, arg_s, arg_d, collide, unsafe):
+    """Gap terms, collision and terminal-safety flags of the low-velocity samples
+    (``frenetix_cost.prediction`` when every sample has its own lateral profile), in place.
+
+    ``s``, ``ds`` (V*T, K): the longitudinal profiles; ``d`` (N, K): the samples' lateral
+    profiles, sample n using longitudinal row ``lon[n]``; ``feas`` (F,): the samples whose
+    lateral risk exponents are wanted; ``s_lo`` .. ``d_hi`` (K, M): the agents' extents; the
+    ego rectangle and spreads as ``separable_gaps``.
+    Out: ``arg_s`` (V*T, K, M), ``arg_d`` (F, K, M): the risk exponents (``axis_gap_terms``);
+    ``collide`` (N,): some (step, agent) where the longitudinal gap is <= 0 and
+    d_lo <= d + w/2, d - w/2 <= d_hi; ``unsafe`` (N,): some agent overlapping so at the last
+    step that the end state cannot stop behind (``short_of_stopping``)."""
+    num_s, num_k = s.shape
+    num_m = s_lo.shape[1]
+    num_n = d.shape[0]
+    # Longitudinal gaps per profile, and the (step, agent) pairs each profile overlaps.
+    far_s = np.empty(num_k)
+    for k in range(num_k):
+        far_s[k] = 7.1 * sig_s[k]
+    pk = np.empty((num_s, num_k * num_m), np.int64)
+    pm = np.empty((num_s, num_k * num_m), np.int64)
+    n_pairs = np.zeros(num_s, np.int64)
+    for a in range(num_s):
+        n_p = 0
+        for k in range(num_k):
+            xa = s[a, k] + front
+            xb = s[a, k] - rear
+            for m in range(num_m):
+                u = s_lo[k, m] - xa
+                w = xb - s_hi[k, m]
+                g = u if u >= w else w
+                if not (g >= 0.0):
+                    g = 0.0
+                if g <= 0.0:
+                    pk[a, n_p], pm[a, n_p] = k, m
+                    n_p += 1
+                if g > far_s[k]:
+                    arg_s[a, k, m] = -50.0
+                else:
+                    q = g / sig_s[k]
+                    q = q * q
+                    arg_s[a, k, m] = -(q if q <= 50.0 else 50.0)
+        n_pairs[a] = n_p
+    # short_of_stopping: the agents' stopping points (M,) and each profile's end state.
+    agent_stop = np.empty(num_m)
+    for m in range(num_m):
+        if num_k > 1:
+            va = _maximum((s_lo[1, m] - s_lo[0, m]) / dt, 0.0)
+            agent_stop[m] = s_lo[0, m] + va * va / (2.0 * brake)
+        else:
+            agent_stop[m] = s_lo[0, m] + 0.0 / (2.0 * brake)
+    short = np.zeros((num_s, num_m), np.bool_)
+    for a in range(num_s):
+        vend = _maximum(ds[a, num_k - 1], 0.0)
+        ego_stop = s[a, num_k - 1] + front + vend * vend / (2.0 * brake) + min_gap
+        head = s[a, 0] + front
+        for m in range(num_m):
+            short[a, m] = (s_lo[0, m] > head) and (ego_stop > agent_stop[m])
+    last = num_k - 1
+    for n in range(num_n):
+        a = lon[n]
+        hit = False
+        for p in range(n_pairs[a]):
+            k, m = pk[a, p], pm[a, p]
+            if d_lo[k, m] <= d[n, k] + half_w and d[n, k] - half_w <= d_hi[k, m]:
+                hit = True
+                break
+        collide[n] = hit
+        bad = False
+        for m in range(num_m):
+            if short[a, m] and d_lo[last, m] <= d[n, last] + half_w \
+                    and d[n, last] - half_w <= d_hi[last, m]:
+                bad = True
+                break
+        unsafe[n] = bad
+    for f in range(feas.size):
+        n = feas[f]
+        for k in range(num_k):
+            xa = d[n, k] + half_w
+            xb = d[n, k] - half_w
+            for m in range(num_m):
+                u = d_lo[k, m] - xa
+                w = xb - d_hi[k, m]
+                g = u if u >= w else w
+                if not (g >= 0.0):
+                    g = 0.0
+                q = g / sig_d[k]
+                q = q * q
+                arg_d[f, k, m] = -(q if q <= 50.0 else 50.0)
+
+
+@njit(cache=True, nogil=True)
+def _pairwise_block(t, lo, n):
+    """numpy's pairwise sum of t[lo:lo + n] for n <= 128: in order below 8, else eight partial
+    sums combined as a tree, then the remainder in order."""
+    if n < 8:
+        r = 0.0
+        for i in range(lo, lo + n):
+            r += t[i]
+        return r
+    r0, r1, r2, r3 = t[lo], t[lo + 1], t[lo + 2], t[lo + 3]
+    r4, r5, r6, r7 = t[lo + 4], t[lo + 5], t[lo + 6], t[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += t[lo + i]
+        r1 += t[lo + i + 1]
+        r2 += t[lo + i + 2]
+        r3 += t[lo + i + 3]
+        r4 += t[lo + i + 4]
+        r5 += t[lo + i + 5]
+        r6 += t[lo + i + 6]
+        r7 += t[lo + i + 7]
+        i += 8
+    r = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        r += t[lo + i]
+        i += 1
+    return r
+
+
+@njit(cache=True, nogil=True)
+def _pairwise(t, n, seg_lo, seg_n, seg_state, vals):
+    """numpy's pairwise sum of t[:n]: blocks of <= 128 as ``_pairwise_block``, longer runs
+    split in halves (the first a multiple of 8) summed apart and added, evaluated with an
+    explicit stack (``seg_*`` (S,) int64, ``vals`` (S,) float64 scratch: numba's cache does not
+    keep recursive functions)."""
+    sp, vp = 1, 0
+    seg_lo[0], seg_n[0], seg_state[0] = 0, n, 0
+    while sp > 0:
+        top = sp - 1
+        lo, m = seg_lo[top], seg_n[top]
+        if m <= 128:
+            sp -= 1
+            vals[vp] = _pairwise_block(t, lo, m)
+            vp += 1
+            continue
+        m2 = m // 2
+        m2 -= m2 % 8
+        if seg_state[top] == 0:
+            seg_state[top] = 1
+            seg_lo[sp], seg_n[sp], seg_state[sp] = lo, m2, 0
+            sp += 1
+        elif seg_state[top] == 1:
+            seg_state[top] = 2
+            seg_lo[sp], seg_n[sp], seg_state[sp] = lo + m2, m - m2, 0
+            sp += 1
+        else:
+            sp -= 1
+            vp -= 1
+            vals[vp - 1] = vals[vp - 1] + vals[vp]
+    return vals[0]
+
+
+@njit(cache=True, nogil=True)
+def risk_sums(rs, rd, rows, dt, out):
+    """The low-velocity risk (``frenetix_cost.prediction``), into ``out`` (F,): the sum over
+    steps and agents of ``rs[rows[f]] * rd[f]`` (rs (R, K, M), rd (F, K, M), numpy's
+    exponentials), times ``dt``, summed as numpy sums the product over its last two axes (one
+    pairwise sum over the K*M elements, added to 0.0)."""
+    num_f, num_k, num_m = rd.shape
+    buf = np.empty(num_k * num_m)
+    seg_lo, seg_n, seg_state = np.empty(64, np.int64), np.empty(64, np.int64), np.empty(64, np.int64)
+    vals = np.empty(64)
+    for f in range(num_f):
+        r = rows[f]
+        j = 0
+        for k in range(num_k):
+            for m in range(num_m):
+                buf[j] = rs[r, k, m] * rd[f, k, m]
+                j += 1
+        out[f] = (0.0 + _pairwise(buf, j, seg_lo, seg_n, seg_state, vals)) * dt
