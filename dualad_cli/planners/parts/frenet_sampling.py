@@ -136,6 +136,8 @@ class SampleLayout:
         #: The time-parametrised lateral quintics' grid (horizons x the time grid of the last
         #: call), made on the first call.
         self._lateral_grid: QuinticGrid | None = None
+        self._lon_horizons = np.tile(horizons, nv)
+        self._v_top, self._v_end = math.nan, np.zeros(0)
 
     def profiles(self, s0: float, v0: float, a0: float, d0: float, theta: float, v_des: float,
                  t: np.ndarray, low_velocity: bool):
@@ -146,8 +148,12 @@ class SampleLayout:
         In the low-velocity mode d is a function of the distance travelled, d'(0) = tan(theta)
         per metre, so each sample has its own d(t)."""
         nv, nt = self.num_v, self.horizons.size
-        v_end = np.repeat(np.linspace(0.0, max(v_des, 0.0), nv), nt)
-        s, ds, dds = quartic_velocity_keeping(s0, v0, a0, v_end, np.tile(self.horizons, nv), t)
+        # The end velocities of the last call are kept: the desired speed seldom changes.
+        top = max(v_des, 0.0)
+        if top != self._v_top:
+            self._v_top = top
+            self._v_end = np.repeat(np.linspace(0.0, top, nv), nt)
+        s, ds, dds = quartic_velocity_keeping(s0, v0, a0, self._v_end, self._lon_horizons, t)
         if low_velocity:
             # The distance travelled depends only on the longitudinal profile: per row of s.
             sigma = s - s0

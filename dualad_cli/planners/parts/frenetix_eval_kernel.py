@@ -179,40 +179,37 @@ def separable_gaps(s, ds, d, s_lo, s_hi, d_lo, d_hi, front, rear, half_w, sig_s,
     nd = num_d // num_t
     over_s = np.empty((num_s, num_k, num_m), np.bool_)
     over_d = np.empty((num_d, num_k, num_m), np.bool_)
-    # Most longitudinal gaps are many spreads long: beyond 7.1 spreads (g / sigma)^2 > 50.4
-    # whatever the rounding, so the exponent is the clip, -50, without the division.
-    far_s = np.empty(num_k)
-    for k in range(num_k):
-        far_s[k] = 7.1 * sig_s[k]
+    # Beyond 7.1 spreads (g / sigma)^2 > 50.4 whatever the rounding: the exponent is the clip,
+    # -50 (most longitudinal gaps are that long). The inner loops are selects without
+    # branches (NaN gaps become 0 as ``not (g >= 0)`` did), which the compiler vectorises.
     for a in range(num_s):
         for k in range(num_k):
             xa = s[a, k] + front
             xb = s[a, k] - rear
+            sk = sig_s[k]
+            fk = 7.1 * sk
             for m in range(num_m):
                 u = s_lo[k, m] - xa
                 w = xb - s_hi[k, m]
                 g = u if u >= w else w
-                if not (g >= 0.0):
-                    g = 0.0
+                g = g if g >= 0.0 else 0.0
                 over_s[a, k, m] = g <= 0.0
-                if g > far_s[k]:
-                    arg_s[a, k, m] = -50.0
-                else:
-                    q = g / sig_s[k]
-                    q = q * q
-                    arg_s[a, k, m] = -(q if q <= 50.0 else 50.0)
+                q = g / sk
+                q = q * q
+                r = -(q if q <= 50.0 else 50.0)
+                arg_s[a, k, m] = -50.0 if g > fk else r
     for a in range(num_d):
         for k in range(num_k):
             xa = d[a, k] + half_w
             xb = d[a, k] - half_w
+            sk = sig_d[k]
             for m in range(num_m):
                 u = d_lo[k, m] - xa
                 w = xb - d_hi[k, m]
                 g = u if u >= w else w
-                if not (g >= 0.0):
-                    g = 0.0
+                g = g if g >= 0.0 else 0.0
                 over_d[a, k, m] = g <= 0.0
-                q = g / sig_d[k]
+                q = g / sk
                 q = q * q
                 arg_d[a, k, m] = -(q if q <= 50.0 else 50.0)
     # short_of_stopping: the agents' stopping points (M,) and each profile's end state.
