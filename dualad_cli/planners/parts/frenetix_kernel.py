@@ -163,52 +163,105 @@ def _segment_lengths(x, y, first):
     return seg, start
 
 
+#: Segments per block of ``_segment_blocks``' bounding boxes.
+_BLOCK = 8
+#: Margin (m) of a block's distance bound over the nearest segment so far: far above the
+#: rounding of either distance (~1e-10 m at map coordinates), so a skipped block holds no
+#: segment as near as the nearest so far.
+_BLOCK_MARGIN = 1e-6
+
+
 @njit(cache=True, nogil=True)
-def _geos_project(x, y, seg, start, lo, hi, px, py):
-    """GEOS ``LengthIndexedLine::project`` (shapely's ``line_locate_point``) of the point (px, py)
-    on the line of vertices lo .. hi-1: the measure of the first segment strictly nearest."""
-    min_dist = math.inf
-    measure = -1.0
-    for v in range(lo, hi - 1):
-        ax, ay, bx, by = x[v], y[v], x[v + 1], y[v + 1]
-        # Distance::pointToSegment
-        if ax == bx and ay == by:
+def _segment_blocks(x, y, first):
+    """Bounding boxes (B, 4: x min, y min, x max, y max) of the lines' segments in blocks of
+    ``_BLOCK`` (line i's segment v in block ``block0[i] + (v - first[i]) // _BLOCK``), and
+    ``block0`` (L + 1,)."""
+    num_l = first.size - 1
+    block0 = np.zeros(num_l + 1, np.int64)
+    for i in range(num_l):
+        n_seg = max(first[i + 1] - first[i] - 1, 0)
+        block0[i + 1] = block0[i] + (n_seg + _BLOCK - 1) // _BLOCK
+    box = np.empty((block0[num_l], 4))
+    for i in range(num_l):
+        lo, hi = first[i], first[i + 1]
+        for b in range(block0[i + 1] - block0[i]):
+            v0 = lo + b * _BLOCK
+            v1 = min(v0 + _BLOCK, hi - 1)  # the block's last vertex
+            x0, y0, x1, y1 = x[v0], y[v0], x[v0], y[v0]
+            for v in range(v0 + 1, v1 + 1):
+                x0, y0 = min(x0, x[v]), min(y0, y[v])
+                x1, y1 = max(x1, x[v]), max(y1, y[v])
+            j = block0[i] + b
+            box[j, 0], box[j, 1], box[j, 2], box[j, 3] = x0, y0, x1, y1
+    return box, block0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _segment_candidate(x, y, seg, start, v, px, py, measure, min_dist):
+    """One step of GEOS's ``LengthIndexedLine::project`` loop: segment v's distance to the
+    point and, when strictly below ``min_dist``, its measure; returns (measure, min_dist)."""
+    ax, ay, bx, by = x[v], y[v], x[v + 1], y[v + 1]
+    # Distance::pointToSegment
+    if ax == bx and ay == by:
+        ex, ey = px - ax, py - ay
+        dist = math.sqrt(ex * ex + ey * ey)
+    else:
+        len2 = (bx - ax) * (bx - ax) + (by - ay) * (by - ay)
+        r = ((px - ax) * (bx - ax) + (py - ay) * (by - ay)) / len2
+        if r <= 0.0:
             ex, ey = px - ax, py - ay
             dist = math.sqrt(ex * ex + ey * ey)
+        elif r >= 1.0:
+            ex, ey = px - bx, py - by
+            dist = math.sqrt(ex * ex + ey * ey)
         else:
-            len2 = (bx - ax) * (bx - ax) + (by - ay) * (by - ay)
-            r = ((px - ax) * (bx - ax) + (py - ay) * (by - ay)) / len2
-            if r <= 0.0:
-                ex, ey = px - ax, py - ay
-                dist = math.sqrt(ex * ex + ey * ey)
-            elif r >= 1.0:
-                ex, ey = px - bx, py - by
-                dist = math.sqrt(ex * ex + ey * ey)
-            else:
-                s = ((ay - py) * (bx - ax) - (ax - px) * (by - ay)) / len2
-                dist = abs(s) * math.sqrt(len2)
-        if not (dist < min_dist):
-            continue
-        # LineSegment::projectionFactor and LengthIndexOfPoint::segmentNearestMeasure (a
-        # zero-length segment's factor is +-inf or NaN: its measure is its start either way)
-        if ax == bx and ay == by:
-            frac = 0.0
-        elif px == ax and py == ay:
-            frac = 0.0
-        elif px == bx and py == by:
-            frac = 1.0
-        else:
-            dx, dy = bx - ax, by - ay
-            frac = ((px - ax) * dx + (py - ay) * dy) / (dx * dx + dy * dy)
-        if frac <= 0.0:
-            seg_measure = start[v]
-        elif frac <= 1.0:
-            seg_measure = start[v] + frac * seg[v]
-        else:
-            seg_measure = start[v] + seg[v]
-        if seg_measure > -1.0:
-            measure = seg_measure
-            min_dist = dist
+            s = ((ay - py) * (bx - ax) - (ax - px) * (by - ay)) / len2
+            dist = abs(s) * math.sqrt(len2)
+    if not (dist < min_dist):
+        return measure, min_dist
+    # LineSegment::projectionFactor and LengthIndexOfPoint::segmentNearestMeasure (a
+    # zero-length segment's factor is +-inf or NaN: its measure is its start either way)
+    if ax == bx and ay == by:
+        frac = 0.0
+    elif px == ax and py == ay:
+        frac = 0.0
+    elif px == bx and py == by:
+        frac = 1.0
+    else:
+        dx, dy = bx - ax, by - ay
+        frac = ((px - ax) * dx + (py - ay) * dy) / (dx * dx + dy * dy)
+    if frac <= 0.0:
+        seg_measure = start[v]
+    elif frac <= 1.0:
+        seg_measure = start[v] + frac * seg[v]
+    else:
+        seg_measure = start[v] + seg[v]
+    if seg_measure > -1.0:
+        return seg_measure, dist
+    return measure, min_dist
+
+
+@njit(cache=True, nogil=True)
+def _geos_project(x, y, seg, start, lo, hi, px, py, box, b0):
+    """GEOS ``LengthIndexedLine::project`` (shapely's ``line_locate_point``) of the point (px, py)
+    on the line of vertices lo .. hi-1: the measure of the first segment strictly nearest.
+
+    The segments are visited in order, a block of them (``_segment_blocks``: its boxes from
+    ``box[b0]`` on) skipped when its box lies farther than the nearest segment so far plus
+    ``_BLOCK_MARGIN``: none of its segments could be strictly nearer, so the first nearest
+    segment and its measure are GEOS's."""
+    min_dist = math.inf
+    measure = -1.0
+    for b in range((hi - 1 - lo + _BLOCK - 1) // _BLOCK):
+        v0 = lo + b * _BLOCK
+        if min_dist < math.inf:
+            j = b0 + b
+            ex = max(box[j, 0] - px, 0.0, px - box[j, 2])
+            ey = max(box[j, 1] - py, 0.0, py - box[j, 3])
+            if math.sqrt(ex * ex + ey * ey) > min_dist + _BLOCK_MARGIN:
+                continue
+        for v in range(v0, min(v0 + _BLOCK, hi - 1)):
+            measure, min_dist = _segment_candidate(x, y, seg, start, v, px, py, measure, min_dist)
     return measure
 
 
@@ -240,9 +293,10 @@ def lane_chords(vx, vy, first, lane, px, py, ahead, out):
     ``lane[h]``. The chord starts at the probe's projection, moved back so that it ends at the
     baseline's end at most: a = min(at, max(length - ahead, 0))."""
     seg, start = _segment_lengths(vx, vy, first)
+    box, block0 = _segment_blocks(vx, vy, first)
     for h in range(px.size):
         lo, hi = first[lane[h]], first[lane[h] + 1]
-        at = _geos_project(vx, vy, seg, start, lo, hi, px[h], py[h])
+        at = _geos_project(vx, vy, seg, start, lo, hi, px[h], py[h], box, block0[lane[h]])
         length = start[hi - 1]
         a = min(at, max(length - ahead, 0.0))
         out[h, 0], out[h, 1] = _geos_interpolate(vx, vy, seg, start, lo, hi, a)
