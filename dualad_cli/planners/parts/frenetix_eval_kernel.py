@@ -1,23 +1,28 @@
 """Compiled kernels of the Frenetix-style sampler's per-step evaluation: the path frame at the
-samples' progress, the agents' gap terms with the collision and terminal-safety flags, and the
-cost integrals. Used by ``planners.frenetix`` and ``frenetix_cost``.
+samples' progress, the agents' Frenet boxes (``box_extents``), the gap terms with the collision
+and terminal-safety flags (``separable_gaps``, ``lowvel_gaps``, ``risk_sums``), the cost
+integrals, the on-road flags and recovery order (``road_outcome``) and the output trajectory
+(``trajectory_points``, ``trajectory_headings``). Used by ``planners.frenetix``,
+``frenetix_cost``, ``frenetix_feasibility`` and ``frenet_sampling``.
 
 Each replaces a chain of numpy calls (a dozen ``np.interp`` per step, (V*T, K, M) temporaries, two
 Boolean matrix products) whose per-call overhead and temporaries cost more than the arithmetic
 at these sizes (~90-810 profiles x 31 steps x ~10-30 agents).
 
 Exactness: the same IEEE operations in the same order as the numpy code replaced, so every value
-is bitwise equal (``tests/planners/test_frenetix_eval_kernel.py`` checks it with ``==`` on real
-rollouts' inputs):
+is bitwise equal (``tests/planners/test_frenetix_eval_kernel.py`` and
+``test_frenetix_step_kernel.py`` check it with ``==`` on real rollouts' inputs):
 
 * ``np.interp`` (numpy's ``compiled_base.c``): the interval is the last vertex at or below x;
   x equal to a vertex gives its value; otherwise slope (x - x_j) + y_j with the slope
   (y_j+1 - y_j) / (x_j+1 - x_j), whether numpy precomputes the slopes or not;
 * ``np.maximum`` / ``np.minimum`` with their NaN propagation, ``sin`` / ``cos`` of the C library
   (which numpy's float64 loops call here);
+* ``np.clip`` as np.maximum then np.minimum (-0.0 stays), ``np.unwrap`` step by step (numpy's
+  mod, the +pi boundary, the cumulative sum in order);
 * ``np.sum`` along a contiguous row: numpy's pairwise sum (eight accumulators for 8 .. 128
   elements, combined ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)), the rest added in
-  order), added to 0.0;
+  order; longer rows in halves, the first a multiple of 8, as numpy splits them), added to 0.0;
 * ``np.exp`` and the risk matrix product stay in numpy (its exp loop rounds differently from the
   C library's; the product's summation order is BLAS's); Boolean products are exact anyway.
 
