@@ -35,42 +35,43 @@ _IS_AGENT[[int(k) for k in AGENT_KINDS]] = True
 
 def predicted_boxes(agents: AgentsView, center: tuple[float, float], s: np.ndarray, d: np.ndarray,
                     t: np.ndarray, project_boxes: Callable[..., tuple[np.ndarray, np.ndarray]],
-                    walls: Extents | None, cfg: "FrenetixConfig", params: VehicleParams
+                    walls: np.ndarray | None, cfg: "FrenetixConfig", params: VehicleParams
                     ) -> Extents | None:
     """Predicted agents as Frenet boxes per time step, (K, M) each, followed by the ``walls``
-    (red connectors, end of road); only agents that come within reach of some sample are kept
-    (None if nothing is left).
+    (red connectors, end of road: (W, 2) arc-length intervals, standing across the road,
+    d in [-extent_reach, extent_reach]); only agents that come within reach of some sample are
+    kept (None if nothing is left).
 
     Constant velocity: each box is translated by its velocity (static objects stand); its
     corners (K, M, 4) are projected onto the path with ``project_boxes`` (centres x, y (M,),
     velocities vx, vy (M,), heading, length, width (M,), times t (K,) -> s, d (K, M, 4) of the
-    corners FL, RL, RR, FR, d infinite outside the projector's band) and bounded in (s, d)."""
+    corners FL, RL, RR, FR, d infinite outside the projector's band) and bounded in (s, d).
+    Boxes outside the projector's band are far from every sample (dropped at that step); the
+    samples' Frenet envelope is widened by three spreads: agents that never enter it add
+    neither collisions nor risk. The bounds, the envelope and the walls in one kernel
+    (``frenetix_eval_kernel.box_extents``)."""
     c, p, a = cfg, params, agents
     cx, cy = center
     near = np.flatnonzero(np.hypot(a.x - cx, a.y - cy) < c.agent_radius) if len(a) else np.zeros(0, int)
-    if near.size == 0:
-        return walls
-    kind = a.kind[near].astype(int)
-    vx = np.where(_IS_AGENT[kind], a.vx[near], 0.0)
-    vy = np.where(_IS_AGENT[kind], a.vy[near], 0.0)
-    cs, cd = project_boxes(a.x[near], a.y[near], vx, vy, a.heading[near], a.length[near],
-                           a.width[near], t)  # (K, M, 4)
-    # Boxes outside the projector's band are far from every sample: drop them.
-    far = ~np.isfinite(cd).all(-1)
-    s_lo, s_hi = cs.min(-1), cs.max(-1)
-    d_lo, d_hi = cd.min(-1), cd.max(-1)
-    s_lo[far], s_hi[far] = np.inf, np.inf
-    # The samples' Frenet envelope widened by three spreads: agents that never enter it add
-    # neither collisions nor risk.
+    if near.size == 0 and walls is None:
+        return None
+    num_k = t.shape[0]
+    if near.size:
+        kind = a.kind[near].astype(int)
+        vx = np.where(_IS_AGENT[kind], a.vx[near], 0.0)
+        vy = np.where(_IS_AGENT[kind], a.vy[near], 0.0)
+        cs, cd = project_boxes(a.x[near], a.y[near], vx, vy, a.heading[near], a.length[near],
+                               a.width[near], t)  # (K, M, 4)
+    else:
+        cs = cd = np.zeros((num_k, 0, 4))
     reach_s = 3.0 * (c.risk_sigma_s + c.risk_sigma_s_rate * t[-1])
     reach_d = 3.0 * (c.risk_sigma_d + c.risk_sigma_d_rate * t[-1])
-    env_s = (s.min() - p.rear_length - reach_s, s.max() + p.front_length + reach_s)
-    env_d = (d.min() - p.width / 2.0 - reach_d, d.max() + p.width / 2.0 + reach_d)
-    keep = np.any((s_hi >= env_s[0]) & (s_lo <= env_s[1]) & (d_hi >= env_d[0])
-                  & (d_lo <= env_d[1]), 0)
-    ext = (s_lo[:, keep], s_hi[:, keep], d_lo[:, keep], d_hi[:, keep])
-    if walls is not None:
-        ext = tuple(np.concatenate([e, r], 1) for e, r in zip(ext, walls))
+    w = np.zeros((0, 2)) if walls is None else np.ascontiguousarray(walls, float)
+    f64 = np.ascontiguousarray
+    ext = eval_kernel.box_extents(f64(cs, float), f64(cd, float), f64(s, float), f64(d, float),
+                                  float(p.rear_length), float(p.front_length), float(reach_s),
+                                  float(p.width / 2.0), float(reach_d), w[:, 0].copy(),
+                                  w[:, 1].copy(), float(c.extent_reach))
     return ext if ext[0].shape[1] else None
 
 
@@ -138,25 +139,28 @@ def prediction(s, ds, d, lon: np.ndarray, t, ext: Extents | None, feasible: np.n
     if ext is None:
         return np.zeros(n, bool), np.zeros(n, bool), np.zeros(n)
     nd, nv, nt = c.num_d, c.num_v, c.num_t
+    f64 = np.ascontiguousarray
     if d.shape[0] == n:
-        over_s, rs = axis_gaps(s, ext[0], ext[1], p.front_length, p.rear_length, _sigma_s(t, c))
+        # Lateral overlap flags of all samples (d_lo <= d + w/2 and d - w/2 <= d_hi): for the
+        # collisions at the (time step, agent) pairs its longitudinal profile overlaps, for the
+        # terminal safety at the last step; the risk factors of feasible samples only. In one
+        # kernel (``frenetix_eval_kernel.lowvel_gaps``); the exponentials here, the risk's sums
+        # in ``risk_sums`` (numpy's pairwise order).
         f = np.flatnonzero(feasible)
-        # Lateral overlap flags of all samples (gap <= 0: both differences are <= 0): for the
-        # collisions only at the (time step, agent) pairs that some longitudinal profile
-        # overlaps, for the terminal safety at the last step; the risk factors of feasible
-        # samples only.
-        half = p.width / 2.0
-        k_i, m_i = np.nonzero(over_s.any(0))  # (P,) pairs
-        d_k = d[:, k_i]  # (N, P)
-        over_d = (ext[2][k_i, m_i] <= d_k + half) & (d_k - half <= ext[3][k_i, m_i])
-        collide = np.any(over_s[:, k_i, m_i][lon] & over_d, 1)
-        d_end = d[:, -1:]
-        over_end = (ext[2][-1] <= d_end + half) & (d_end - half <= ext[3][-1])  # (N, M)
-        unsafe = np.any(over_end & short_of_stopping(s, ds, ext, c, p)[lon], 1)
+        num_k, num_m = ext[0].shape
+        arg_s = np.empty((s.shape[0], num_k, num_m))
+        arg_d = np.empty((f.size, num_k, num_m))
+        collide, unsafe = np.empty(n, bool), np.empty(n, bool)
+        eval_kernel.lowvel_gaps(f64(s, float), f64(ds, float), f64(d, float), lon, f,
+                                *(f64(e, float) for e in ext), float(p.front_length),
+                                float(p.rear_length), float(p.width / 2.0),
+                                f64(_sigma_s(t, c)[:, 0]), f64(_sigma_d(t, c)[:, 0]), float(c.dt),
+                                float(-c.a_min), float(c.min_gap), arg_s, arg_d, collide, unsafe)
         risk = np.zeros(n)
         if f.size:
-            _, rd = axis_gaps(d[f], ext[2], ext[3], p.width / 2.0, p.width / 2.0, _sigma_d(t, c))
-            risk[f] = (rs[lon[f]] * rd).sum((1, 2)) * c.dt
+            risk_f = np.empty(f.size)
+            eval_kernel.risk_sums(np.exp(arg_s), np.exp(arg_d), lon[f], float(c.dt), risk_f)
+            risk[f] = risk_f
         return collide, unsafe, risk
     # The gap terms, the collision and terminal-safety flags in one kernel (the Boolean
     # matrix products of the overlaps are its any-loops); the exponentials and the risk's
@@ -166,7 +170,6 @@ def prediction(s, ds, d, lon: np.ndarray, t, ext: Extents | None, feasible: np.n
     arg_d = np.empty((nd * nt, num_k, num_m))
     collide = np.empty((nd, nv, nt), bool)
     unsafe = np.empty((nd, nv, nt), bool)
-    f64 = np.ascontiguousarray
     eval_kernel.separable_gaps(f64(s, float), f64(ds, float), f64(d, float),
                                *(f64(e, float) for e in ext), float(p.front_length),
                                float(p.rear_length), float(p.width / 2.0),

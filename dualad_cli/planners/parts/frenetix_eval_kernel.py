@@ -1,23 +1,28 @@
 """Compiled kernels of the Frenetix-style sampler's per-step evaluation: the path frame at the
-samples' progress, the agents' gap terms with the collision and terminal-safety flags, and the
-cost integrals. Used by ``planners.frenetix`` and ``frenetix_cost``.
+samples' progress, the agents' Frenet boxes (``box_extents``), the gap terms with the collision
+and terminal-safety flags (``separable_gaps``, ``lowvel_gaps``, ``risk_sums``), the cost
+integrals, the on-road flags and recovery order (``road_outcome``) and the output trajectory
+(``trajectory_points``, ``trajectory_headings``). Used by ``planners.frenetix``,
+``frenetix_cost``, ``frenetix_feasibility`` and ``frenet_sampling``.
 
 Each replaces a chain of numpy calls (a dozen ``np.interp`` per step, (V*T, K, M) temporaries, two
 Boolean matrix products) whose per-call overhead and temporaries cost more than the arithmetic
 at these sizes (~90-810 profiles x 31 steps x ~10-30 agents).
 
 Exactness: the same IEEE operations in the same order as the numpy code replaced, so every value
-is bitwise equal (``tests/planners/test_frenetix_eval_kernel.py`` checks it with ``==`` on real
-rollouts' inputs):
+is bitwise equal (``tests/planners/test_frenetix_eval_kernel.py`` and
+``test_frenetix_step_kernel.py`` check it with ``==`` on real rollouts' inputs):
 
 * ``np.interp`` (numpy's ``compiled_base.c``): the interval is the last vertex at or below x;
   x equal to a vertex gives its value; otherwise slope (x - x_j) + y_j with the slope
   (y_j+1 - y_j) / (x_j+1 - x_j), whether numpy precomputes the slopes or not;
 * ``np.maximum`` / ``np.minimum`` with their NaN propagation, ``sin`` / ``cos`` of the C library
   (which numpy's float64 loops call here);
+* ``np.clip`` as np.maximum then np.minimum (-0.0 stays), ``np.unwrap`` step by step (numpy's
+  mod, the +pi boundary, the cumulative sum in order);
 * ``np.sum`` along a contiguous row: numpy's pairwise sum (eight accumulators for 8 .. 128
   elements, combined ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7)), the rest added in
-  order), added to 0.0;
+  order; longer rows in halves, the first a multiple of 8, as numpy splits them), added to 0.0;
 * ``np.exp`` and the risk matrix product stay in numpy (its exp loop rounds differently from the
   C library's; the product's summation order is BLAS's); Boolean products are exact anyway.
 
@@ -179,40 +184,37 @@ def separable_gaps(s, ds, d, s_lo, s_hi, d_lo, d_hi, front, rear, half_w, sig_s,
     nd = num_d // num_t
     over_s = np.empty((num_s, num_k, num_m), np.bool_)
     over_d = np.empty((num_d, num_k, num_m), np.bool_)
-    # Most longitudinal gaps are many spreads long: beyond 7.1 spreads (g / sigma)^2 > 50.4
-    # whatever the rounding, so the exponent is the clip, -50, without the division.
-    far_s = np.empty(num_k)
-    for k in range(num_k):
-        far_s[k] = 7.1 * sig_s[k]
+    # Beyond 7.1 spreads (g / sigma)^2 > 50.4 whatever the rounding: the exponent is the clip,
+    # -50 (most longitudinal gaps are that long). The inner loops are selects without
+    # branches (NaN gaps become 0 as ``not (g >= 0)`` did), which the compiler vectorises.
     for a in range(num_s):
         for k in range(num_k):
             xa = s[a, k] + front
             xb = s[a, k] - rear
+            sk = sig_s[k]
+            fk = 7.1 * sk
             for m in range(num_m):
                 u = s_lo[k, m] - xa
                 w = xb - s_hi[k, m]
                 g = u if u >= w else w
-                if not (g >= 0.0):
-                    g = 0.0
+                g = g if g >= 0.0 else 0.0
                 over_s[a, k, m] = g <= 0.0
-                if g > far_s[k]:
-                    arg_s[a, k, m] = -50.0
-                else:
-                    q = g / sig_s[k]
-                    q = q * q
-                    arg_s[a, k, m] = -(q if q <= 50.0 else 50.0)
+                q = g / sk
+                q = q * q
+                r = -(q if q <= 50.0 else 50.0)
+                arg_s[a, k, m] = -50.0 if g > fk else r
     for a in range(num_d):
         for k in range(num_k):
             xa = d[a, k] + half_w
             xb = d[a, k] - half_w
+            sk = sig_d[k]
             for m in range(num_m):
                 u = d_lo[k, m] - xa
                 w = xb - d_hi[k, m]
                 g = u if u >= w else w
-                if not (g >= 0.0):
-                    g = 0.0
+                g = g if g >= 0.0 else 0.0
                 over_d[a, k, m] = g <= 0.0
-                q = g / sig_d[k]
+                q = g / sk
                 q = q * q
                 arg_d[a, k, m] = -(q if q <= 50.0 else 50.0)
     # short_of_stopping: the agents' stopping points (M,) and each profile's end state.
@@ -330,3 +332,354 @@ def longitudinal_ok(ds, dds, a_max, physical_a_max, v_switch, a_min, out):
                 ok = False
                 break
         out[r] = ok
+
+
+@njit(cache=True, nogil=True)
+def box_extents(cs, cd, s, d, rear, front, reach_s, half_w, reach_d, wall_lo, wall_hi,
+                wall_reach):
+    """The agents' Frenet boxes per step, the ones that enter the samples' envelope, followed by
+    the standing walls (``frenetix_cost.predicted_boxes``, which documents them).
+
+    ``cs``, ``cd`` (K, M, 4): arc length and offset of the agents' corners (``cd`` not finite
+    outside the projector's band: such a box is dropped at that step, s_lo = s_hi = inf);
+    ``s`` (R, K), ``d`` (Q, K): the samples' profiles, their envelope widened by the ego's
+    ``rear``, ``front``, ``half_w`` and the spreads' reach ``reach_s``, ``reach_d``;
+    ``wall_lo``, ``wall_hi`` (W,): the walls' arc-length intervals, across d in
+    [-wall_reach, wall_reach]. Returns s_lo, s_hi, d_lo, d_hi (K, M_kept + W): min and max
+    over the corners with NaN propagating (``ndarray.min`` / ``max``), kept agents in order."""
+    num_k, num_m = cs.shape[0], cs.shape[1]
+    s_min, s_max = s[0, 0], s[0, 0]
+    for r in range(s.shape[0]):
+        for k in range(s.shape[1]):
+            s_min, s_max = _minimum(s_min, s[r, k]), _maximum(s_max, s[r, k])
+    d_min, d_max = d[0, 0], d[0, 0]
+    for r in range(d.shape[0]):
+        for k in range(d.shape[1]):
+            d_min, d_max = _minimum(d_min, d[r, k]), _maximum(d_max, d[r, k])
+    env_s0, env_s1 = s_min - rear - reach_s, s_max + front + reach_s
+    env_d0, env_d1 = d_min - half_w - reach_d, d_max + half_w + reach_d
+    ext = np.empty((4, num_k, num_m))
+    keep = np.zeros(num_m, np.bool_)
+    for k in range(num_k):
+        for m in range(num_m):
+            s_lo, s_hi = cs[k, m, 0], cs[k, m, 0]
+            d_lo, d_hi = cd[k, m, 0], cd[k, m, 0]
+            far = not math.isfinite(cd[k, m, 0])
+            for c in range(1, 4):
+                s_lo, s_hi = _minimum(s_lo, cs[k, m, c]), _maximum(s_hi, cs[k, m, c])
+                d_lo, d_hi = _minimum(d_lo, cd[k, m, c]), _maximum(d_hi, cd[k, m, c])
+                far = far or not math.isfinite(cd[k, m, c])
+            if far:
+                s_lo, s_hi = np.inf, np.inf
+            ext[0, k, m], ext[1, k, m], ext[2, k, m], ext[3, k, m] = s_lo, s_hi, d_lo, d_hi
+            if s_hi >= env_s0 and s_lo <= env_s1 and d_hi >= env_d0 and d_lo <= env_d1:
+                keep[m] = True
+    num_w = wall_lo.size
+    width = int(keep.sum()) + num_w
+    out = np.empty((4, num_k, width))
+    j = 0
+    for m in range(num_m):
+        if keep[m]:
+            for k in range(num_k):
+                for e in range(4):
+                    out[e, k, j] = ext[e, k, m]
+            j += 1
+    for w in range(num_w):
+        for k in range(num_k):
+            out[0, k, j] = wall_lo[w]
+            out[1, k, j] = wall_hi[w]
+            out[2, k, j] = -wall_reach
+            out[3, k, j] = wall_reach
+        j += 1
+    return out[0], out[1], out[2], out[3]
+
+
+@njit(cache=True, nogil=True)
+def road_outcome(cand, off_road, wrong_way, feasible, collide, on_road, fallback):
+    """On-road flags and recovery order of N samples (``FrenetixPlanner._evaluate``), written
+    to ``on_road`` (N,) and ``fallback`` (N,); returns how many of the checked samples are
+    ever off the road and ever in an oncoming lane.
+
+    ``cand`` (F,): the checked samples (increasing), ``off_road``, ``wrong_way`` (F, k) their
+    flags at the checked steps; every other sample counts as bad at all k steps. A sample's
+    steps are bad where either flag is set: on road when none is; fallback, for the feasible
+    (``feasible`` (N,)) collision-free (not ``collide`` (N,)) ones, -first bad step (k when
+    none) - bad steps / (k + 1), else inf."""
+    num_n = on_road.size
+    num_c, num_k = off_road.shape
+    n_off = n_wrong = 0
+    f = 0
+    for i in range(num_n):
+        if f < num_c and cand[f] == i:
+            first, count, any_off, any_wrong = num_k, 0, False, False
+            for j in range(num_k):
+                bad = off_road[f, j] or wrong_way[f, j]
+                any_off = any_off or off_road[f, j]
+                any_wrong = any_wrong or wrong_way[f, j]
+                if bad:
+                    count += 1
+                    if first == num_k:
+                        first = j
+            n_off += any_off
+            n_wrong += any_wrong
+            f += 1
+        else:
+            first, count = 0, num_k
+        on_road[i] = count == 0
+        if feasible[i] and not collide[i]:
+            fallback[i] = -float(first) - float(count) / (num_k + 1.0)
+        else:
+            fallback[i] = np.inf
+    return float(n_off), float(n_wrong)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _clip(x, lo, hi):
+    """np.clip of a float: np.maximum, then np.minimum (NaN stays; np.clip(-0.0, 0.0, hi) is
+    -0.0, as np.maximum's)."""
+    return _minimum(_maximum(x, lo), hi)
+
+
+@njit(cache=True, nogil=True)
+def trajectory_points(s, d, v, tau, v_end, cap, ps, px, py, hd, start_dir_x, start_dir_y,
+                      end_dir_x, end_dir_y, length, hd_rows, xy, step, moving, hd_path, v_all):
+    """The chosen sample extended to the output horizon, its points and steps
+    (``FrenetixPlanner._to_trajectory``), written in place.
+
+    ``s``, ``d``, ``v`` (n,): the sample; ``tau`` (K,) the output times from now (K >= n);
+    past the sample it drives on at ``v_end`` at its end offset. The path: stations ``ps``,
+    vertices ``px``, ``py``, unwrapped heading ``hd`` (P,) (also as ``hd_rows`` (1, P)), end
+    directions and ``length``. Out: ``xy`` (K, 2) the points at offset d along the normal
+    (``path_frame``), ``step`` (K-1, 2) their differences, ``moving`` (K-1,) steps longer
+    than 1e-6 m (hypot), ``hd_path`` (K,) the path heading at s clipped to [0, length]
+    (``interp``), ``v_all`` (K,) the speeds clipped to [0, cap]."""
+    n, num_k = s.size, tau.size
+    s_all, d_all = np.empty(num_k), np.empty(num_k)
+    for i in range(n):
+        s_all[i], d_all[i], v_all[i] = s[i], d[i], _clip(v[i], 0.0, cap)
+    for i in range(n, num_k):
+        s_all[i] = s[n - 1] + v_end * (tau[i] - tau[n - 1])
+        d_all[i], v_all[i] = d[n - 1], _clip(v_end, 0.0, cap)
+    x, y, sin, cos = np.empty(num_k), np.empty(num_k), np.empty(num_k), np.empty(num_k)
+    path_frame(s_all, ps, px, py, hd, start_dir_x, start_dir_y, end_dir_x, end_dir_y, x, y,
+               sin, cos)
+    for i in range(num_k):
+        xy[i, 0] = x[i] - d_all[i] * sin[i]
+        xy[i, 1] = y[i] + d_all[i] * cos[i]
+    for i in range(num_k - 1):
+        step[i, 0] = xy[i + 1, 0] - xy[i, 0]
+        step[i, 1] = xy[i + 1, 1] - xy[i, 1]
+        moving[i] = math.hypot(step[i, 0], step[i, 1]) > 1e-6
+    clipped = np.empty(num_k)
+    for i in range(num_k):
+        clipped[i] = _clip(s_all[i], 0.0, length)
+    interp(clipped, ps, hd_rows, hd_path.reshape(1, num_k))
+
+
+@njit(cache=True, nogil=True)
+def trajectory_headings(step_heading, moving, hd_path, out):
+    """Output headings (K,) into ``out`` (``FrenetixPlanner._to_trajectory``): each point the
+    heading of the step leaving it (``step_heading`` (K-1,), numpy's arctan2) where that step
+    moves, else the path's ``hd_path`` (K,); the last point that of the last moving step; then
+    ``np.unwrap``'s corrections (period 2 pi, numpy's mod, the +pi boundary, the cumulative
+    sum in order)."""
+    num_k = hd_path.size
+    last = -1
+    for i in range(num_k - 1):
+        out[i] = step_heading[i] if moving[i] else hd_path[i]
+        if moving[i]:
+            last = i
+    out[num_k - 1] = hd_path[num_k - 1]
+    if last >= 0:
+        out[num_k - 1] = out[last]
+    period = 2.0 * math.pi
+    high = period / 2.0
+    low = -high
+    acc = 0.0
+    prev = out[0]
+    for i in range(1, num_k):
+        dd = out[i] - prev
+        prev = out[i]
+        ddmod = (dd - low) % period + low
+        if ddmod == low and dd > 0.0:
+            ddmod = high
+        ph = ddmod - dd
+        if abs(dd) < high:
+            ph = 0.0
+        acc = ph if i == 1 else acc + ph
+        out[i] = out[i] + acc
+
+
+@njit(cache=True, nogil=True)
+def lowvel_gaps(s, ds, d, lon, feas, s_lo, s_hi, d_lo, d_hi, front, rear, half_w, sig_s, sig_d,
+                dt, brake, min_gap, arg_s, arg_d, collide, unsafe):
+    """Gap terms, collision and terminal-safety flags of the low-velocity samples
+    (``frenetix_cost.prediction`` when every sample has its own lateral profile), in place.
+
+    ``s``, ``ds`` (V*T, K): the longitudinal profiles; ``d`` (N, K): the samples' lateral
+    profiles, sample n using longitudinal row ``lon[n]``; ``feas`` (F,): the samples whose
+    lateral risk exponents are wanted; ``s_lo`` .. ``d_hi`` (K, M): the agents' extents; the
+    ego rectangle and spreads as ``separable_gaps``.
+    Out: ``arg_s`` (V*T, K, M), ``arg_d`` (F, K, M): the risk exponents (``axis_gap_terms``);
+    ``collide`` (N,): some (step, agent) where the longitudinal gap is <= 0 and
+    d_lo <= d + w/2, d - w/2 <= d_hi; ``unsafe`` (N,): some agent overlapping so at the last
+    step that the end state cannot stop behind (``short_of_stopping``)."""
+    num_s, num_k = s.shape
+    num_m = s_lo.shape[1]
+    num_n = d.shape[0]
+    # Longitudinal gaps per profile, and the (step, agent) pairs each profile overlaps.
+    far_s = np.empty(num_k)
+    for k in range(num_k):
+        far_s[k] = 7.1 * sig_s[k]
+    pk = np.empty((num_s, num_k * num_m), np.int64)
+    pm = np.empty((num_s, num_k * num_m), np.int64)
+    n_pairs = np.zeros(num_s, np.int64)
+    for a in range(num_s):
+        n_p = 0
+        for k in range(num_k):
+            xa = s[a, k] + front
+            xb = s[a, k] - rear
+            for m in range(num_m):
+                u = s_lo[k, m] - xa
+                w = xb - s_hi[k, m]
+                g = u if u >= w else w
+                if not (g >= 0.0):
+                    g = 0.0
+                if g <= 0.0:
+                    pk[a, n_p], pm[a, n_p] = k, m
+                    n_p += 1
+                if g > far_s[k]:
+                    arg_s[a, k, m] = -50.0
+                else:
+                    q = g / sig_s[k]
+                    q = q * q
+                    arg_s[a, k, m] = -(q if q <= 50.0 else 50.0)
+        n_pairs[a] = n_p
+    # short_of_stopping: the agents' stopping points (M,) and each profile's end state.
+    agent_stop = np.empty(num_m)
+    for m in range(num_m):
+        if num_k > 1:
+            va = _maximum((s_lo[1, m] - s_lo[0, m]) / dt, 0.0)
+            agent_stop[m] = s_lo[0, m] + va * va / (2.0 * brake)
+        else:
+            agent_stop[m] = s_lo[0, m] + 0.0 / (2.0 * brake)
+    short = np.zeros((num_s, num_m), np.bool_)
+    for a in range(num_s):
+        vend = _maximum(ds[a, num_k - 1], 0.0)
+        ego_stop = s[a, num_k - 1] + front + vend * vend / (2.0 * brake) + min_gap
+        head = s[a, 0] + front
+        for m in range(num_m):
+            short[a, m] = (s_lo[0, m] > head) and (ego_stop > agent_stop[m])
+    last = num_k - 1
+    for n in range(num_n):
+        a = lon[n]
+        hit = False
+        for p in range(n_pairs[a]):
+            k, m = pk[a, p], pm[a, p]
+            if d_lo[k, m] <= d[n, k] + half_w and d[n, k] - half_w <= d_hi[k, m]:
+                hit = True
+                break
+        collide[n] = hit
+        bad = False
+        for m in range(num_m):
+            if short[a, m] and d_lo[last, m] <= d[n, last] + half_w \
+                    and d[n, last] - half_w <= d_hi[last, m]:
+                bad = True
+                break
+        unsafe[n] = bad
+    for f in range(feas.size):
+        n = feas[f]
+        for k in range(num_k):
+            xa = d[n, k] + half_w
+            xb = d[n, k] - half_w
+            for m in range(num_m):
+                u = d_lo[k, m] - xa
+                w = xb - d_hi[k, m]
+                g = u if u >= w else w
+                if not (g >= 0.0):
+                    g = 0.0
+                q = g / sig_d[k]
+                q = q * q
+                arg_d[f, k, m] = -(q if q <= 50.0 else 50.0)
+
+
+@njit(cache=True, nogil=True)
+def _pairwise_block(t, lo, n):
+    """numpy's pairwise sum of t[lo:lo + n] for n <= 128: in order below 8, else eight partial
+    sums combined as a tree, then the remainder in order."""
+    if n < 8:
+        r = 0.0
+        for i in range(lo, lo + n):
+            r += t[i]
+        return r
+    r0, r1, r2, r3 = t[lo], t[lo + 1], t[lo + 2], t[lo + 3]
+    r4, r5, r6, r7 = t[lo + 4], t[lo + 5], t[lo + 6], t[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += t[lo + i]
+        r1 += t[lo + i + 1]
+        r2 += t[lo + i + 2]
+        r3 += t[lo + i + 3]
+        r4 += t[lo + i + 4]
+        r5 += t[lo + i + 5]
+        r6 += t[lo + i + 6]
+        r7 += t[lo + i + 7]
+        i += 8
+    r = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        r += t[lo + i]
+        i += 1
+    return r
+
+
+@njit(cache=True, nogil=True)
+def _pairwise(t, n, seg_lo, seg_n, seg_state, vals):
+    """numpy's pairwise sum of t[:n]: blocks of <= 128 as ``_pairwise_block``, longer runs
+    split in halves (the first a multiple of 8) summed apart and added, evaluated with an
+    explicit stack (``seg_*`` (S,) int64, ``vals`` (S,) float64 scratch: numba's cache does not
+    keep recursive functions)."""
+    sp, vp = 1, 0
+    seg_lo[0], seg_n[0], seg_state[0] = 0, n, 0
+    while sp > 0:
+        top = sp - 1
+        lo, m = seg_lo[top], seg_n[top]
+        if m <= 128:
+            sp -= 1
+            vals[vp] = _pairwise_block(t, lo, m)
+            vp += 1
+            continue
+        m2 = m // 2
+        m2 -= m2 % 8
+        if seg_state[top] == 0:
+            seg_state[top] = 1
+            seg_lo[sp], seg_n[sp], seg_state[sp] = lo, m2, 0
+            sp += 1
+        elif seg_state[top] == 1:
+            seg_state[top] = 2
+            seg_lo[sp], seg_n[sp], seg_state[sp] = lo + m2, m - m2, 0
+            sp += 1
+        else:
+            sp -= 1
+            vp -= 1
+            vals[vp - 1] = vals[vp - 1] + vals[vp]
+    return vals[0]
+
+
+@njit(cache=True, nogil=True)
+def risk_sums(rs, rd, rows, dt, out):
+    """The low-velocity risk (``frenetix_cost.prediction``), into ``out`` (F,): the sum over
+    steps and agents of ``rs[rows[f]] * rd[f]`` (rs (R, K, M), rd (F, K, M), numpy's
+    exponentials), times ``dt``, summed as numpy sums the product over its last two axes (one
+    pairwise sum over the K*M elements, added to 0.0)."""
+    num_f, num_k, num_m = rd.shape
+    buf = np.empty(num_k * num_m)
+    seg_lo, seg_n, seg_state = np.empty(64, np.int64), np.empty(64, np.int64), np.empty(64, np.int64)
+    vals = np.empty(64)
+    for f in range(num_f):
+        r = rows[f]
+        j = 0
+        for k in range(num_k):
+            for m in range(num_m):
+                buf[j] = rs[r, k, m] * rd[f, k, m]
+                j += 1
+        out[f] = (0.0 + _pairwise(buf, j, seg_lo, seg_n, seg_state, vals)) * dt
