@@ -81,6 +81,45 @@ def test_path_pose_is_interpolate_and_np_interp_bit_for_bit():
         assert np.array_equal(got, want)
 
 
+def test_poses_along_walk_is_path_pose_bit_for_bit():
+    """The walking vertex search of ``poses_along`` against ``path_pose``'s bisection: progress
+    that steps forward, back, onto vertices, onto a junction's coinciding vertices (equal arc
+    lengths), before the start, beyond the end, NaN."""
+    from dualad_cli.planners.parts.pdm_kernels import poses_along
+
+    rng = np.random.default_rng(11)
+    paths = list(_paths(rng))
+    # A lane join as baseline_path keeps it: two coinciding vertices, the same arc length twice.
+    xy = np.column_stack([np.arange(12.0), 0.1 * np.arange(12.0) ** 2])
+    xy = np.vstack([xy[:6], xy[5:]])
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    paths.append(Polyline(xy, s, np.arctan2(np.gradient(xy[:, 1]), np.gradient(xy[:, 0]))))
+    off = np.cumsum([0] + [len(pa.s) for pa in paths])
+    packed = (off, np.concatenate([pa.s for pa in paths]), np.vstack([pa.xy for pa in paths]),
+              np.concatenate([np.unwrap(pa.heading) for pa in paths]),
+              np.array([pa.length for pa in paths]))
+    rows = []
+    for j, pa in enumerate(paths):
+        for _ in range(4):
+            walk = np.cumsum(rng.uniform(-0.5, 3.0, 60)) - 5.0
+            walk[rng.integers(0, 60, 10)] = rng.choice(pa.s, 10)  # on vertices, jumping back
+            walk[rng.integers(0, 60, 3)] = rng.uniform(-3.0, pa.length + 3.0, 3)
+            rows.append((j, walk))
+        rows.append((j, np.resize(np.concatenate([[np.nan, 1.0, np.nan, pa.length + 1.0], pa.s[::-1],
+                                                  pa.s]), 60)))
+    path_of = np.array([j for j, _ in rows])
+    progress = np.array([w for _, w in rows])
+    got = np.empty(progress.shape + (3,))
+    poses_along(progress, path_of, *packed, got)
+    want = np.empty_like(got)
+    for p, (j, w) in enumerate(rows):
+        a, b = off[j], off[j + 1]
+        for k, x in enumerate(w):
+            path_pose(x, packed[1][a:b], packed[2][a:b], packed[3][a:b], packed[4][j], want[p, k])
+    assert np.array_equal(got, want, equal_nan=True)
+    assert np.isnan(progress).any()
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_simulate_proposals_is_the_numpy_batch_lqr_bit_for_bit(seed):
     from dualad_cli.planners.pdm_closed import simulate_proposals

@@ -66,12 +66,47 @@ def path_pose(x, s, xy, hd, length, out):
 
 @njit(cache=True, nogil=True)
 def poses_along(progress, path_of, off, s, xy, hd, plen, out):
-    """Poses (P, K, 3) at the progress (P, K) m of each proposal on its path, into ``out``."""
+    """Poses (P, K, 3) at the progress (P, K) m of each proposal on its path, into ``out``:
+    ``path_pose`` of each, its vertex search walking from the previous pose's vertex (a
+    proposal's progress moves a few vertices per step) instead of bisecting. The walk ends at
+    the vertex the bisection finds (the last one with arc length <= the clipped progress), so
+    the poses are ``path_pose``'s bit for bit."""
     for p in range(progress.shape[0]):
         j = path_of[p]
         a, b = off[j], off[j + 1]
+        sj, xyj, hdj = s[a:b], xy[a:b], hd[a:b]
+        n = b - a
+        length = plen[j]
+        last = -1  # the last vertex with arc length <= c (-1: none)
         for k in range(progress.shape[1]):
-            path_pose(progress[p, k], s[a:b], xy[a:b], hd[a:b], plen[j], out[p, k])
+            c = min(max(progress[p, k], 0.0), length)
+            if c != c:  # NaN: numpy's search puts it after every vertex
+                last = n - 1
+            while last + 1 < n and sj[last + 1] <= c:
+                last += 1
+            while last >= 0 and sj[last] > c:
+                last -= 1
+            i = min(max(last, 0), n - 2)
+            seg = sj[i + 1] - sj[i]
+            f = (c - sj[i]) / seg if seg > 0 else 0.0
+            o = out[p, k]
+            o[0] = xyj[i, 0] + f * (xyj[i + 1, 0] - xyj[i, 0])
+            o[1] = xyj[i, 1] + f * (xyj[i + 1, 1] - xyj[i, 1])
+            # _interp(c, sj, hdj) with its search index ``last``.
+            if c < sj[0]:
+                o[2] = hdj[0]
+            elif c > sj[n - 1]:
+                o[2] = hdj[n - 1]
+            elif last == n - 1 or sj[last] == c:
+                o[2] = hdj[last]
+            else:
+                slope = (hdj[last + 1] - hdj[last]) / (sj[last + 1] - sj[last])
+                v = slope * (c - sj[last]) + hdj[last]
+                if np.isnan(v):
+                    v = slope * (c - sj[last + 1]) + hdj[last + 1]
+                    if np.isnan(v) and hdj[last] == hdj[last + 1]:
+                        v = hdj[last]
+                o[2] = v
 
 
 @njit(cache=True, nogil=True)
