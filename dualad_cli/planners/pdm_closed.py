@@ -44,10 +44,13 @@ from dualad_cli.planners.parts.pdm_scorer import (
     PDMScorer,
     PDMScorerConfig,
     ProposalStates,
-    boxes_intersect,
 )
 from dualad_cli.planners.parts.pdm_kernels import (
+    BAND_MARGIN,
     box_bounds,
+    boxes_touch_box,
+    corridor_band,
+    forecast_boxes,
     corridor_near,
     locate_on_path,
     locate_tables,
@@ -336,11 +339,14 @@ def constant_velocity_forecast(agents: AgentsView, rows: np.ndarray, times: np.n
     vel_dir = np.arctan2(agents.vy[rows], agents.vx[rows])
     direction = np.where(np.abs(wrap_angle(vel_dir - hd)) >= np.pi / 2, hd + np.pi, hd)
     step = speed * times[:, None]  # (F, M)
-    cx = agents.x[rows][None] + step * np.cos(direction)[None]
-    cy = agents.y[rows][None] + step * np.sin(direction)[None]
-    corners = box_corners(cx, cy, hd[None], agents.length[rows][None], agents.width[rows][None])
-    return Forecast(corners=corners, center=np.stack([cx, cy], -1), heading=hd, speed=speed,
-                    is_agent=is_agent)
+    # The centres x + step cos(direction) and their box_corners, compiled (pdm_kernels; numpy's
+    # cos and sin of the (M,) angles).
+    corners = np.empty(step.shape + (4, 2))
+    center = np.empty(step.shape + (2,))
+    forecast_boxes(agents.x[rows].astype(float), agents.y[rows].astype(float), step, np.cos(direction),
+                   np.sin(direction), np.cos(hd), np.sin(hd), agents.length[rows].astype(float),
+                   agents.width[rows].astype(float), corners, center)
+    return Forecast(corners=corners, center=center, heading=hd, speed=speed, is_agent=is_agent)
 
 
 # ------------------------------------------------------------------------------ lead geometry
@@ -583,8 +589,11 @@ class PDMClosedPlanner:
                                   < p.length + np.hypot(a.length, a.width))
             if near.size:
                 ego_box = box_corners(center[0], center[1], obs.ego.heading, p.length, p.width)
-                boxes = box_corners(a.x[near], a.y[near], a.heading[near], a.length[near], a.width[near])
-                hit = boxes_intersect(np.broadcast_to(ego_box, boxes.shape), boxes)
+                # box_corners of the near boxes and boxes_intersect with the ego's, compiled.
+                hit = np.empty(near.size, bool)
+                boxes_touch_box(ego_box, a.x.astype(float), a.y.astype(float), np.cos(a.heading),
+                                np.sin(a.heading), a.length.astype(float), a.width.astype(float),
+                                near, hit)
                 self._collided.update(a.ids[i] for i in near[hit])
 
     def _unroll(self, ego: EgoState, fc: Forecast, red: tuple[str, ...], targets: np.ndarray,
@@ -700,30 +709,54 @@ class PDMClosedPlanner:
         f_num, m = fc.center.shape[0], fc.num_objects
         lengths = np.array([pa.length for pa in paths.paths])
         end = p0 + float(targets.max(initial=0.0)) * c.output_steps * c.dt
-        corridors = [self._corridor(j, p0[j], end[j], hw) for j in range(num_j)]
+        # The corridor polygons (GEOS buffers) are built only where asked: for boxes the distance
+        # band cannot decide, for the red connectors, for a corridor of fewer than two vertices.
+        spans = [self._corridor_span(j, p0[j], end[j]) for j in range(num_j)]
         # Objects meeting each path's corridor per map (J, F, M): a Frenet prefilter (a margin of
-        # one box diagonal plus 1 m beyond the corridor's ends) and shapely's exact test on the rest.
+        # one box diagonal plus 1 m beyond the corridor's ends), then the distance band
+        # (pdm_kernels.corridor_band) and shapely's exact test on the boxes it leaves.
         meet = np.zeros((num_j, f_num, m), bool)
         s_c = np.full((num_j, f_num, m), -np.inf)  # centre progress, where meeting
         if m:
             lo_xy, hi_xy = np.empty((f_num, m, 2)), np.empty((f_num, m, 2))  # bounding boxes
             box_bounds(fc.corners, lo_xy, hi_xy)
             diag = np.hypot(hi_xy[..., 0] - lo_xy[..., 0], hi_xy[..., 1] - lo_xy[..., 1])  # (F, M), as ptp
+            flat_corners = fc.corners.reshape(-1, 4, 2)
             for j in range(num_j):
                 # A box whose bounding box misses the corridor's cannot meet it: only the others
-                # are projected for the prefilter (the same per-box test as on all of them).
-                b = shapely.bounds(corridors[j])
+                # are projected for the prefilter (the same per-box test as on all of them). The
+                # polygon lies within hw (1 + BAND_MARGIN) of the line and its caps within
+                # hw sqrt 2 (1 + BAND_MARGIN) of the end vertices (corridor_band): those bounds
+                # contain the polygon's.
+                i0, i1 = spans[j]
+                if i1 - i0 > 1:
+                    xy = paths.paths[j].xy[i0:i1]
+                    side, reach = hw * (1.0 + BAND_MARGIN), hw * math.sqrt(2.0) * (1.0 + BAND_MARGIN)
+                    b_lo = np.minimum(xy.min(0) - side, np.minimum(xy[0], xy[-1]) - reach)
+                    b_hi = np.maximum(xy.max(0) + side, np.maximum(xy[0], xy[-1]) + reach)
+                    b = (b_lo[0], b_lo[1], b_hi[0], b_hi[1])
+                else:
+                    b = shapely.bounds(self._corridor(j, p0[j], end[j], hw))
                 cand = ((hi_xy[..., 0] >= b[0]) & (lo_xy[..., 0] <= b[2])
                         & (hi_xy[..., 1] >= b[1]) & (lo_xy[..., 1] <= b[3]))
                 near = np.zeros((f_num, m), bool)
                 near[cand] = self._corridor_near(j, fc.corners[cand], diag[cand], p0[j], end[j], hw)
-                if near.any():
-                    # shapely.intersects(corridor, box), compiled (pdm_area_kernel: the exact
-                    # predicate GEOS computes).
-                    hits = np.empty(int(near.sum()), bool)
-                    polygon_meets_boxes(self._corridors[j][2], np.ascontiguousarray(fc.corners[near]),
-                                        hits)
-                    meet[j][near] = hits
+                rows_near = np.flatnonzero(near)
+                if rows_near.size:
+                    state = np.full(rows_near.size, 2, np.int8)
+                    if i1 - i0 > 1:
+                        corridor_band(paths.paths[j].xy, self._locate[j][0], i0, i1, hw, flat_corners,
+                                      rows_near, state)
+                    ask = state == 2
+                    if ask.any():
+                        # shapely.intersects(corridor, box), compiled (pdm_area_kernel: the exact
+                        # predicate GEOS computes).
+                        self._corridor(j, p0[j], end[j], hw)
+                        hits = np.empty(int(ask.sum()), bool)
+                        polygon_meets_boxes(self._corridors[j][2],
+                                            np.ascontiguousarray(flat_corners[rows_near[ask]]), hits)
+                        state[ask] = hits
+                    meet[j].flat[rows_near] = state == 1
                 if meet[j].any():
                     # The centre's progress decides "ahead": tuplan projects it on the path exactly.
                     s_c[j][meet[j]] = (self._exact_s(j, fc.center[meet[j]]) if self.options.path == "tuplan"
@@ -739,7 +772,7 @@ class PDMClosedPlanner:
         if red_ids:
             cen = shapely.get_coordinates(shapely.centroid(red_polys))
             for j in range(num_j):
-                red_meet[j] = shapely.intersects(corridors[j], red_polys)
+                red_meet[j] = shapely.intersects(self._corridor(j, p0[j], end[j], hw), red_polys)
                 red_s[j] = self._exact_s(j, cen) if self.options.path == "tuplan" else self._project(j, cen)
 
         steps, k_prop = c.output_steps, c.proposal_steps
@@ -807,6 +840,13 @@ class PDMClosedPlanner:
         if far.any():
             s[far] = self._paths.paths[j].project(pts[far])[0]
         return s
+
+    def _corridor_span(self, j: int, start: float, end: float) -> tuple[int, int]:
+        """The vertices i0 .. i1 - 1 of path ``j`` with arc length in [start, end] clipped to
+        the path (``corridor_polygon``'s line when i1 - i0 > 1)."""
+        pa = self._paths.paths[j]
+        lo, hi = float(np.clip(start, 0.0, pa.length)), float(np.clip(end, 0.0, pa.length))
+        return int(np.searchsorted(pa.s, lo, side="left")), int(np.searchsorted(pa.s, hi, side="right"))
 
     def _corridor(self, j: int, start: float, end: float, hw: float) -> shapely.Geometry:
         """``corridor_polygon`` of path ``j``, the last one kept (with its ring segments, in

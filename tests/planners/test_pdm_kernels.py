@@ -397,6 +397,47 @@ def checked_rollouts():
             counts["meet"] += len(want)
             counts["meet_true"] += int(want.sum())
 
+    # The distance band's decisions against shapely's intersects with the corridor polygon.
+    band = pdm_module.corridor_band
+    counts["band_in"] = counts["band_out"] = counts["band_asked"] = 0
+
+    def check_band(line, blocks, i0, i1, hw, corners, rows, state):
+        band(line, blocks, i0, i1, hw, corners, rows, state)
+        polygon = shapely.LineString(line[i0:i1]).buffer(hw, cap_style="square")
+        want = shapely.intersects(polygon, shapely.polygons(corners[rows]))
+        decided = state != 2
+        assert np.array_equal(state[decided] == 1, want[decided])
+        counts["band_in"] += int((state == 1).sum())
+        counts["band_out"] += int((state == 0).sum())
+        counts["band_asked"] += int((~decided).sum())
+
+    mp.setattr(pdm_module, "corridor_band", check_band)
+
+    # The compiled forecast boxes and collided-object test against the reference's numpy code.
+    from tests.planners.reference import pdm_closed_v1 as reference
+
+    forecast, collided = pdm_module.constant_velocity_forecast, PDMClosedPlanner._update_collided
+    counts["forecast"] = counts["collided"] = 0
+
+    def check_forecast(agents, rows, times):
+        got = forecast(agents, rows, times)
+        want = reference.constant_velocity_forecast(agents, rows, times)
+        for name in ("corners", "center", "heading", "speed", "is_agent"):
+            assert np.array_equal(getattr(got, name), getattr(want, name))
+        counts["forecast"] += want.corners.size
+        return got
+
+    def check_collided(self, obs, center):
+        before, before_red = set(self._collided), set(self._collided_red)
+        reference.PDMClosedPlanner._update_collided(self, obs, center)
+        want, want_red = set(self._collided), set(self._collided_red)
+        self._collided, self._collided_red = before, before_red
+        collided(self, obs, center)
+        assert self._collided == want and self._collided_red == want_red
+        counts["collided"] += 1
+
+    mp.setattr(pdm_module, "constant_velocity_forecast", check_forecast)
+    mp.setattr(PDMClosedPlanner, "_update_collided", check_collided)
     mp.setattr(pdm_module, "polygon_meets_boxes", check_meet)
     if svml_exact():
         mp.setattr(PDMClosedPlanner, "_unroll_tuplan", check_unroll)
@@ -418,8 +459,103 @@ def checked_rollouts():
 
 
 def test_corridor_box_test_is_shapelys_intersects_on_rollouts(checked_rollouts):
-    assert checked_rollouts["meet"] > 10_000
+    # The exact test sees the boxes the distance band leaves (those within a tenth of the half
+    # width of the corridor's edge).
+    assert checked_rollouts["meet"] == checked_rollouts["band_asked"] > 500
     assert 0 < checked_rollouts["meet_true"] < checked_rollouts["meet"]
+
+
+def test_corridor_band_decides_as_shapelys_intersects_on_rollouts(checked_rollouts):
+    assert checked_rollouts["band_in"] > 10_000 and checked_rollouts["band_out"] > 100
+    assert checked_rollouts["band_asked"] < 0.2 * (checked_rollouts["band_in"] + checked_rollouts["band_out"])
+
+
+def test_forecast_and_collided_kernels_are_the_references_on_rollouts(checked_rollouts):
+    assert checked_rollouts["forecast"] > 100_000 and checked_rollouts["collided"] > 300
+
+
+@pytest.mark.parametrize("grid", [False, True])
+def test_boxes_touch_box_is_box_corners_and_boxes_intersect(grid):
+    from dualad_cli.planners.parts.pdm_kernels import boxes_touch_box
+
+    rng = np.random.default_rng(13)
+    n = 400
+    x, y = rng.uniform(-6.0, 6.0, (2, n))
+    heading = rng.uniform(-np.pi, np.pi, n)
+    length, width = rng.uniform(0.5, 6.0, n), rng.uniform(0.5, 2.5, n)
+    if grid:  # touching edges and exact ties
+        x, y, heading = np.round(x), np.round(y), rng.integers(0, 4, n) * (np.pi / 2.0)
+        length, width = np.round(length) + 1.0, np.round(width) + 1.0
+    for ego in (box_corners(0.0, 0.0, 0.0, 4.0, 2.0), box_corners(0.3, -0.2, 0.7, 5.2, 2.3)):
+        rows = np.flatnonzero(rng.random(n) < 0.7)
+        got = np.empty(rows.size, bool)
+        boxes_touch_box(ego, x, y, np.cos(heading), np.sin(heading), length, width, rows, got)
+        boxes = box_corners(x[rows], y[rows], heading[rows], length[rows], width[rows])
+        want = boxes_intersect(np.broadcast_to(ego, boxes.shape), boxes)
+        assert np.array_equal(got, want)
+        assert want.any() and (~want).any()
+
+
+def _band_lines():
+    """Corridor lines: straight, an arc, a hairpin, a zigzag of short segments, one starting on
+    two coinciding vertices and one with a tiny first segment (whose start cap falls back to
+    the disc), one shorter than the half width."""
+    th = np.linspace(0.0, 3.0, 30)
+    yield np.column_stack([np.arange(30.0), np.zeros(30)])
+    yield np.column_stack([12.0 * np.cos(th), 12.0 * np.sin(th)])
+    yield np.vstack([np.column_stack([np.arange(10.0), np.zeros(10)]),
+                     np.column_stack([np.arange(9.0, -1.0, -1.0), np.full(10, 1.5)])])
+    yield np.column_stack([0.3 * np.arange(40.0), 0.2 * (np.arange(40) % 2)])
+    arc = np.column_stack([8.0 * np.cos(th), 8.0 * np.sin(th)])
+    yield np.vstack([arc[:1], arc])
+    yield np.vstack([arc[:1], arc[:1] + [1e-4, 0.0], arc[1:]])
+    yield np.array([[0.0, 0.0], [0.3, 0.1], [0.6, 0.0]])
+
+
+def test_corridor_band_decides_as_shapelys_intersects():
+    """Boxes around corridor lines, many in the band around the buffer's edge and caps: every
+    box the band decides is decided as shapely's ``intersects`` with the GEOS buffer; the others
+    are left to the exact test (state 2)."""
+    import shapely
+
+    from dualad_cli.planners.parts.pdm_kernels import corridor_band, locate_tables
+
+    rng = np.random.default_rng(5)
+    hw = 1.1485
+    seen = {0: 0, 1: 0, 2: 0}
+    for line in _band_lines():
+        line = np.ascontiguousarray(line, dtype=float)
+        blocks, _ = locate_tables(line)
+        for i0, i1 in ((0, len(line)), (1, len(line) - 1), (0, 2), (len(line) // 3, len(line))):
+            if i1 - i0 < 2:
+                continue
+            polygon = shapely.LineString(line[i0:i1]).buffer(hw, cap_style="square")
+            lo, hi = line[i0:i1].min(0) - 4.0, line[i0:i1].max(0) + 4.0
+            n = 3000
+            x, y = rng.uniform(lo[0], hi[0], n), rng.uniform(lo[1], hi[1], n)
+            heading, length, width = rng.uniform(-np.pi, np.pi, n), rng.uniform(0.2, 5.0, n), rng.uniform(0.2, 2.5, n)
+            grid = rng.random(n) < 0.3  # axis-aligned on a grid: edges collinear with the line
+            x[grid], y[grid] = np.round(2.0 * x[grid]) / 2.0, np.round(2.0 * y[grid]) / 2.0
+            heading[grid] = 0.0
+            length[grid], width[grid] = np.round(length[grid]) + 1.0, 2.0 * np.round(width[grid] / 2.0) + 2.0
+            corners = box_corners(x, y, heading, length, width)
+            if np.all(line[:, 1] == 0.0):  # boxes with an edge on the line's own, just beyond its ends
+                a, b = line[i0, 0], line[i1 - 1, 0]
+                gaps = np.array([1.0, 1.05, 1.1, 1.2, 1.25, 1.3])
+                cx = np.concatenate([a - gaps - 2.0, b + gaps + 2.0])
+                extra = np.concatenate([box_corners(cx, side, 0.0, 4.0, 2.0) for side in (1.0, -1.0)])
+                corners = np.concatenate([corners, extra])
+                n = len(corners)
+            rows = np.arange(n)
+            state = np.full(n, 7, np.int8)
+            corridor_band(line, blocks, i0, i1, hw, corners, rows, state)
+            assert set(np.unique(state)) <= {0, 1, 2}
+            want = shapely.intersects(polygon, shapely.polygons(corners))
+            decided = state != 2
+            assert np.array_equal(state[decided] == 1, want[decided])
+            for v in (0, 1, 2):
+                seen[v] += int((state == v).sum())
+    assert min(seen.values()) > 1000
 
 
 @pytest.mark.skipif(not svml_exact(), reason="numpy does not run its AVX-512 SVML loops here")

@@ -517,6 +517,45 @@ def box_bounds(corners, lo, hi):
                 lo[f, m, a], hi[f, m, a] = v_lo, v_hi
 
 
+# ---------------------------------------------------------------------------- observation
+@njit(cache=True, nogil=True)
+def forecast_boxes(x, y, step, cos_dir, sin_dir, cos_h, sin_h, length, width, corners, center):
+    """The constant-velocity forecast's boxes (``pdm_closed.constant_velocity_forecast``): per
+    map f and object m the centre x + step cos(direction), y + step sin(direction) into
+    ``center`` (F, M, 2) and its ``box_corners`` (heading h, ``cos_h``, ``sin_h`` (M,) numpy's)
+    into ``corners`` (F, M, 4, 2). ``step`` (F, M) m travelled; the others (M,). The float
+    operations of the array code, in its order."""
+    for m in range(x.size):
+        hl, hw = length[m] / 2.0, width[m] / 2.0
+        c, s = cos_h[m], sin_h[m]
+        for f in range(step.shape[0]):
+            cx = x[m] + step[f, m] * cos_dir[m]
+            cy = y[m] + step[f, m] * sin_dir[m]
+            center[f, m, 0], center[f, m, 1] = cx, cy
+            out = corners[f, m]
+            out[0, 0], out[0, 1] = cx + hl * c - hw * s, cy + hl * s + hw * c
+            out[1, 0], out[1, 1] = cx + -hl * c - hw * s, cy + -hl * s + hw * c
+            out[2, 0], out[2, 1] = cx + -hl * c - -hw * s, cy + -hl * s + -hw * c
+            out[3, 0], out[3, 1] = cx + hl * c - -hw * s, cy + hl * s + -hw * c
+
+
+@njit(cache=True, nogil=True)
+def boxes_touch_box(ego, x, y, cos_h, sin_h, length, width, rows, out):
+    """Whether each box ``rows`` (K,) (centre ``x``, ``y``, heading cosine and sine numpy's,
+    ``length``, ``width``, all (N,)) meets the box ``ego`` (4, 2): ``box_corners`` then
+    ``boxes_meet``, into ``out`` (K,) bool (``PDMClosedPlanner._update_collided``)."""
+    box = np.empty((4, 2))
+    for k in range(rows.size):
+        i = rows[k]
+        hl, hw = length[i] / 2.0, width[i] / 2.0
+        c, s = cos_h[i], sin_h[i]
+        box[0, 0], box[0, 1] = x[i] + hl * c - hw * s, y[i] + hl * s + hw * c
+        box[1, 0], box[1, 1] = x[i] + -hl * c - hw * s, y[i] + -hl * s + hw * c
+        box[2, 0], box[2, 1] = x[i] + -hl * c - -hw * s, y[i] + -hl * s + -hw * c
+        box[3, 0], box[3, 1] = x[i] + hl * c - -hw * s, y[i] + hl * s + -hw * c
+        out[k] = boxes_meet(ego, box)
+
+
 # ---------------------------------------------------------------------------- corridor prefilter
 @njit(cache=True, nogil=True)
 def corridor_near(z, grid, origin_x, origin_y, cell, max_ix, max_iy, a_re, a_im, ab_re, ab_im,
@@ -587,6 +626,139 @@ def corridor_near(z, grid, origin_x, origin_y, cell, max_ix, max_iy, a_re, a_im,
         near[b] = (np.isfinite(lo) and hi >= lim_lo - diag[b] - 1.0
                    and lo <= lim_hi + diag[b] + 1.0)
     return True
+
+
+# ---------------------------------------------------------------------------- corridor band
+#: Relative margin of ``corridor_band``'s decisions. GEOS's buffer of a line lies within a few
+#: per cent of the half width hw of the exact one: its round joins are chords 8 to a quarter
+#: circle (at least hw cos(pi / 32) = 0.995 hw from the line), its input simplification moves the
+#: offset curves by at most 0.01 hw, its square caps reach hw sqrt 2 from an end vertex.
+BAND_MARGIN = 0.1
+
+
+@njit(cache=True, nogil=True)
+def _inside_box(px, py, box):
+    """Whether (px, py) lies in the convex box (4, 2) or on its boundary (either orientation)."""
+    pos, neg = False, False
+    for e in range(4):
+        n = (e + 1) % 4
+        cr = (box[n, 0] - box[e, 0]) * (py - box[e, 1]) - (box[n, 1] - box[e, 1]) * (px - box[e, 0])
+        pos = pos or cr > 0.0
+        neg = neg or cr < 0.0
+    return not (pos and neg)
+
+
+@njit(cache=True, nogil=True)
+def _cross(ax, ay, bx, by, cx, cy):
+    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+
+@njit(cache=True, nogil=True)
+def box_segment_distance(box, ax, ay, bx, by):
+    """Distance (m) from the convex box (4, 2) to the segment (ax, ay)-(bx, by): 0 when the
+    segment has an end in the box or properly crosses an edge, else the least end-to-edge or
+    corner-to-segment distance (0 for touching or overlapping collinear segments). Plain floating point: ``corridor_band`` decides only with a
+    margin far above its rounding."""
+    if _inside_box(ax, ay, box) or _inside_box(bx, by, box):
+        return 0.0
+    best = np.inf
+    for e in range(4):
+        n = (e + 1) % 4
+        c1 = _cross(ax, ay, bx, by, box[e, 0], box[e, 1])
+        c2 = _cross(ax, ay, bx, by, box[n, 0], box[n, 1])
+        c3 = _cross(box[e, 0], box[e, 1], box[n, 0], box[n, 1], ax, ay)
+        c4 = _cross(box[e, 0], box[e, 1], box[n, 0], box[n, 1], bx, by)
+        if c1 * c2 < 0.0 and c3 * c4 < 0.0:  # a proper crossing; touching and collinear
+            return 0.0  # segments get their (zero or not) end distances below
+        best = min(best, segment_distance(box[e, 0], box[e, 1], ax, ay, bx, by),
+                   segment_distance(ax, ay, box[e, 0], box[e, 1], box[n, 0], box[n, 1]),
+                   segment_distance(bx, by, box[e, 0], box[e, 1], box[n, 0], box[n, 1]))
+    return best
+
+
+@njit(cache=True, nogil=True)
+def corridor_band(line, blocks, i0, i1, hw, corners, rows, state):
+    """Decide without the corridor polygon whether boxes meet it: tuplan's driving corridor is
+    the line through vertices ``i0`` .. ``i1 - 1`` (i1 - i0 >= 2) of the path ``line`` (V, 2)
+    buffered by ``hw`` (m) with square caps (``corridor_polygon``). For the boxes ``rows`` (K,)
+    of ``corners`` (N, 4, 2), into ``state`` (K,) int8: 1 when the box comes nearer than
+    hw (1 - BAND_MARGIN) to the line (it meets GEOS's polygon), 0 when it stays farther than
+    hw (1 + BAND_MARGIN) from the line and hw sqrt 2 (1 + BAND_MARGIN) from both ends (it
+    misses), else 2 (the caller asks the polygon). ``blocks`` (B, 4): ``locate_setup``'s
+    bounding boxes of the path's segments, LOCATE_BLOCK to a block, to skip far segments.
+    A line shorter than hw (a corridor GEOS may buffer to a point's cap) leaves every box at 2.
+
+    The start's cap is GEOS's exactly: its buffer input simplifier never deletes the second
+    vertex (``deleteShallowConcavities`` starts its window there), so the start cap is the
+    rectangle hw beyond the first vertex along the first segment (from the first vertex
+    distinct from it), 2 hw wide; a box farther than hw BAND_MARGIN from it misses it. The
+    simplifier may delete the last vertex but one, so at the end the disc hw sqrt 2 stays."""
+    near, far = hw * (1.0 - BAND_MARGIN), hw * (1.0 + BAND_MARGIN)
+    far_end = hw * math.sqrt(2.0) * (1.0 + BAND_MARGIN)
+    length = 0.0
+    for k in range(i0, i1 - 1):
+        length += math.hypot(line[k + 1, 0] - line[k, 0], line[k + 1, 1] - line[k, 1])
+    if length < hw:
+        state[:] = 2
+        return
+    b_first, b_last = i0 // LOCATE_BLOCK, (i1 - 2) // LOCATE_BLOCK
+    # The start cap's rectangle (4, 2), when the first distinct segment is not tiny.
+    cap = np.empty((4, 2))
+    have_cap = False
+    ex, ey = line[i0, 0], line[i0, 1]
+    for k in range(i0 + 1, i1):
+        if line[k, 0] != ex or line[k, 1] != ey:
+            ux, uy = ex - line[k, 0], ey - line[k, 1]
+            un = math.hypot(ux, uy)
+            if un >= 1e-3:
+                ux, uy = ux / un, uy / un
+                nx, ny = -uy * hw, ux * hw
+                cap[0, 0], cap[0, 1] = ex + nx, ey + ny
+                cap[1, 0], cap[1, 1] = ex + nx + hw * ux, ey + ny + hw * uy
+                cap[2, 0], cap[2, 1] = ex - nx + hw * ux, ey - ny + hw * uy
+                cap[3, 0], cap[3, 1] = ex - nx, ey - ny
+                have_cap = True
+            break
+    for r in range(rows.size):
+        box = corners[rows[r]]
+        x_lo, x_hi = min(box[0, 0], box[1, 0], box[2, 0], box[3, 0]), max(box[0, 0], box[1, 0], box[2, 0], box[3, 0])
+        y_lo, y_hi = min(box[0, 1], box[1, 1], box[2, 1], box[3, 1]), max(box[0, 1], box[1, 1], box[2, 1], box[3, 1])
+        best = np.inf
+        for b in range(b_first, b_last + 1):
+            dx = max(blocks[b, 0] - x_hi, x_lo - blocks[b, 2], 0.0)
+            dy = max(blocks[b, 1] - y_hi, y_lo - blocks[b, 3], 0.0)
+            if dx * dx + dy * dy > far * far:
+                continue
+            for k in range(max(b * LOCATE_BLOCK, i0), min((b + 1) * LOCATE_BLOCK, i1 - 1)):
+                ax, ay, bx, by = line[k, 0], line[k, 1], line[k + 1, 0], line[k + 1, 1]
+                dx = max(min(ax, bx) - x_hi, x_lo - max(ax, bx), 0.0)
+                dy = max(min(ay, by) - y_hi, y_lo - max(ay, by), 0.0)
+                if dx * dx + dy * dy > far * far:
+                    continue
+                best = min(best, box_segment_distance(box, ax, ay, bx, by))
+                if best < near:
+                    break
+            if best < near:
+                break
+        if best < near:
+            state[r] = 1
+            continue
+        if not best > far:
+            state[r] = 2
+            continue
+        clear = True
+        if have_cap:
+            clear = quad_distance(box, cap) > hw * BAND_MARGIN
+        for v in (i0, i1 - 1):
+            if v == i0 and have_cap:
+                continue
+            px, py = line[v, 0], line[v, 1]
+            end_d = 0.0 if _inside_box(px, py, box) else np.inf
+            for e in range(4):
+                n = (e + 1) % 4
+                end_d = min(end_d, segment_distance(px, py, box[e, 0], box[e, 1], box[n, 0], box[n, 1]))
+            clear = clear and end_d > far_end
+        state[r] = 0 if clear else 2
 
 
 # ---------------------------------------------------------------------------- scorer contacts
