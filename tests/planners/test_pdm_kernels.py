@@ -541,9 +541,10 @@ def test_corridor_band_decides_as_shapelys_intersects():
             corners = box_corners(x, y, heading, length, width)
             if np.all(line[:, 1] == 0.0):  # boxes with an edge on the line's own, just beyond its ends
                 a, b = line[i0, 0], line[i1 - 1, 0]
-                gaps = np.array([1.0, 1.05, 1.1, 1.2, 1.25, 1.3])
+                # and across the start cap's far edge, hw beyond the first vertex
+                gaps = np.concatenate([[1.0, 1.05, 1.1, 1.2, 1.25, 1.3], hw * np.array([0.99, 0.998, 1.002, 1.01])])
                 cx = np.concatenate([a - gaps - 2.0, b + gaps + 2.0])
-                extra = np.concatenate([box_corners(cx, side, 0.0, 4.0, 2.0) for side in (1.0, -1.0)])
+                extra = np.concatenate([box_corners(cx, side, 0.0, 4.0, 2.0) for side in (1.0, -1.0, 0.0, 2.0)])
                 corners = np.concatenate([corners, extra])
                 n = len(corners)
             rows = np.arange(n)

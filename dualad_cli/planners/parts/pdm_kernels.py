@@ -634,6 +634,9 @@ def corridor_near(z, grid, origin_x, origin_y, cell, max_ix, max_iy, a_re, a_im,
 #: circle (at least hw cos(pi / 32) = 0.995 hw from the line), its input simplification moves the
 #: offset curves by at most 0.01 hw, its square caps reach hw sqrt 2 from an end vertex.
 BAND_MARGIN = 0.1
+#: Relative margin at the start's cap and first segment, which GEOS builds exactly (up to the
+#: rounding of its offset points, some 1e-15 hw): a millimetre for a car's half width.
+BAND_CAP_MARGIN = 1e-3
 
 
 @njit(cache=True, nogil=True)
@@ -688,11 +691,11 @@ def corridor_band(line, blocks, i0, i1, hw, corners, rows, state):
     bounding boxes of the path's segments, LOCATE_BLOCK to a block, to skip far segments.
     A line shorter than hw (a corridor GEOS may buffer to a point's cap) leaves every box at 2.
 
-    The start's cap is GEOS's exactly: its buffer input simplifier never deletes the second
-    vertex (``deleteShallowConcavities`` starts its window there), so the start cap is the
-    rectangle hw beyond the first vertex along the first segment (from the first vertex
-    distinct from it), 2 hw wide; a box farther than hw BAND_MARGIN from it misses it. The
-    simplifier may delete the last vertex but one, so at the end the disc hw sqrt 2 stays."""
+    The start is GEOS's exactly: its buffer input simplifier never deletes the second vertex
+    (``deleteShallowConcavities`` starts its window there), so the first segment (from the first
+    vertex to the first one distinct from it) is offset as it is and its square cap is the
+    rectangle hw beyond the first vertex, 2 hw wide; near them the band is BAND_CAP_MARGIN.
+    The simplifier may delete the last vertex but one, so at the end the disc hw sqrt 2 stays."""
     near, far = hw * (1.0 - BAND_MARGIN), hw * (1.0 + BAND_MARGIN)
     far_end = hw * math.sqrt(2.0) * (1.0 + BAND_MARGIN)
     length = 0.0
@@ -702,28 +705,36 @@ def corridor_band(line, blocks, i0, i1, hw, corners, rows, state):
         state[:] = 2
         return
     b_first, b_last = i0 // LOCATE_BLOCK, (i1 - 2) // LOCATE_BLOCK
-    # The start cap's rectangle (4, 2), when the first distinct segment is not tiny.
-    cap = np.empty((4, 2))
+    # The start: the first segment's rectangle and GEOS's square cap beyond it form one
+    # rectangle, from the first segment's end to hw beyond the first vertex, 2 hw wide (its
+    # offset lines and cap are GEOS's to rounding): ``big_in`` (lateral sides pulled in by
+    # hw BAND_MARGIN, the cap's end by hw BAND_CAP_MARGIN) lies in the polygon, and near the
+    # first segment the polygon lies in ``big_out`` (grown by hw BAND_CAP_MARGIN). Only when
+    # the first distinct segment is not tiny; else the start is a disc of hw sqrt 2 as the end.
+    big_in = np.empty((4, 2))
+    big_out = np.empty((4, 2))
     have_cap = False
     ex, ey = line[i0, 0], line[i0, 1]
+    k1 = i1  # the first vertex distinct from the first
     for k in range(i0 + 1, i1):
         if line[k, 0] != ex or line[k, 1] != ey:
-            ux, uy = ex - line[k, 0], ey - line[k, 1]
-            un = math.hypot(ux, uy)
-            if un >= 1e-3:
-                ux, uy = ux / un, uy / un
-                nx, ny = -uy * hw, ux * hw
-                cap[0, 0], cap[0, 1] = ex + nx, ey + ny
-                cap[1, 0], cap[1, 1] = ex + nx + hw * ux, ey + ny + hw * uy
-                cap[2, 0], cap[2, 1] = ex - nx + hw * ux, ey - ny + hw * uy
-                cap[3, 0], cap[3, 1] = ex - nx, ey - ny
-                have_cap = True
+            k1 = k
             break
+    if k1 < i1:
+        ux, uy = ex - line[k1, 0], ey - line[k1, 1]
+        first_len = math.hypot(ux, uy)
+        if first_len >= 1e-3:
+            ux, uy = ux / first_len, uy / first_len
+            _rectangle(big_in, ex, ey, ux, uy, -first_len, hw * (1.0 - BAND_CAP_MARGIN),
+                       hw * (1.0 - BAND_MARGIN))
+            _rectangle(big_out, ex, ey, ux, uy, -first_len, hw * (1.0 + BAND_CAP_MARGIN),
+                       hw * (1.0 + BAND_CAP_MARGIN))
+            have_cap = True
     for r in range(rows.size):
         box = corners[rows[r]]
         x_lo, x_hi = min(box[0, 0], box[1, 0], box[2, 0], box[3, 0]), max(box[0, 0], box[1, 0], box[2, 0], box[3, 0])
         y_lo, y_hi = min(box[0, 1], box[1, 1], box[2, 1], box[3, 1]), max(box[0, 1], box[1, 1], box[2, 1], box[3, 1])
-        best = np.inf
+        best, best_rest = np.inf, np.inf  # least distance to all segments, to those after the first
         for b in range(b_first, b_last + 1):
             dx = max(blocks[b, 0] - x_hi, x_lo - blocks[b, 2], 0.0)
             dy = max(blocks[b, 1] - y_hi, y_lo - blocks[b, 3], 0.0)
@@ -735,30 +746,42 @@ def corridor_band(line, blocks, i0, i1, hw, corners, rows, state):
                 dy = max(min(ay, by) - y_hi, y_lo - max(ay, by), 0.0)
                 if dx * dx + dy * dy > far * far:
                     continue
-                best = min(best, box_segment_distance(box, ax, ay, bx, by))
+                d = box_segment_distance(box, ax, ay, bx, by)
+                best = min(best, d)
+                if k >= k1:
+                    best_rest = min(best_rest, d)
                 if best < near:
                     break
             if best < near:
                 break
-        if best < near:
+        if best < near or (have_cap and boxes_meet(box, big_in)):
             state[r] = 1
             continue
-        if not best > far:
-            state[r] = 2
-            continue
-        clear = True
         if have_cap:
-            clear = quad_distance(box, cap) > hw * BAND_MARGIN
+            clear = best_rest > far and not boxes_meet(box, big_out)
+        else:
+            clear = best > far
         for v in (i0, i1 - 1):
-            if v == i0 and have_cap:
+            if not clear or (v == i0 and have_cap):
                 continue
             px, py = line[v, 0], line[v, 1]
             end_d = 0.0 if _inside_box(px, py, box) else np.inf
             for e in range(4):
                 n = (e + 1) % 4
                 end_d = min(end_d, segment_distance(px, py, box[e, 0], box[e, 1], box[n, 0], box[n, 1]))
-            clear = clear and end_d > far_end
+            clear = end_d > far_end
         state[r] = 0 if clear else 2
+
+
+@njit(cache=True, nogil=True)
+def _rectangle(out, ex, ey, ux, uy, a_lo, a_hi, half_width):
+    """The rectangle (4, 2) of the points (ex, ey) + a u + b n, a in [a_lo, a_hi], |b| <=
+    ``half_width``, n = u turned left; u = (ux, uy) a unit vector."""
+    nx, ny = -uy * half_width, ux * half_width
+    out[0, 0], out[0, 1] = ex + a_hi * ux + nx, ey + a_hi * uy + ny
+    out[1, 0], out[1, 1] = ex + a_lo * ux + nx, ey + a_lo * uy + ny
+    out[2, 0], out[2, 1] = ex + a_lo * ux - nx, ey + a_lo * uy - ny
+    out[3, 0], out[3, 1] = ex + a_hi * ux - nx, ey + a_hi * uy - ny
 
 
 # ---------------------------------------------------------------------------- scorer contacts
