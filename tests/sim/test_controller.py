@@ -292,7 +292,10 @@ def test_tracker_reproduces_the_dense_pseudo_inverse_formulation(name, monkeypat
         poses = np.column_stack([xs[:count], ys[:count], hs[:count]])
         return _nuplan_dense_fits(poses, cfg.discretization_time)
 
-    # The tracker's fits (velocity and curvature profiles of the first ``count`` poses).
+    # The tracker's fits (velocity and curvature profiles of the first ``count`` poses). The
+    # usual step runs them inside one compiled call (``controller_kernel.lqr_step``); without
+    # compiled solves the tracker takes its parts one by one, and ``_profiles`` is the dense one.
+    monkeypatch.setattr(controller, "_solve_flags", None)
     monkeypatch.setattr(controller, "_profiles", dense)
     want = _commands_and_closed_loop(ego, traj)
     assert dense_calls  # the reference really ran the dense formulation
