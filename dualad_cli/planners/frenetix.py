@@ -77,6 +77,7 @@ from dualad_cli.planners.parts.frenetix_feasibility import (
 from dualad_cli.planners.idm import connector_intervals
 from dualad_cli.planners.parts import frenetix_eval_kernel as eval_kernel
 from dualad_cli.planners.parts import frenetix_kernel
+from dualad_cli.planners.parts.exact_project_kernel import project_plain
 from dualad_cli.planners.parts.route import PathProjector, extend_ends, plan_route
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.model import Scenario
@@ -258,9 +259,14 @@ class FrenetixPlanner:
         if at_end:
             extend_ends(self._path, cx.reshape(-1) + 1j * cy.reshape(-1), s_f, d_f)
         if far.any():
+            # Corners outside the raster's band: ``Polyline.project`` over every segment,
+            # compiled (``exact_project_kernel.project_plain``, bit for bit).
             f = far.reshape(-1)
-            s_f[f], d_f[f], _ = self._path.project(np.column_stack([cx.reshape(-1)[f],
-                                                                    cy.reshape(-1)[f]]))
+            z = np.empty(int(f.sum()), complex)
+            z.real, z.imag = cx.reshape(-1)[f], cy.reshape(-1)[f]  # exact, unlike x + 1j * y
+            sf, df = np.empty(z.size), np.empty(z.size)
+            project_plain(self._path.xy, self._path.s, z, sf, df, np.empty(z.size, np.int64))
+            s_f[f], d_f[f] = sf, df
         return s, d
 
     def _speed_limit(self, ego: EgoState) -> float:

@@ -15,7 +15,7 @@ from dualad_cli.geometry import Polyline
 from dualad_cli.planners import lattice_idm
 from dualad_cli.planners.idm import _IS_STATIC, CorridorObstacles, project_ego_and_agents
 from dualad_cli.planners.lattice_idm import LatticeIDMPlanner
-from dualad_cli.planners.parts.exact_project_kernel import project_on_path
+from dualad_cli.planners.parts.exact_project_kernel import project_on_path, project_plain
 from dualad_cli.planners.parts.route import ExactProjector
 from dualad_cli.scenario.map_index import MapIndex
 from dualad_cli.scenario.synth import generate_scenario
@@ -196,6 +196,12 @@ def test_project_on_path_is_polyline_project_and_extend_ends(path):
     s, d, k = np.empty(z.size), np.empty(z.size), np.empty(z.size, np.int64)
     project_on_path(path.xy, path.s, z, s, d, k)
     assert same_array(s, want[0]) and same_array(d, want[1])
+    # Without the end extension: Polyline.project itself (Frenetix-style's far corners).
+    with np.errstate(all="ignore"):
+        plain = path.project(pts)
+    project_plain(path.xy, path.s, z, s, d, k)
+    assert same_array(s, plain[0]) and same_array(d, plain[1]) and same_array(k, plain[2])
+    assert not same_array(s, want[0])  # the points beyond the ends tell the two apart
 
 
 class Agents:

@@ -1,9 +1,10 @@
 """Compiled Frenet projection on a path without a raster (``route.ExactProjector``: Lattice-IDM's
 IDM path, rebuilt every step), and the corners of the boxes near the ego projected on it.
 
-``project_on_path`` is ``Polyline.project`` (every segment, the clamped parameter, the first
-smallest squared distance wins) followed by ``route.extend_ends`` (points whose projection
-clamps to an end measured along that end segment's extension), for complex points.
+``project_plain`` is ``Polyline.project`` (every segment, the clamped parameter, the first
+smallest squared distance wins) for complex points; ``project_on_path`` follows it by
+``route.extend_ends`` (points whose projection clamps to an end measured along that end
+segment's extension). Frenetix-style's far corners take ``project_plain``.
 ``corner_frenet_exact`` adds what ``idm.project_ego_and_agents`` computed around it in numpy: the
 boxes whose centre lies within the occupancy radius and their corners. The strip clipping and the
 recorded fields are ``idm_kernel.strip_select`` / ``obstacle_fields``, called by
@@ -63,12 +64,10 @@ def _segment_dist2(xy, k, px, py):
 
 
 @njit(cache=True, nogil=True)
-def project_on_path(xy, path_s, pts, s, d, seg):
-    """Frenet coordinates of the points ``pts`` (M,) complex on the polyline with vertices
-    ``xy`` (P, 2) and arc lengths ``path_s`` (P,), P >= 2, written to ``s``, ``d`` (M,) m and
-    ``seg`` (M,) int64: ``Polyline.project`` of (re, im), then ``route.extend_ends`` (s within
-    1e-9 m of 0 or of the length: s and d along the end segment's straight extension).
-    ``seg`` is the nearest segment (before the extension, as ``ExactProjector``'s heading)."""
+def project_plain(xy, path_s, pts, s, d, seg):
+    """``Polyline.project`` of the points ``pts`` (M,) complex (re, im) on the polyline with
+    vertices ``xy`` (P, 2) and arc lengths ``path_s`` (P,), P >= 2, written to ``s``, ``d`` (M,)
+    m and ``seg`` (M,) int64 (the nearest segment), without any end extension."""
     n_seg = xy.shape[0] - 1
     # Blocks of BLOCK segments with the bounding box of their vertices: a block whose box lies
     # farther (by a margin far above rounding) than a segment already measured cannot hold the
@@ -129,6 +128,18 @@ def project_on_path(xy, path_s, pts, s, d, seg):
         sign = 1.0 if cross > 0.0 else (-1.0 if cross < 0.0 else (0.0 if cross == 0.0 else cross))
         d[m] = sign * math.sqrt(best)
         seg[m] = best_k
+
+
+@njit(cache=True, nogil=True)
+def project_on_path(xy, path_s, pts, s, d, seg):
+    """Frenet coordinates of the points ``pts`` (M,) complex on the polyline with vertices
+    ``xy`` (P, 2) and arc lengths ``path_s`` (P,), P >= 2, written to ``s``, ``d`` (M,) m and
+    ``seg`` (M,) int64: ``Polyline.project`` of (re, im) (``project_plain``), then
+    ``route.extend_ends`` (s within 1e-9 m of 0 or of the length: s and d along the end
+    segment's straight extension). ``seg`` is the nearest segment (before the extension, as
+    ``ExactProjector``'s heading)."""
+    project_plain(xy, path_s, pts, s, d, seg)
+    n_seg = xy.shape[0] - 1
     length = path_s[-1]
     for e in range(2):
         end = 0.0 if e == 0 else length
