@@ -36,7 +36,7 @@ import shapely
 
 from dualad_cli.geometry import Polyline, box_polygons, resample_polyline
 from dualad_cli.planners.base import PlannerContext, register
-from dualad_cli.planners.parts.exact_project_kernel import project_ego_and_agents_exact
+from dualad_cli.planners.parts.exact_project_kernel import near_boxes_exact
 from dualad_cli.planners.parts.idm_kernel import (
     corner_frenet,
     corridor_boxes,
@@ -177,6 +177,19 @@ class CorridorObstacles:
         return (np.array([none if c is None else c for c in self.corners], np.int64),
                 np.array([none if w is None else w for w in self.world], np.int64))
 
+    def store_boxes(self, s_lo: np.ndarray, s_hi: np.ndarray, speed: np.ndarray, heading: np.ndarray,
+                    corners: np.ndarray, world: np.ndarray, fs: np.ndarray, fd: np.ndarray,
+                    fw: np.ndarray, reach: float, keep_corners: bool) -> None:
+        """``store`` the agent boxes the corridor kernels return (``obstacle_fields``), with
+        their Frenet corners ``fs``, ``fd`` and world corners ``fw`` (K, 4) when
+        ``keep_corners``, and how far the tilted ones reach behind their strip part (-inf:
+        none)."""
+        self.store(s_lo, s_hi, speed, heading, corners, world)
+        if keep_corners:
+            self.frenet, self.world_corners = (fs, fd), fw
+            if reach > -math.inf:
+                self.reach = reach
+
     def store(self, s_lo: np.ndarray, s_hi: np.ndarray, speed: np.ndarray, heading: np.ndarray,
               corners: np.ndarray, world: np.ndarray) -> None:
         """Record a batch of agent boxes (K,) each (rows -1 for None): as the arrays themselves
@@ -252,11 +265,7 @@ def project_ego_and_agents(projector: PathProjector | ExactProjector, agents: Ag
         agents.vy, keep_corners)
     if done:
         if m >= 0:
-            out.store(s_lo, s_hi, speed, hdg, corners, world)
-            if keep_corners:
-                out.frenet, out.world_corners = (fs, fd), fw
-                if reach > -math.inf:
-                    out.reach = reach
+            out.store_boxes(s_lo, s_hi, speed, hdg, corners, world, fs, fd, fw, reach, keep_corners)
         return float(p0)
     n_agents = agents.x.size
     n = 4 * n_agents + 1
@@ -275,6 +284,29 @@ def project_ego_and_agents(projector: PathProjector | ExactProjector, agents: Ag
     pts, s, d, far = pts[:n], s[:n], d[:n], far[:n]
     if at_end:
         extend_ends(projector.path, pts, s, d)
+    return _strip_obstacles(pts, s, d, far, near, k, agents, half_width, out, keep_corners)
+
+
+def _project_ego_and_agents_numpy(projector: ExactProjector, agents: AgentsView,
+                                  center: tuple[float, float], radius: float, half_width: float,
+                                  out: CorridorObstacles, keep_corners: bool = False) -> float:
+    """``project_ego_and_agents`` for a projector without a raster (``ExactProjector``:
+    Lattice-IDM's paths, rebuilt every step), compiled (``exact_project_kernel``: the numpy
+    code's arithmetic, bit for bit)."""
+    pts, s, d, near, k = near_boxes_exact(projector.path.xy, projector.path.s, agents, center,
+                                          radius)
+    # No point is outside a band here (the exact projection has none).
+    return _strip_obstacles(pts, s, d, np.zeros(s.size, np.bool_), near, k, agents, half_width,
+                            out, keep_corners)
+
+
+def _strip_obstacles(pts: np.ndarray, s: np.ndarray, d: np.ndarray, far: np.ndarray,
+                     near: np.ndarray, k: int, agents: AgentsView, half_width: float,
+                     out: CorridorObstacles, keep_corners: bool) -> float:
+    """Clip the K near boxes ``near`` (K,) of ``agents`` to the strip |d| <= ``half_width`` and
+    record those that meet it in ``out``; returns the ego's progress s[0] (m). ``pts``, ``s``,
+    ``d``, ``far`` (1 + 4K,): the ego centre, then the corners FL, RL, RR, FR of each near box,
+    as points, Frenet coordinates and outside-the-band flags."""
     s_lo, s_hi = np.empty(k), np.empty(k)
     sel = np.empty(k, np.int64)
     m, straddle = strip_select(s, d, far, half_width, s_lo, s_hi, sel)
@@ -288,22 +320,8 @@ def project_ego_and_agents(projector: PathProjector | ExactProjector, agents: Ag
     reach = obstacle_fields(m, sel, near, s, d, pts, s_lo, _IS_STATIC, agents.kind, agents.vx,
                             agents.vy, agents.heading, keep_corners, speed, hdg, corners, world,
                             fs, fd, fw)
-    out.store(s_lo[:m], s_hi[:m], speed, hdg, corners, world)
-    if keep_corners:
-        out.frenet, out.world_corners = (fs, fd), fw
-        if reach > -math.inf:
-            out.reach = reach
+    out.store_boxes(s_lo[:m], s_hi[:m], speed, hdg, corners, world, fs, fd, fw, reach, keep_corners)
     return p0
-
-
-def _project_ego_and_agents_numpy(projector: ExactProjector, agents: AgentsView,
-                                  center: tuple[float, float], radius: float, half_width: float,
-                                  out: CorridorObstacles, keep_corners: bool = False) -> float:
-    """``project_ego_and_agents`` for a projector without a raster (``ExactProjector``:
-    Lattice-IDM's paths, rebuilt every step), compiled (``exact_project_kernel``: the numpy
-    code's arithmetic, bit for bit)."""
-    return project_ego_and_agents_exact(projector.path.xy, projector.path.s, agents, center, radius,
-                                        half_width, out, keep_corners, _IS_STATIC)
 
 
 #: Heading change (rad) of the path between the ego and its lead above which the gap is the

@@ -6,10 +6,9 @@ smallest squared distance wins) for complex points; ``project_on_path`` follows 
 ``route.extend_ends`` (points whose projection clamps to an end measured along that end
 segment's extension). Frenetix-style's far corners take ``project_plain``.
 ``corner_frenet_exact`` adds what ``idm.project_ego_and_agents`` computed around it in numpy: the
-boxes whose centre lies within the occupancy radius and their corners. The strip clipping and the
-recorded fields are ``idm_kernel.strip_select`` / ``obstacle_fields``, called by
-``project_ego_and_agents_exact`` (Python), which is what ``idm._project_ego_and_agents_numpy``
-runs. With ~50 near boxes and ~120 path segments a step is a few tens of microseconds, where the
+boxes whose centre lies within the occupancy radius and their corners; ``near_boxes_exact``
+(Python) runs it for ``idm._project_ego_and_agents_numpy``, which clips them to the strip as
+for the rastered path (``idm._strip_obstacles``). With ~50 near boxes and ~120 path segments a step is a few tens of microseconds, where the
 numpy code paid ~40 small array calls.
 
 Bit for bit the numpy code: each product and sum is the one numpy evaluates, in its order
@@ -32,7 +31,7 @@ from numba import njit
 
 from dualad_cli.fp_kernels import cmul
 # _LON, _LAT: the box corners FL, RL, RR, FR as multiples of (length/2, width/2).
-from dualad_cli.planners.parts.idm_kernel import _LAT, _LON, NEAR_MARGIN, obstacle_fields, strip_select
+from dualad_cli.planners.parts.idm_kernel import _LAT, _LON, NEAR_MARGIN
 
 
 #: Segments per block of ``project_on_path``'s pruning, and its margins: a block is skipped when
@@ -204,14 +203,13 @@ def corner_frenet_exact(zc_re, zc_im, radius, given, near, x, y, heading, length
     return k_near
 
 
-def project_ego_and_agents_exact(xy: np.ndarray, path_s: np.ndarray, agents, center: tuple[float, float],
-                                 radius: float, half_width: float, out, keep_corners: bool,
-                                 is_static: np.ndarray) -> float:
-    """``idm.project_ego_and_agents`` on the path with vertices ``xy`` (P, 2) and arc lengths
-    ``path_s`` (P,) projected exactly (``route.ExactProjector``), compiled: the ego's progress
-    (m), and the agent boxes (``AgentsView``) that meet the strip |d| <= ``half_width`` recorded
-    in ``out`` (``idm.CorridorObstacles``) as the numpy code recorded them. ``is_static``: by
-    AgentKind value, the kinds whose lead speed is 0."""
+def near_boxes_exact(xy: np.ndarray, path_s: np.ndarray, agents, center: tuple[float, float],
+                     radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """The ego centre and the corners of the agent boxes (``AgentsView``) near it projected
+    exactly on the path with vertices ``xy`` (P, 2) and arc lengths ``path_s`` (P,)
+    (``route.ExactProjector``), compiled: ``pts``, ``s``, ``d`` (1 + 4K,) (the ego centre, then
+    FL, RL, RR, FR of each near box), the near boxes' indices ``near`` (K,) and K. The strip
+    clipping and the recorded fields are ``idm``'s, as for the rastered path."""
     n_agents = agents.x.size
     n = 4 * n_agents + 1
     pts = np.empty(n, complex)
@@ -225,23 +223,4 @@ def project_ego_and_agents_exact(xy: np.ndarray, path_s: np.ndarray, agents, cen
         near = np.flatnonzero(np.abs(z - complex(center[0], center[1])) < radius)
         k = corner_frenet_exact(center[0], center[1], radius, True, near, *args)
     n = 4 * k + 1
-    s_lo, s_hi = np.empty(k), np.empty(k)
-    sel = np.empty(k, np.int64)
-    # No point is outside a band here (the projection has none).
-    m, straddle = strip_select(s[:n], d[:n], np.zeros(n, np.bool_), half_width, s_lo, s_hi, sel)
-    p0 = float(s[0])
-    if not straddle:
-        return p0
-    speed, hdg = np.empty(m), np.empty(m)
-    corners, world = np.empty(m, np.int64), np.empty(m, np.int64)
-    shape = (m, 4) if keep_corners else (0, 4)
-    fs, fd, fw = np.empty(shape), np.empty(shape), np.empty(shape, complex)
-    reach = obstacle_fields(m, sel, near, s, d, pts, s_lo, is_static, agents.kind, agents.vx,
-                            agents.vy, agents.heading, keep_corners, speed, hdg, corners, world,
-                            fs, fd, fw)
-    out.store(s_lo[:m], s_hi[:m], speed, hdg, corners, world)
-    if keep_corners:
-        out.frenet, out.world_corners = (fs, fd), fw
-        if reach > -math.inf:
-            out.reach = reach
-    return p0
+    return pts[:n], s[:n], d[:n], near, k

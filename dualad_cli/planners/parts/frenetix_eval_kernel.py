@@ -164,6 +164,30 @@ def path_frame(s, ps, px, py, hd, start_dir_x, start_dir_y, end_dir_x, end_dir_y
 
 
 @njit(cache=True, nogil=True)
+def _short_of_stopping(s, ds, s_lo, dt, brake, front, min_gap):
+    """``short_of_stopping`` (S, M) bool: agent m starts ahead of profile a's front and the
+    profile's end state (s, ds (S, K)) cannot stop, with ``min_gap``, behind the agent's stopping
+    point (its entry ``s_lo`` (K, M) and speed from the first two steps, braking at ``brake``)."""
+    num_s, num_k = s.shape
+    num_m = s_lo.shape[1]
+    agent_stop = np.empty(num_m)
+    for m in range(num_m):
+        if num_k > 1:
+            va = _maximum((s_lo[1, m] - s_lo[0, m]) / dt, 0.0)
+            agent_stop[m] = s_lo[0, m] + va * va / (2.0 * brake)
+        else:
+            agent_stop[m] = s_lo[0, m] + 0.0 / (2.0 * brake)
+    short = np.zeros((num_s, num_m), np.bool_)
+    for a in range(num_s):
+        vend = _maximum(ds[a, num_k - 1], 0.0)
+        ego_stop = s[a, num_k - 1] + front + vend * vend / (2.0 * brake) + min_gap
+        head = s[a, 0] + front
+        for m in range(num_m):
+            short[a, m] = (s_lo[0, m] > head) and (ego_stop > agent_stop[m])
+    return short
+
+
+@njit(cache=True, nogil=True)
 def separable_gaps(s, ds, d, s_lo, s_hi, d_lo, d_hi, front, rear, half_w, sig_s, sig_d, dt,
                    brake, min_gap, num_t, arg_s, arg_d, collide, unsafe):
     """Gap terms, collision and terminal-safety flags of the separable samples
@@ -217,21 +241,7 @@ def separable_gaps(s, ds, d, s_lo, s_hi, d_lo, d_hi, front, rear, half_w, sig_s,
                 q = g / sk
                 q = q * q
                 arg_d[a, k, m] = -(q if q <= 50.0 else 50.0)
-    # short_of_stopping: the agents' stopping points (M,) and each profile's end state.
-    agent_stop = np.empty(num_m)
-    for m in range(num_m):
-        if num_k > 1:
-            va = _maximum((s_lo[1, m] - s_lo[0, m]) / dt, 0.0)
-            agent_stop[m] = s_lo[0, m] + va * va / (2.0 * brake)
-        else:
-            agent_stop[m] = s_lo[0, m] + 0.0 / (2.0 * brake)
-    short = np.zeros((num_s, num_m), np.bool_)
-    for a in range(num_s):
-        vend = _maximum(ds[a, num_k - 1], 0.0)
-        ego_stop = s[a, num_k - 1] + front + vend * vend / (2.0 * brake) + min_gap
-        head = s[a, 0] + front
-        for m in range(num_m):
-            short[a, m] = (s_lo[0, m] > head) and (ego_stop > agent_stop[m])
+    short = _short_of_stopping(s, ds, s_lo, dt, brake, front, min_gap)
     # Collisions: the (step, agent) pairs each longitudinal profile overlaps, then every
     # lateral profile of the same horizon at those pairs.
     pk = np.empty(num_k * num_m, np.int64)
@@ -555,21 +565,7 @@ def lowvel_gaps(s, ds, d, lon, feas, s_lo, s_hi, d_lo, d_hi, front, rear, half_w
                     q = q * q
                     arg_s[a, k, m] = -(q if q <= 50.0 else 50.0)
         n_pairs[a] = n_p
-    # short_of_stopping: the agents' stopping points (M,) and each profile's end state.
-    agent_stop = np.empty(num_m)
-    for m in range(num_m):
-        if num_k > 1:
-            va = _maximum((s_lo[1, m] - s_lo[0, m]) / dt, 0.0)
-            agent_stop[m] = s_lo[0, m] + va * va / (2.0 * brake)
-        else:
-            agent_stop[m] = s_lo[0, m] + 0.0 / (2.0 * brake)
-    short = np.zeros((num_s, num_m), np.bool_)
-    for a in range(num_s):
-        vend = _maximum(ds[a, num_k - 1], 0.0)
-        ego_stop = s[a, num_k - 1] + front + vend * vend / (2.0 * brake) + min_gap
-        head = s[a, 0] + front
-        for m in range(num_m):
-            short[a, m] = (s_lo[0, m] > head) and (ego_stop > agent_stop[m])
+    short = _short_of_stopping(s, ds, s_lo, dt, brake, front, min_gap)
     last = num_k - 1
     for n in range(num_n):
         a = lon[n]
